@@ -1,0 +1,1 @@
+"""Concrete systems. Each module exposes ``system`` (an :class:`rbx.System`) and ``Params``."""

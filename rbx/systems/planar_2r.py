@@ -1,0 +1,212 @@
+"""Planar 2R arm of the coursework's Exercise 5, in its own notation.
+
+Gravity is along −y and angles are measured from +x; joint 2 sits at the tip
+of link 1 (length l1). Body j has mass m_j, first moment mx_j along its own x
+axis (the link) and inertia zz_j about its joint axis. The energies are built
+from each body's pose and velocity (the general rigid-body formula, planar
+case),
+
+    T_j = ½ m_j |v_Oj|² + ω_j (ms_j × v_Oj)·ẑ + ½ zz_j ω_j²,
+    V_j = g (m_j y_Oj + (R_j ms_j)·ŷ),
+
+with v_Oj and ω_j obtained by autodiff of the body poses, so M, C, G are
+derived, never hand-written. Body 1 rotates about its fixed origin, so m1
+does not enter. The closed forms (for the tests' reference) are
+
+    M = [[zz1 + zz2 + m2 l1² + 2 mx2 l1 c2,  zz2 + mx2 l1 c2], [·, zz2]]
+    G = [g (mx1 + m2 l1) c1 + g mx2 c12,  g mx2 c12].
+
+Per-joint viscous damping b and Coulomb friction F_c enter as
+Q_nc = −b ⊙ q̇ − F_c ⊙ σ(q̇).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .._dynamics import coriolis_matrix, gravity_vector, mass_matrix
+from .._friction import coulomb_friction, viscous_friction
+from .._system import System, params_dataclass
+
+
+@params_dataclass
+class Params:
+    """2R arm parameters (SI units).
+
+    Attributes:
+        l1: length of link 1, joint 1 to joint 2 [m].
+        m2: mass of body 2 [kg].
+        mx1, mx2: first moments along each link [kg·m].
+        zz1, zz2: inertias about each joint axis [kg·m²].
+        gravity: g [m/s²] (acting along −y).
+        damping: per-joint viscous b, shape ``(2,)`` [N·m·s/rad].
+        coulomb_friction: per-joint Coulomb F_c, shape ``(2,)`` [N·m].
+        l2: length of link 2, joint 2 to the end effector [m] (kinematics only).
+        coulomb_velocity_scale: 0 for exact sign(q̇), > 0 for tanh(q̇/scale).
+    """
+
+    l1: float = 1.0
+    m2: float = 1.0
+    mx1: float = 0.5
+    mx2: float = 0.5
+    zz1: float = 1.0 / 3.0
+    zz2: float = 1.0 / 3.0
+    gravity: float = 9.81
+    damping: tuple[float, float] | jax.Array = (0.0, 0.0)
+    coulomb_friction: tuple[float, float] | jax.Array = (0.0, 0.0)
+    l2: float = 1.0
+    coulomb_velocity_scale: float = 0.0
+
+
+def _body_poses(params: Params, q):
+    """Body origins (2, 2) [m] and absolute angles (2,) [rad]."""
+    dtype = jnp.result_type(q)
+    angles = jnp.stack([q[0], q[0] + q[1]])
+    O1 = jnp.zeros(2, dtype)
+    O2 = params.l1 * jnp.stack([jnp.cos(q[0]), jnp.sin(q[0])])
+    return jnp.stack([O1, O2]), angles
+
+
+def _first_moments(params: Params, angles):
+    """First moments ms_j in the world frame, shape (2, 2) [kg·m]."""
+    mx = jnp.stack([jnp.asarray(params.mx1), jnp.asarray(params.mx2)]).astype(angles.dtype)
+    return mx[:, None] * jnp.stack([jnp.cos(angles), jnp.sin(angles)], axis=-1)
+
+
+def kinetic_energy(params: Params, q, qd):
+    """T = Σ_j ½ m_j |v_Oj|² + ω_j (ms_j × v_Oj) + ½ zz_j ω_j² [J]."""
+    (_, angles), (v, w) = jax.jvp(lambda q_: _body_poses(params, q_), (q,), (qd,))
+    ms = _first_moments(params, angles)
+    masses = jnp.stack([jnp.zeros_like(q[0]), jnp.asarray(params.m2, q.dtype)])
+    zz = jnp.stack([jnp.asarray(params.zz1, q.dtype), jnp.asarray(params.zz2, q.dtype)])
+    cross = ms[:, 0] * v[:, 1] - ms[:, 1] * v[:, 0]
+    return jnp.sum(0.5 * masses * jnp.sum(v**2, axis=-1) + w * cross + 0.5 * zz * w**2)
+
+
+def potential_energy(params: Params, q):
+    """V = g Σ_j (m_j y_Oj + (R_j ms_j)_y) [J]."""
+    origins, angles = _body_poses(params, q)
+    ms = _first_moments(params, angles)
+    return params.gravity * (params.m2 * origins[1, 1] + jnp.sum(ms[:, 1]))
+
+
+def generalized_force(params: Params, q, qd):
+    """Q_nc = −b ⊙ q̇ − F_c ⊙ σ(q̇) [N·m]."""
+    del q
+    b = jnp.asarray(params.damping, qd.dtype)
+    fc = jnp.asarray(params.coulomb_friction, qd.dtype)
+    return -viscous_friction(qd, b) - coulomb_friction(
+        qd, fc, velocity_scale=params.coulomb_velocity_scale
+    )
+
+
+system = System(
+    kinetic_energy=kinetic_energy,
+    potential_energy=potential_energy,
+    generalized_force=generalized_force,
+    n_q=2,
+    coordinate_names=("theta1", "theta2"),
+    name="planar_2r",
+)
+
+
+# ---------------------------------------------------------------- kinematics
+
+
+def fk(params: Params, q):
+    """End-effector position x = (l1 c1 + l2 c12, l1 s1 + l2 s12) [m], shape ``(2,)``."""
+    q12 = q[0] + q[1]
+    return jnp.stack(
+        [
+            params.l1 * jnp.cos(q[0]) + params.l2 * jnp.cos(q12),
+            params.l1 * jnp.sin(q[0]) + params.l2 * jnp.sin(q12),
+        ]
+    )
+
+
+def jacobian(params: Params, q):
+    """End-effector Jacobian J = ∂x/∂q, shape ``(2, 2)``."""
+    return jax.jacfwd(fk, argnums=1)(params, q)
+
+
+def jacobian_dot(params: Params, q, qd):
+    """Time derivative J̇ = Σ_k ∂J/∂q_k q̇_k, shape ``(2, 2)``."""
+    return jax.jvp(lambda q_: jacobian(params, q_), (q,), (qd,))[1]
+
+
+class OperationalSpaceDynamics(NamedTuple):
+    """F = Λ ẍ + μ ẋ + p at one configuration.
+
+    Attributes:
+        Lambda: Λ = J⁻ᵀ M J⁻¹, shape ``(2, 2)`` [kg].
+        mu: μ = J⁻ᵀ (C − M J⁻¹ J̇) J⁻¹, shape ``(2, 2)``.
+        p: p = J⁻ᵀ G, shape ``(2,)`` [N].
+        det_J: det J [m²]; |det J| below ``tol`` means singular.
+        singular: whether the configuration is singular (outputs zeroed).
+    """
+
+    Lambda: jax.Array
+    mu: jax.Array
+    p: jax.Array
+    det_J: jax.Array
+    singular: jax.Array
+
+
+class SingularConfigurationError(ValueError):
+    """Raised when the operational-space dynamics are asked for at a singularity."""
+
+
+def operational_space_dynamics(params: Params, q, qd, *, tol=1e-9):
+    """Operational-space dynamics F = Λ ẍ + μ ẋ + p of the end effector.
+
+        Λ = J⁻ᵀ M J⁻¹,  μ = J⁻ᵀ (C − M J⁻¹ J̇) J⁻¹,  p = J⁻ᵀ G
+
+    J is singular where sin q2 = 0 (arm stretched or folded). Called on
+    concrete values at such a configuration this raises
+    :class:`SingularConfigurationError`; under ``jit``/``vmap`` it returns
+    zeros there with ``singular=True`` (never NaN).
+
+    Args:
+        q, qd: joint state, shape ``(2,)``.
+        tol: threshold on |det J| [m²].
+    """
+    J = jacobian(params, q)
+    det = J[0, 0] * J[1, 1] - J[0, 1] * J[1, 0]
+    singular = jnp.abs(det) < tol
+    if not isinstance(singular, jax.core.Tracer) and bool(singular):
+        raise SingularConfigurationError(
+            f"operational-space dynamics undefined at q={list(map(float, q))}: "
+            f"|det J| = {abs(float(det)):.3e} < tol={tol:g} (sin q2 = 0, arm stretched or folded)"
+        )
+    safe_det = jnp.where(singular, jnp.ones_like(det), det)
+    J_inv = jnp.array([[J[1, 1], -J[0, 1]], [-J[1, 0], J[0, 0]]]) / safe_det
+    M = mass_matrix(system, params, q)
+    C = coriolis_matrix(system, params, q, qd)
+    G = gravity_vector(system, params, q)
+    Jd = jacobian_dot(params, q, qd)
+    Lam = J_inv.T @ M @ J_inv
+    mu = J_inv.T @ (C - M @ J_inv @ Jd) @ J_inv
+    p = J_inv.T @ G
+    zero = jnp.zeros_like
+    return OperationalSpaceDynamics(
+        Lambda=jnp.where(singular, zero(Lam), Lam),
+        mu=jnp.where(singular, zero(mu), mu),
+        p=jnp.where(singular, zero(p), p),
+        det_J=det,
+        singular=singular,
+    )
+
+
+__all__ = [
+    "Params",
+    "system",
+    "fk",
+    "jacobian",
+    "jacobian_dot",
+    "operational_space_dynamics",
+    "OperationalSpaceDynamics",
+    "SingularConfigurationError",
+]
