@@ -17,6 +17,7 @@ class PendulumParams:
     gravity: float = option(9.81, ge=0, doc="g [m/s²]")
     inertia: float | None = option(None, gt=0, doc="J about the pivot [kg·m²]; none: m l²")
     coulomb_velocity_scale: float = option(0.0, ge=0, doc="0: exact sign; >0: tanh scale [rad/s]")
+    torque_offset: float = option(0.0, doc="constant torque offset τ_0 [N·m] (Q_nc gets −τ_0)")
 
     def build(self):
         return pendulum.Params(**dataclasses.asdict(self))

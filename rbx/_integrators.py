@@ -123,6 +123,25 @@ def _check_method(method: str):
     return INTEGRATORS[method]
 
 
+def _check_rollout_args(system, q0, qd0, *, dt, steps, method):
+    """Validate the shared rollout arguments; return (q0, q̇0) as (n,) arrays of one dtype."""
+    _check_method(method)
+    if not isinstance(steps, int) or isinstance(steps, bool) or steps < 1:
+        raise ValueError(f"steps must be a positive int, got {steps!r}")
+    if not isinstance(dt, jax.core.Tracer) and not float(dt) > 0:
+        raise ValueError(f"dt must be > 0, got {dt!r}")
+    q0 = jnp.atleast_1d(jnp.asarray(q0))
+    if not jnp.issubdtype(q0.dtype, jnp.floating):
+        q0 = q0.astype(jnp.result_type(float))
+    qd0 = jnp.atleast_1d(jnp.asarray(qd0, dtype=q0.dtype))
+    if q0.shape != (system.n_q,) or qd0.shape != (system.n_q,):
+        raise ValueError(
+            f"q0 and qd0 must have shape ({system.n_q},) for {system.name}, "
+            f"got {q0.shape} and {qd0.shape}"
+        )
+    return q0, qd0
+
+
 def _as_pytree_controller(controller):
     if controller is None or isinstance(controller, jax.tree_util.Partial):
         return controller
@@ -152,6 +171,54 @@ def _rollout(system, params, q0, qd0, dt, t0, controller, *, steps, method, save
     tau0 = ctrl(params, state0, t0)
     cat = lambda a, b: jnp.concatenate([a[None], b], axis=0)
     return Trajectory(cat(t0, t), cat(q0, q), cat(qd0, qd), cat(tau0, tau))
+
+
+class FinalState(NamedTuple):
+    """The end of a rollout that kept no trajectory.
+
+    Attributes:
+        t: final time t₀ + N h [s], shape ``()``.
+        q: final coordinates, shape ``(n,)``.
+        qd: final velocities, shape ``(n,)``.
+        carry: the running reduction after the last state (``None`` without one).
+    """
+
+    t: Array
+    q: Array
+    qd: Array
+    carry: PyTree
+
+
+def _as_pytree_fn(fn):
+    if fn is None or isinstance(fn, jax.tree_util.Partial):
+        return fn
+    return jax.tree_util.Partial(fn)
+
+
+def rollout_final(system, params, q0, qd0, dt, t0, controller, reduce, init, *, steps, method):
+    """Traceable core of :func:`simulate_final` (no checks; use inside jit/vmap)."""
+    step = _check_method(method)
+    ctrl = _zero_controller if controller is None else controller
+    accel = make_accel(system, params, ctrl)
+    dtype = jnp.result_type(q0)
+    dt = jnp.asarray(dt, dtype)
+    t0 = jnp.asarray(t0, dtype)
+    state0 = State(q0, qd0)
+    red0 = None if reduce is None else reduce(params, init, state0, t0)
+
+    def one(c, _):
+        state, t, red = c
+        state = step(accel, state, t, dt)
+        t = t + dt
+        if reduce is not None:
+            red = reduce(params, red, state, t)
+        return (state, t, red), None
+
+    (state, t, red), _ = jax.lax.scan(one, (state0, t0, red0), None, length=steps)
+    return FinalState(t, state.q, state.qd, red)
+
+
+_rollout_final = jax.jit(rollout_final, static_argnames=("system", "steps", "method"))
 
 
 def simulate(
@@ -185,22 +252,11 @@ def simulate(
     Returns:
         :class:`Trajectory` with ``steps // save_every + 1`` samples.
     """
-    _check_method(method)
-    if not isinstance(steps, int) or steps < 1:
-        raise ValueError(f"steps must be a positive int, got {steps!r}")
     if not isinstance(save_every, int) or save_every < 1 or steps % save_every:
         raise ValueError(
             f"save_every must be a positive int dividing steps={steps}, got {save_every!r}"
         )
-    if not isinstance(dt, jax.core.Tracer) and not float(dt) > 0:
-        raise ValueError(f"dt must be > 0, got {dt!r}")
-    q0 = jnp.atleast_1d(jnp.asarray(q0))
-    qd0 = jnp.atleast_1d(jnp.asarray(qd0, dtype=q0.dtype))
-    if q0.shape != (system.n_q,) or qd0.shape != (system.n_q,):
-        raise ValueError(
-            f"q0 and qd0 must have shape ({system.n_q},) for {system.name}, "
-            f"got {q0.shape} and {qd0.shape}"
-        )
+    q0, qd0 = _check_rollout_args(system, q0, qd0, dt=dt, steps=steps, method=method)
     return _rollout(
         system,
         params,
@@ -212,4 +268,60 @@ def simulate(
         steps=steps,
         method=method,
         save_every=save_every,
+    )
+
+
+def simulate_final(
+    system: System,
+    params: PyTree,
+    q0,
+    qd0,
+    *,
+    dt: float,
+    steps: int,
+    controller=None,
+    method: str = "rk4",
+    reduce=None,
+    init=None,
+    t0: float = 0.0,
+) -> FinalState:
+    """Integrate like :func:`simulate` but keep only the final state and a running reduction.
+
+    Memory is O(1) in ``steps``: nothing per step is stored. A reduction
+
+        c₀ = reduce(params, init, x₀, t₀),   c_{k+1} = reduce(params, c_k, x_{k+1}, t_{k+1})
+
+    sees the initial state and every state after a step (N + 1 states), e.g.
+    the largest energy drift ``max(c, |E(x) − E₀|)`` or the first time a set
+    is entered. ``reduce(params, carry, state, t) -> carry`` must keep the
+    carry's structure, shapes and dtypes; like the controller it is wrapped
+    in ``jax.tree_util.Partial`` (define it once, not per call, to reuse the
+    compiled rollout).
+
+    Args:
+        system, params, q0, qd0, dt, steps, controller, method, t0: as in
+            :func:`simulate`.
+        reduce: ``reduce(params, carry, state, t) -> carry`` or ``None``.
+        init: the initial carry (a pytree of arrays), required with ``reduce``.
+
+    Returns:
+        :class:`FinalState` (t, q, qd of shape ``(n,)``, carry).
+    """
+    q0, qd0 = _check_rollout_args(system, q0, qd0, dt=dt, steps=steps, method=method)
+    if reduce is not None and init is None:
+        raise ValueError("simulate_final: reduce needs an init carry")
+    if reduce is None:
+        init = None
+    return _rollout_final(
+        system,
+        params,
+        q0,
+        qd0,
+        dt,
+        t0,
+        _as_pytree_controller(controller),
+        _as_pytree_fn(reduce),
+        init,
+        steps=steps,
+        method=method,
     )

@@ -122,7 +122,9 @@ class Run:
         precision: "float32" or "float64"; ``dtype`` is the matching NumPy dtype.
     """
 
-    def __init__(self, root: str | Path, experiment: str, name: str, *, seed=0, precision="float64"):
+    def __init__(
+        self, root: str | Path, experiment: str, name: str, *, seed=0, precision="float64"
+    ):
         self.experiment = experiment
         self.name = name
         self.seed = int(seed)

@@ -73,7 +73,9 @@ def run_config(config_path, overrides=(), out="runs"):
 
     settings, module, cfg = resolve(config_path, overrides)
     jax.config.update("jax_enable_x64", settings.precision == "float64")
-    run = Run(out, settings.experiment, settings.name, seed=settings.seed, precision=settings.precision)
+    run = Run(
+        out, settings.experiment, settings.name, seed=settings.seed, precision=settings.precision
+    )
     resolved = {**to_dict(settings), **to_dict(cfg)}
     run.save_text("config.toml", dumps_toml(resolved))
     prov = provenance(seed=settings.seed, precision=settings.precision)
@@ -109,8 +111,9 @@ def _config_dirs() -> list[Path]:
     return out
 
 
-def list_all(stream=sys.stdout):
-    """Print the experiments and the shipped configs."""
+def list_all(stream=None):
+    """Print the experiments and the shipped configs (to ``stream``, default stdout)."""
+    stream = sys.stdout if stream is None else stream
     print("experiments:", file=stream)
     for name in experiment_names():
         module = importlib.import_module(f"experiments.{name}")
@@ -139,7 +142,9 @@ def main(argv=None) -> int:
         metavar="KEY=VALUE",
         help="override a config key (dotted for tables, TOML value syntax); repeatable",
     )
-    p_run.add_argument("--out", default="runs", help="root directory for run outputs (default: runs)")
+    p_run.add_argument(
+        "--out", default="runs", help="root directory for run outputs (default: runs)"
+    )
     sub.add_parser("list", help="list experiments and shipped configs")
     args = parser.parse_args(argv)
     try:

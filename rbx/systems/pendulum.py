@@ -1,10 +1,11 @@
 """Simple (or physical) pendulum; θ = 0 hangs straight down.
 
-    T = ½ J θ̇²,   V = m g l (1 − cos θ),   Q_nc = −b θ̇ − F_c σ(θ̇)
+    T = ½ J θ̇²,   V = m g l (1 − cos θ),   Q_nc = −b θ̇ − F_c σ(θ̇) − τ_0
 
 with J the inertia about the pivot (default the point mass, J = m l²) and l
 the distance from the pivot to the centre of mass, so that m·l is the first
-moment. The equation of motion is J θ̈ + b θ̇ + F_c σ(θ̇) + m g l sin θ = τ.
+moment. The equation of motion is J θ̈ + b θ̇ + F_c σ(θ̇) + τ_0 + m g l sin θ = τ
+(τ_0 an optional constant torque offset, default 0).
 
 Example::
 
@@ -34,6 +35,8 @@ class Params:
         inertia: J about the pivot [kg·m²]; ``None`` means m l².
         coulomb_velocity_scale: 0 for exact sign(θ̇) (simulation); > 0 for
             the smooth tanh(θ̇/scale) [rad/s] (gradient-based fits).
+        torque_offset: constant torque bias τ_0 of the actuator/sensor [N·m];
+            it enters Q_nc as −τ_0 (so τ = J θ̈ + … + τ_0).
     """
 
     mass: float = 1.0
@@ -43,6 +46,7 @@ class Params:
     gravity: float = 9.81
     inertia: float | None = None
     coulomb_velocity_scale: float = 0.0
+    torque_offset: float = 0.0
 
 
 def inertia(params: Params):
@@ -63,10 +67,14 @@ def potential_energy(params: Params, q):
 
 
 def generalized_force(params: Params, q, qd):
-    """Q_nc = −b θ̇ − F_c σ(θ̇) [N·m]."""
+    """Q_nc = −b θ̇ − F_c σ(θ̇) − τ_0 [N·m]."""
     del q
-    return -viscous_friction(qd, params.damping) - coulomb_friction(
-        qd, params.coulomb_friction, velocity_scale=params.coulomb_velocity_scale
+    return (
+        -viscous_friction(qd, params.damping)
+        - coulomb_friction(
+            qd, params.coulomb_friction, velocity_scale=params.coulomb_velocity_scale
+        )
+        - params.torque_offset
     )
 
 

@@ -62,35 +62,45 @@ class Params:
 
 
 def _body_poses(params: Params, q):
-    """Body origins (2, 2) [m] and absolute angles (2,) [rad]."""
-    dtype = jnp.result_type(q)
-    angles = jnp.stack([q[0], q[0] + q[1]])
-    O1 = jnp.zeros(2, dtype)
-    O2 = params.l1 * jnp.stack([jnp.cos(q[0]), jnp.sin(q[0])])
-    return jnp.stack([O1, O2]), angles
+    """Pose (x_Oj, y_Oj, θ_j) of each body's frame [m, m, rad], as scalars.
+
+    Scalars rather than stacked arrays keep the derived dynamics one fused loop
+    under ``vmap``.
+    """
+    zero = jnp.zeros_like(q[0])
+    O2 = (params.l1 * jnp.cos(q[0]), params.l1 * jnp.sin(q[0]))
+    return ((zero, zero, q[0]), (O2[0], O2[1], q[0] + q[1]))
 
 
-def _first_moments(params: Params, angles):
-    """First moments ms_j in the world frame, shape (2, 2) [kg·m]."""
-    mx = jnp.stack([jnp.asarray(params.mx1), jnp.asarray(params.mx2)]).astype(angles.dtype)
-    return mx[:, None] * jnp.stack([jnp.cos(angles), jnp.sin(angles)], axis=-1)
+def _inertias(params: Params):
+    """(m_j, mx_j, zz_j) per body; body 1 turns about its fixed origin, so m1 drops out."""
+    return ((None, params.mx1, params.zz1), (params.m2, params.mx2, params.zz2))
 
 
 def kinetic_energy(params: Params, q, qd):
     """T = Σ_j ½ m_j |v_Oj|² + ω_j (ms_j × v_Oj) + ½ zz_j ω_j² [J]."""
-    (_, angles), (v, w) = jax.jvp(lambda q_: _body_poses(params, q_), (q,), (qd,))
-    ms = _first_moments(params, angles)
-    masses = jnp.stack([jnp.zeros_like(q[0]), jnp.asarray(params.m2, q.dtype)])
-    zz = jnp.stack([jnp.asarray(params.zz1, q.dtype), jnp.asarray(params.zz2, q.dtype)])
-    cross = ms[:, 0] * v[:, 1] - ms[:, 1] * v[:, 0]
-    return jnp.sum(0.5 * masses * jnp.sum(v**2, axis=-1) + w * cross + 0.5 * zz * w**2)
+    poses, twists = jax.jvp(lambda q_: _body_poses(params, q_), (q,), (qd,))
+    T = 0.0
+    for j, ((_, _, th), (vx, vy, w), (m, mx, zz)) in enumerate(
+        zip(poses, twists, _inertias(params), strict=True)
+    ):
+        rot = 0.5 * zz * w**2
+        if j == 0:  # fixed origin: v_O1 = 0
+            T = T + rot
+            continue
+        msx, msy = mx * jnp.cos(th), mx * jnp.sin(th)
+        T = T + 0.5 * m * (vx**2 + vy**2) + w * (msx * vy - msy * vx) + rot
+    return T
 
 
 def potential_energy(params: Params, q):
     """V = g Σ_j (m_j y_Oj + (R_j ms_j)_y) [J]."""
-    origins, angles = _body_poses(params, q)
-    ms = _first_moments(params, angles)
-    return params.gravity * (params.m2 * origins[1, 1] + jnp.sum(ms[:, 1]))
+    V = 0.0
+    for j, ((_, y, th), (m, mx, _)) in enumerate(
+        zip(_body_poses(params, q), _inertias(params), strict=True)
+    ):
+        V = V + mx * jnp.sin(th) + (0.0 if j == 0 else m * y)
+    return params.gravity * V
 
 
 def generalized_force(params: Params, q, qd):

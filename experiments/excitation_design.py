@@ -1,0 +1,149 @@
+"""Optimise a Fourier excitation trajectory for identification (log det Fisher) within limits."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import matplotlib
+import numpy as np
+
+import rbx
+from rbx import option
+
+from ._systems import SystemConfig
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    system: SystemConfig = option(SystemConfig(), doc="system and nominal params (prior guess)")
+    harmonics: int = option(5, ge=1, doc="Fourier harmonics K")
+    base_frequency: float = option(0.1, gt=0, doc="f [Hz]; the period is 1/f")
+    n_samples: int = option(400, ge=20, doc="samples per period")
+    q_limit: tuple[float, ...] = option((2.0,), gt=0, doc="|q| limit per joint [rad]")
+    qd_limit: tuple[float, ...] = option((6.0,), gt=0, doc="|q̇| limit per joint [rad/s]")
+    tau_limit: tuple[float, ...] = option((2.5,), gt=0, doc="|τ| limit per joint [N·m]")
+    sine_amplitude: float = option(1.0, gt=0, doc="hand-picked sine amplitude [rad]")
+    sine_frequency: float = option(0.5, gt=0, doc="hand-picked sine frequency [Hz]")
+    criterion: str = option("logdet", choices=("logdet", "cond"))
+    steps: int = option(400, ge=1, doc="Adam iterations")
+    learning_rate: float = option(0.03, gt=0)
+    torque_noise: float = option(0.05, gt=0, doc="σ_τ for the Monte-Carlo check [N·m]")
+    monte_carlo: int = option(200, ge=10, doc="noise draws for the empirical std check")
+
+
+def run(cfg: Config, run: rbx.Run) -> dict:
+    system = cfg.system.system
+    base = cfg.system.build_params()
+    n = system.n_q
+    if cfg.system.kind == "pendulum":
+        param = rbx.pendulum_parameterization(base)
+    else:
+        param = rbx.planar_2r_parameterization(base)
+    theta = jnp.asarray(param.initial, run.dtype)
+    lim = lambda v: np.broadcast_to(np.asarray(v, float), (n,))
+    qmax, qdmax, taumax = lim(cfg.q_limit), lim(cfg.qd_limit), lim(cfg.tau_limit)
+    q_limits = np.stack([-qmax, qmax], 1)
+    t = jnp.arange(cfg.n_samples, dtype=run.dtype) / (cfg.n_samples * cfg.base_frequency)
+    # hand-picked sine q = A sin(2π f t) (a Fourier series with one harmonic)
+    k_sine = cfg.sine_frequency / cfg.base_frequency
+    if abs(k_sine - round(k_sine)) > 1e-9 or round(k_sine) > cfg.harmonics:
+        raise rbx.ConfigError(
+            "sine_frequency must be an integer multiple (≤ harmonics) of base_frequency"
+        )
+    a = np.zeros((n, cfg.harmonics))
+    a[:, int(round(k_sine)) - 1] = cfg.sine_amplitude * 2 * np.pi * cfg.sine_frequency
+    sine = rbx.FourierCoefficients(jnp.zeros(n), jnp.asarray(a), jnp.zeros((n, cfg.harmonics)))
+    key = jax.random.PRNGKey(run.seed)
+    init = sine._replace(b=0.3 * jax.random.normal(key, (n, cfg.harmonics)), a=sine.a * 0.8)
+    best, hist = rbx.design_excitation(
+        system,
+        param,
+        theta,
+        init,
+        base_frequency=cfg.base_frequency,
+        n_samples=cfg.n_samples,
+        q_limits=q_limits,
+        qd_max=qdmax,
+        tau_max=taumax,
+        criterion=cfg.criterion,
+        steps=cfg.steps,
+        learning_rate=cfg.learning_rate,
+    )
+    out, trajs = {}, {}
+    for name, c in (("sine", sine), ("optimised", best)):
+        q, qd, qdd = rbx.fourier_trajectory(c, t, base_frequency=cfg.base_frequency)
+        m = rbx.excitation_metrics(
+            system, param, theta, q, qd, qdd, q_limits=q_limits, qd_max=qdmax, tau_max=taumax
+        )
+        F = rbx.information_matrix(system, param, theta, q, qd, qdd, sigma=cfg.torque_noise)
+        se = np.sqrt(np.diag(np.linalg.pinv(np.asarray(F))))
+        # Monte Carlo: linear LS on noisy torques, empirical std per parameter
+        Y = np.asarray(rbx.regressor(system, param, theta, q, qd, qdd)).reshape(-1, len(theta))
+        tau = np.asarray(rbx.predicted_torque(system, param, theta, q, qd, qdd)).reshape(-1)
+        t0 = tau - Y @ np.asarray(theta)
+        rng = np.random.default_rng(run.seed)
+        est = np.array(
+            [
+                np.linalg.lstsq(
+                    Y, tau + cfg.torque_noise * rng.normal(size=tau.shape) - t0, rcond=None
+                )[0]
+                for _ in range(cfg.monte_carlo)
+            ]
+        )
+        out[name] = dict(
+            logdet=float(m.logdet),
+            condition_number=float(m.condition_number),
+            max_violation=float(m.max_violation),
+            predicted_std=dict(zip(param.names, map(float, se), strict=False)),
+            empirical_std=dict(zip(param.names, map(float, est.std(0)), strict=False)),
+        )
+        trajs[name] = (np.asarray(q), np.asarray(qd), tau.reshape(-1, n))
+    out["logdet_gain"] = out["optimised"]["logdet"] - out["sine"]["logdet"]
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    for name, (q, qd, tau) in trajs.items():
+        for ax, x, lab in zip(
+            axes, (q, qd, tau), ("q [rad]", "q̇ [rad/s]", "τ [N·m]"), strict=False
+        ):
+            ax.plot(np.asarray(t), x[:, 0], label=name)
+            ax.set_ylabel(lab + ("" if n == 1 else ", joint 1"))
+    for ax, L in zip(axes, (qmax[0], qdmax[0], taumax[0]), strict=False):
+        ax.axhline(L, color="k", ls=":", lw=0.8)
+        ax.axhline(-L, color="k", ls=":", lw=0.8)
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    axes[0].set_title(
+        f"excitation: log det gain {out['logdet_gain']:.2f}, cond "
+        f"{out['sine']['condition_number']:.3g} → {out['optimised']['condition_number']:.3g}"
+    )
+    axes[-1].set_xlabel("time [s]")
+    run.save_figure(fig, "excitation.png")
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    x = np.arange(len(param.names))
+    for j, name in enumerate(("sine", "optimised")):
+        ax.bar(
+            x + 0.4 * j,
+            [
+                out[name]["empirical_std"][p] / abs(float(th))
+                for p, th in zip(param.names, theta, strict=False)
+            ],
+            0.4,
+            label=f"{name} (Monte Carlo)",
+        )
+    ax.set_yscale("log")
+    ax.set_xticks(x + 0.2, param.names)
+    ax.set_ylabel("relative std of LS estimate")
+    ax.set_title(f"parameter uncertainty, σ_τ = {cfg.torque_noise} N·m")
+    ax.legend()
+    run.save_figure(fig, "uncertainty.png")
+    run.save_arrays(
+        "trajectories.npz",
+        t=np.asarray(t),
+        **{f"{k}_q": v[0] for k, v in trajs.items()},
+        loss=np.asarray(hist),
+    )
+    return out
