@@ -12,6 +12,7 @@ Targets: autodiff within 1.4× of the closed form; ≥ 5× Pinocchio's rate.
 from __future__ import annotations
 
 import argparse
+import functools
 import platform
 import time
 
@@ -29,15 +30,20 @@ M1 = 2.0  # body 1's mass (Pinocchio needs one; it does not enter the dynamics)
 PARAMS = planar_2r.Params(l1=0.7, m2=1.5, mx1=0.5, mx2=0.6, zz1=0.3, zz2=0.35, damping=(0.0, 0.0))
 
 
-def closed_form_fd(p, q, qd, tau):
-    """Hand-written 2R forward dynamics (Exercise 5, corrected), 2×2 solve by Cramer's rule."""
-    c2, s2 = jnp.cos(q[1]), jnp.sin(q[1])
+def closed_form_fd(p, q, qd, tau, *, sin=rbx.sin, cos=rbx.cos):
+    """Hand-written 2R forward dynamics (Exercise 5, corrected), 2×2 solve by Cramer's rule.
+
+    ``sin``/``cos`` default to the ones rbx's systems use, so that the ratio to
+    the autodiff version measures the cost of autodiff alone; the benchmark also
+    times it with ``jnp.sin``/``jnp.cos`` (XLA:CPU's scalar libm calls).
+    """
+    c2, s2 = cos(q[1]), sin(q[1])
     h = p.mx2 * p.l1 * s2
     m11 = p.zz1 + p.zz2 + p.m2 * p.l1**2 + 2 * p.mx2 * p.l1 * c2
     m12 = p.zz2 + p.mx2 * p.l1 * c2
     m22 = p.zz2
-    c12 = jnp.cos(q[0] + q[1])
-    g1 = p.gravity * (p.mx1 + p.m2 * p.l1) * jnp.cos(q[0]) + p.gravity * p.mx2 * c12
+    c12 = cos(q[0] + q[1])
+    g1 = p.gravity * (p.mx1 + p.m2 * p.l1) * cos(q[0]) + p.gravity * p.mx2 * c12
     g2 = p.gravity * p.mx2 * c12
     b = jnp.asarray(p.damping, q.dtype)
     r1 = tau[0] - b[0] * qd[0] - (-h * qd[1] * qd[0] - h * (qd[0] + qd[1]) * qd[1] + g1)
@@ -99,7 +105,12 @@ def main():
 
     rows = {}
     results = {}
-    for name, f in (("rbx autodiff", autodiff_fd), ("closed form", closed_form_fd)):
+    jnp_trig = functools.partial(closed_form_fd, sin=jnp.sin, cos=jnp.cos)
+    for name, f in (
+        ("rbx autodiff", autodiff_fd),
+        ("closed form", closed_form_fd),
+        ("closed form, jnp trig", jnp_trig),
+    ):
         fn = jax.jit(jax.vmap(f, in_axes=(None, 0, 0, 0)))
         first, med = time_jax(fn, batch, args.reps)
         rows[name] = (first, med)
@@ -131,18 +142,18 @@ def main():
     )
     print(f"max |rbx − closed form| = {err:.1e}, max |rbx − pinocchio| = {pin_err:.1e}")
     print()
-    print(f"| {'method':26s} | {'first call [s]':>14s} | {'batch [ms]':>10s} | {'states/s':>11s} |")
-    print(f"|{'-' * 28}|{'-' * 16}|{'-' * 12}|{'-' * 13}|")
+    print(f"| {'method':33s} | {'first call [s]':>14s} | {'batch [ms]':>10s} | {'states/s':>11s} |")
+    print(f"|{'-' * 35}|{'-' * 16}|{'-' * 12}|{'-' * 13}|")
     rate = {}
     for name, (first, med) in rows.items():
         rate[name] = n / med
         print(
-            f"| {name + ' (jit+vmap)':26s} | {first:14.3f} | {med * 1e3:10.2f} "
+            f"| {name + ' (jit+vmap)':33s} | {first:14.3f} | {med * 1e3:10.2f} "
             f"| {rate[name]:11.3e} |"
         )
     rate["pin"] = 1.0 / per_state
     print(
-        f"| {'pinocchio aba (loop)':26s} | {'-':>14s} | {per_state * n * 1e3:10.1f} | "
+        f"| {'pinocchio aba (loop)':33s} | {'-':>14s} | {per_state * n * 1e3:10.1f} | "
         f"{rate['pin']:11.3e} |"
     )
     print()

@@ -374,7 +374,12 @@ def _plot_predictions(run, cfg, test_name, rec, ew, sets, oe_kw):
     fig, axes = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True)
     ax = axes[0]
     ax.plot(rec.t, rec.q[:, 0], color="0.6", lw=1, label="measured")
-    colors = dict(identified="C0", equation_error="C4", published="C3", nominal="C2")
+    fixed = dict(identified="C0", equation_error="C4", published="C3", nominal="C2")
+    others = iter(c for c in (f"C{i}" for i in range(10)) if c not in fixed.values())
+    colors = {k: fixed.get(k) or next(others) for k in sets}
+    residuals = {}
+    q_lo, q_hi = float(np.min(rec.q[:, 0])), float(np.max(rec.q[:, 0]))
+    pad = 0.25 * max(q_hi - q_lo, 1e-3)
     for k, (s, p) in sets.items():
         q, _ = rbx.shooting_predictions(s, p, ew, **oe_kw)
         q = np.asarray(q)
@@ -382,25 +387,30 @@ def _plot_predictions(run, cfg, test_name, rec, ew, sets, oe_kw):
             ax.plot(
                 ew.t[wi],
                 q[wi, :, 0],
-                color=colors.get(k, None),
+                color=colors[k],
                 lw=1.4,
                 label=k if j == 0 else None,
             )
         res = (q - np.asarray(ew.q))[:, :, 0]
+        residuals[k] = res
         axes[1].plot(
             np.asarray(ew.t).ravel(),
             res.ravel(),
             ".",
             ms=1.5,
-            color=colors.get(k, None),
+            color=colors[k],
             label=f"{k} (RMSE {np.sqrt(np.mean(res**2)):.3g} rad)",
         )
+    ax.set_ylim(q_lo - pad, q_hi + pad)  # diverging predictions leave the frame
     ax.set_ylabel(r"$q_1$ [rad]")
     ax.set_title(
         f"{test_name}: {cfg.eval_window:g} s predictions from measured states "
         f"({len(pick)} of {n_w} windows shown)" + ("" if n == 1 else ", joint 1")
     )
     ax.legend(fontsize=8, ncol=2)
+    best = min(residuals, key=lambda k: float(np.mean(residuals[k] ** 2)))
+    spread = float(np.percentile(np.abs(residuals[best]), 99)) or 1e-3
+    axes[1].set_ylim(-3 * spread, 3 * spread)  # the best model's 99th percentile, ×3
     axes[1].set_ylabel(r"$q_{sim} - q_{meas}$ [rad]")
     axes[1].set_xlabel("time [s]")
     axes[1].set_title("prediction residuals (all windows)")
@@ -410,7 +420,7 @@ def _plot_predictions(run, cfg, test_name, rec, ew, sets, oe_kw):
     run.save_figure(fig, f"predictions_{test_name}.png")
     fig, ax = plt.subplots(figsize=(8, 3.5))
     for k, e in errs.items():
-        ax.semilogy(np.asarray(ew.t[:, 0]), e, "o-", ms=3, color=colors.get(k, None), label=k)
+        ax.semilogy(np.asarray(ew.t[:, 0]), e, "o-", ms=3, color=colors[k], label=k)
     ax.set_xlabel("window start [s]")
     ax.set_ylabel("window RMSE [rad]")
     ax.set_title(f"{test_name}: per-window prediction error")

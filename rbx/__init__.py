@@ -37,6 +37,9 @@ from ._integrators import semi_implicit_euler_step as semi_implicit_euler_step
 from ._integrators import simulate as simulate
 from ._integrators import verlet_step as verlet_step
 from ._linalg import cholesky_solve as cholesky_solve
+from ._math import cos as cos
+from ._math import sin as sin
+from ._math import sincos as sincos
 from ._progress import Progress as Progress
 from ._rundir import Run as Run
 from ._system import State as State

@@ -480,6 +480,11 @@ def linear_least_squares(
     """
     q, qd, qdd, tau = (jnp.asarray(getattr(data, k)) for k in DerivativeData._fields)
     th0 = param.theta0(q.dtype) if theta is None else jnp.asarray(theta, q.dtype)
+    return _linear_least_squares(system, param, q, qd, qdd, tau, th0)
+
+
+@functools.partial(jax.jit, static_argnames=("system", "param"))
+def _linear_least_squares(system, param, q, qd, qdd, tau, th0):
     Y = regressor(system, param, th0, q, qd, qdd)
     t0 = predicted_torque(system, param, jnp.zeros_like(th0), q, qd, qdd)
     t1 = predicted_torque(system, param, th0, q, qd, qdd)

@@ -10,6 +10,7 @@ import argparse
 import dataclasses
 import importlib
 import json
+import os
 import pkgutil
 import sys
 import time
@@ -129,7 +130,28 @@ def list_all(stream=None):
             print(f"  {p.name:36s} experiment = {exp}", file=stream)
 
 
+def _use_all_cpu_cores():
+    """Expose one XLA CPU device per core so sweeps shard over all of them.
+
+    Runs before JAX's backend starts (the first computation), only in the
+    command-line entry point, and only if the user has not chosen a device
+    count in ``XLA_FLAGS``; ``RBX_CPU_DEVICES=1`` keeps a single CPU device.
+    GPUs are unaffected (the flag counts host devices only).
+    """
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" in flags:
+        return
+    raw = os.environ.get("RBX_CPU_DEVICES", "")
+    try:
+        n = int(raw) if raw else len(os.sched_getaffinity(0))
+    except (ValueError, AttributeError):
+        n = os.cpu_count() or 1
+    if n > 1:
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
+
+
 def main(argv=None) -> int:
+    """Parse ``argv`` and run a command; returns the exit status."""
     parser = argparse.ArgumentParser(prog="rbx", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p_run = sub.add_parser("run", help="run an experiment from a TOML config")
@@ -155,6 +177,9 @@ def main(argv=None) -> int:
     except ConfigError as e:
         print(f"rbx: error: {e}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # e.g. `rbx list | head`
+        sys.stderr.close()
+        return 0
     except KeyboardInterrupt:
         print("rbx: interrupted", file=sys.stderr)
         return 130
@@ -164,5 +189,11 @@ def main(argv=None) -> int:
     return 0
 
 
-if __name__ == "__main__":
+def console_main():
+    """The ``rbx`` console script: use every CPU core, then :func:`main`."""
+    _use_all_cpu_cores()
     sys.exit(main())
+
+
+if __name__ == "__main__":
+    console_main()

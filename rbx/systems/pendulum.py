@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from .. import _math
 from .._friction import coulomb_friction, viscous_friction
 from .._system import System, params_dataclass
 
@@ -63,7 +64,7 @@ def kinetic_energy(params: Params, q, qd):
 
 def potential_energy(params: Params, q):
     """V = m g l (1 − cos θ) [J], zero when hanging."""
-    return params.mass * params.gravity * params.length * jnp.sum(1.0 - jnp.cos(q))
+    return params.mass * params.gravity * params.length * jnp.sum(1.0 - _math.cos(q))
 
 
 def generalized_force(params: Params, q, qd):

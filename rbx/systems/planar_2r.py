@@ -27,6 +27,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from .. import _math
 from .._dynamics import coriolis_matrix, gravity_vector, mass_matrix
 from .._friction import coulomb_friction, viscous_friction
 from .._system import System, params_dataclass
@@ -68,7 +69,7 @@ def _body_poses(params: Params, q):
     under ``vmap``.
     """
     zero = jnp.zeros_like(q[0])
-    O2 = (params.l1 * jnp.cos(q[0]), params.l1 * jnp.sin(q[0]))
+    O2 = (params.l1 * _math.cos(q[0]), params.l1 * _math.sin(q[0]))
     return ((zero, zero, q[0]), (O2[0], O2[1], q[0] + q[1]))
 
 
@@ -88,7 +89,7 @@ def kinetic_energy(params: Params, q, qd):
         if j == 0:  # fixed origin: v_O1 = 0
             T = T + rot
             continue
-        msx, msy = mx * jnp.cos(th), mx * jnp.sin(th)
+        msx, msy = mx * _math.cos(th), mx * _math.sin(th)
         T = T + 0.5 * m * (vx**2 + vy**2) + w * (msx * vy - msy * vx) + rot
     return T
 
@@ -99,7 +100,7 @@ def potential_energy(params: Params, q):
     for j, ((_, y, th), (m, mx, _)) in enumerate(
         zip(_body_poses(params, q), _inertias(params), strict=True)
     ):
-        V = V + mx * jnp.sin(th) + (0.0 if j == 0 else m * y)
+        V = V + mx * _math.sin(th) + (0.0 if j == 0 else m * y)
     return params.gravity * V
 
 
@@ -131,8 +132,8 @@ def fk(params: Params, q):
     q12 = q[0] + q[1]
     return jnp.stack(
         [
-            params.l1 * jnp.cos(q[0]) + params.l2 * jnp.cos(q12),
-            params.l1 * jnp.sin(q[0]) + params.l2 * jnp.sin(q12),
+            params.l1 * _math.cos(q[0]) + params.l2 * _math.cos(q12),
+            params.l1 * _math.sin(q[0]) + params.l2 * _math.sin(q12),
         ]
     )
 
