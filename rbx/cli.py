@@ -12,6 +12,7 @@ import importlib
 import json
 import os
 import pkgutil
+import shutil
 import sys
 import time
 import traceback
@@ -90,6 +91,9 @@ def run_config(config_path, overrides=(), out="runs"):
         prov["wall_time_s"] = time.perf_counter() - t0
         prov["files"] = sorted([*run.files, "provenance.json"])
         run.save_json("provenance.json", prov)
+    except ConfigError:
+        shutil.rmtree(run.path, ignore_errors=True)  # a user error: nothing worth keeping
+        raise
     except BaseException:
         failed = run.fail()
         print(f"rbx: run failed; partial output kept in {failed}", file=sys.stderr)
