@@ -264,7 +264,18 @@ def run(cfg: Config, run: rbx.Run) -> dict:
         ls, _, nonlin = rbx.linear_least_squares(system, param_fit, ee_data)
         w = rbx.pad_windows(fold_sets[test_name], w_max)
         w = rbx.Windows(*(jnp.asarray(x, dtype) for x in w))
-        oe = solve_oe(w, th0)
+        # Output error starts from the configured guess or the equation-error estimate,
+        # whichever predicts the training windows better (the latter is often much closer
+        # on clean data and useless on real, quantised data).
+        starts = {"initial": th0, "equation_error": jnp.asarray(ee.theta, dtype)}
+        start_rmse = {
+            k: float(rbx.shooting_rmse(system, param_fit.to_params(v), w, **oe_kw))
+            for k, v in starts.items()
+        }
+        start = min(
+            start_rmse, key=lambda k: start_rmse[k] if np.isfinite(start_rmse[k]) else np.inf
+        )
+        oe = solve_oe(w, starts[start])
         dropped = 0
         if cfg.trim_factor > 0:
             w, drop = rbx.trim_windows(
@@ -274,7 +285,13 @@ def run(cfg: Config, run: rbx.Run) -> dict:
             if dropped:
                 oe = solve_oe(w, oe.theta)
         fits[key] = results[test_name] = dict(
-            ee=ee, ls=np.asarray(ls), nonlin=float(nonlin), oe=oe, dropped=dropped, use=use
+            ee=ee,
+            ls=np.asarray(ls),
+            nonlin=float(nonlin),
+            oe=oe,
+            dropped=dropped,
+            use=use,
+            start=start,
         )
         prog.update()
     prog.close()
@@ -307,6 +324,7 @@ def run(cfg: Config, run: rbx.Run) -> dict:
             linear_least_squares=dict(zip(names, map(float, res["ls"]), strict=False)),
             model_nonlinearity=res["nonlin"],
             windows_trimmed=res["dropped"],
+            output_error_start=res["start"],
             oe_residual_rms=float(np.sqrt(res["oe"].cost)),
         )
         _plot_predictions(run, cfg, test_name, tests[test_name], ew, sets, oe_kw)
