@@ -81,7 +81,7 @@ def run_config(config_path, overrides=(), out="runs"):
     resolved = {**to_dict(settings), **to_dict(cfg)}
     run.save_text("config.toml", dumps_toml(resolved))
     prov = provenance(seed=settings.seed, precision=settings.precision)
-    run.log(f"writing {run._parent / run._final_stem}")
+    run.log(f"output will go to {run._parent / run._final_stem}")
     t0 = time.perf_counter()
     try:
         metrics = module.run(cfg, run)
