@@ -134,8 +134,8 @@ def _convert(value, tp, key: str):
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{key}: expected a number, got {value!r}")
-        if not math.isfinite(value):
-            raise ConfigError(f"{key}: expected a finite number, got {value!r}")
+        if math.isnan(value):  # ±inf is allowed (e.g. "no limit"); ranges still apply
+            raise ConfigError(f"{key}: expected a number, got nan")
         return float(value)
     if tp is str:
         if not isinstance(value, str):

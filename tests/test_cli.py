@@ -172,3 +172,19 @@ def test_float32_precision_run(capsys, tmp_path):
     assert arrays["q"].dtype == np.float32 and arrays["energy"].dtype == np.float32
     prov = json.loads((run / "provenance.json").read_text())
     assert prov["precision"] == "float32" and prov["x64_enabled"] is False
+
+
+@pytest.mark.parametrize(
+    "config", sorted(p.name for p in (Path(__file__).parent.parent / "configs").glob("*.toml"))
+)
+def test_resolved_config_round_trips(tmp_path, config):
+    """A run's written config.toml re-reads to the same resolved config (runs can be redone)."""
+    from rbx._config import dumps_toml
+
+    path = Path(__file__).parent.parent / "configs" / config
+    settings, _, cfg = cli.resolve(path)
+    written = tmp_path / "config.toml"
+    written.write_text(dumps_toml({**rbx.to_dict(settings), **rbx.to_dict(cfg)}))
+    settings2, _, cfg2 = cli.resolve(written)
+    assert settings2 == settings
+    assert rbx.to_dict(cfg2) == rbx.to_dict(cfg)
