@@ -557,10 +557,15 @@ def fit_equation_error(
             "by equation error"
         )
     th0 = param.theta0(data.q.dtype) if theta0 is None else jnp.asarray(theta0, data.q.dtype)
-    solve = equation_error_solver(
-        system, param, method=method, steps=steps, learning_rate=learning_rate
+    solve = _jitted(
+        equation_error_solver,
+        system,
+        param,
+        method=method,
+        steps=steps,
+        learning_rate=learning_rate,
     )
-    return jax.jit(solve)(data, th0)
+    return solve(data, th0)
 
 
 # ---------------------------------------------------------------- output error
@@ -806,7 +811,8 @@ def fit_output_error(
     if W * (K1 - 1) * n <= param.size:
         raise DataError(f"{W} window(s) of {K1} samples are too few for {param.size} parameters")
     th0 = param.theta0(windows.q.dtype) if theta0 is None else jnp.asarray(theta0, windows.q.dtype)
-    solve = output_error_solver(
+    solve = _jitted(
+        output_error_solver,
         system,
         param,
         substeps=substeps,
@@ -817,7 +823,21 @@ def fit_output_error(
         steps=steps,
         learning_rate=learning_rate,
     )
-    return jax.jit(solve)(windows, th0)
+    return solve(windows, th0)
+
+
+@functools.lru_cache(maxsize=32)
+def _jitted_cached(factory, system, param, options):
+    return jax.jit(factory(system, param, **dict(options)))
+
+
+def _jitted(factory, system, param, **options):
+    """``jax.jit(factory(system, param, **options))``, built once per static configuration.
+
+    Repeated fits with the same model (cross-validation folds, seeds) then reuse
+    one compiled solver instead of recompiling a fresh closure per call.
+    """
+    return _jitted_cached(factory, system, param, tuple(sorted(options.items())))
 
 
 def concat_windows(*ws: Windows) -> Windows:

@@ -70,7 +70,8 @@ def test_data_error_is_a_value_error():
 
 
 def test_savgol_exact_on_polynomials_and_matches_scipy():
-    scipy_signal = pytest.importorskip("scipy.signal")
+    import scipy.signal as scipy_signal
+
     h = 0.01
     t = np.arange(101) * h
     y = 1 + 2 * t - 3 * t**2 + 0.5 * t**3

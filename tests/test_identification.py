@@ -190,7 +190,8 @@ def test_planar_2r_base_parameters_recovered():
 
 
 def _mujoco_recording(*, T=600, dt=0.005):
-    mujoco = pytest.importorskip("mujoco")
+    import mujoco
+
     m_, l_, b_, fc_ = 0.5, 0.5, 0.05, 0.15
     xml = f"""<mujoco><option timestep="0.0005" gravity="0 0 -9.81" integrator="RK4"/>
     <worldbody><body><joint name="j" type="hinge" axis="0 1 0" damping="{b_}"
