@@ -186,13 +186,14 @@ class Run:
         for i in range(1000):
             stem = self._final_stem if i == 0 else f"{self._final_stem}-{i + 1}"
             final = self._parent / stem
-            try:
-                os.rename(self.path, final) if not final.exists() else None
-            except OSError:
+            if final.exists():  # os.rename would replace an empty directory
                 continue
-            if not self.path.exists():
-                self.path = final
-                return final
+            try:
+                os.rename(self.path, final)
+            except OSError:  # taken meanwhile by a concurrent run
+                continue
+            self.path = final
+            return final
         raise RuntimeError(f"could not find a free run directory name for {self._final_stem}")
 
     def fail(self) -> Path:
