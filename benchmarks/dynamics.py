@@ -30,7 +30,7 @@ M1 = 2.0  # body 1's mass (Pinocchio needs one; it does not enter the dynamics)
 PARAMS = planar_2r.Params(l1=0.7, m2=1.5, mx1=0.5, mx2=0.6, zz1=0.3, zz2=0.35, damping=(0.0, 0.0))
 
 
-def closed_form_fd(p, q, qd, tau, *, sin=rbx.sin, cos=rbx.cos):
+def closed_form_fd(p, q, qd, tau, *, sin=rbx.core.sin, cos=rbx.core.cos):
     """Hand-written 2R forward dynamics (Exercise 5, corrected), 2×2 solve by Cramer's rule.
 
     ``sin``/``cos`` default to the ones rbx's systems use, so that the ratio to

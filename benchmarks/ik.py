@@ -60,7 +60,7 @@ def main():
     P = jax.vmap(rrp_leg.fk)(Q)
 
     ik = jax.jit(
-        lambda P_: rbx.ik_dls_batch(
+        lambda P_: rbx.kinematics.ik_dls_batch(
             rrp_leg.screws,
             rrp_leg.M_home,
             P_,
@@ -75,7 +75,11 @@ def main():
     res, ik_first, ik_steady = timed(ik, P, reps=args.reps)
     err = np.linalg.norm(np.asarray(jax.vmap(rrp_leg.fk)(res.q)) - np.asarray(P), axis=1)
     iters = np.asarray(res.iterations)
-    ok = (np.asarray(res.status) == rbx.IKStatus.CONVERGED) & (err <= 1e-10) & (iters <= 30)
+    ok = (
+        (np.asarray(res.status) == rbx.kinematics.IKStatus.CONVERGED)
+        & (err <= 1e-10)
+        & (iters <= 30)
+    )
 
     def analytic(P_):
         sols, valid = jax.vmap(lambda p: rrp_leg.ik_analytic(p, lower=lo, upper=hi))(P_)

@@ -6,14 +6,14 @@ import dataclasses
 import math
 
 import rbx
-from rbx import ConfigError, option
+from rbx.run import ConfigError, option
 
 
 @dataclasses.dataclass(frozen=True)
 class MotorConfig:
-    """A DC motor and gearbox (motor-shaft values; see :class:`rbx.DCMotor`).
+    """A DC motor and gearbox (motor-shaft values; see :class:`rbx.actuation.DCMotor`).
 
-    ``kind = "ak80_6"`` uses the published T-Motor AK80-6 (``rbx.ak80_6``) behind
+    ``kind = "ak80_6"`` uses the published T-Motor AK80-6 (``rbx.actuation.ak80_6``) behind
     ``gear_ratio``; ``"electrical"`` builds the line from k_t, R and V;
     ``"line"`` from stall torque and no-load speed.
     """
@@ -32,11 +32,11 @@ class MotorConfig:
     rotor_inertia: float = option(0.0, ge=0, doc="I_m [kg·m²] (electrical, line)")
     speed_limit: float = option(math.inf, gt=0, doc="motor speed limit [rad/s] (electrical, line)")
 
-    def build(self) -> rbx.DCMotor:
+    def build(self) -> rbx.actuation.DCMotor:
         if self.kind == "ak80_6":
-            return rbx.ak80_6(gear_ratio=self.gear_ratio)
+            return rbx.actuation.ak80_6(gear_ratio=self.gear_ratio)
         if self.kind == "electrical":
-            return rbx.dc_motor_from_electrical(
+            return rbx.actuation.dc_motor_from_electrical(
                 torque_constant=self.torque_constant,
                 resistance=self.resistance,
                 voltage=self.voltage,
@@ -46,7 +46,7 @@ class MotorConfig:
                 current_limit=self.current_limit,
                 speed_limit=self.speed_limit,
             )
-        return rbx.DCMotor(
+        return rbx.actuation.DCMotor(
             stall_torque=self.stall_torque,
             no_load_speed=self.no_load_speed,
             torque_constant=self.torque_constant,
@@ -84,7 +84,7 @@ def swing_up_rollout(
 ):
     """Energy shaping + LQR swing-up of a pendulum from rest at the bottom (vmappable).
 
-    ``system`` is ``rbx.with_rotor_inertia(pendulum.system)`` and ``params`` the
+    ``system`` is ``rbx.actuation.with_rotor_inertia(pendulum.system)`` and ``params`` the
     pair (pendulum params, ``motor``); the command is clipped to ± torque_limit
     and then to the motor's torque-speed envelope. Returns a dict of arrays:
     the trajectory, the swing-up time ``t_up`` (first time after which
@@ -96,20 +96,20 @@ def swing_up_rollout(
     import jax.numpy as jnp
 
     up = jnp.array([math.pi])
-    ctrl, design = rbx.swing_up_controller(
+    ctrl, design = rbx.control.swing_up_controller(
         system, params, torque_limit=torque_limit, gain=gain, Q=Q, R=R, q_target=up
     )
-    ctrl = rbx.saturated(ctrl, motor)
+    ctrl = rbx.control.saturated(ctrl, motor)
     tr = rbx.simulate(
         system, params, jnp.zeros(1), jnp.zeros(1), dt=dt, steps=steps, controller=ctrl
     )
-    err = rbx.wrap_angle(tr.q[:, 0] - math.pi)
+    err = rbx.control.wrap_angle(tr.q[:, 0] - math.pi)
     near = (jnp.abs(err) < tol_angle) & (jnp.abs(tr.qd[:, 0]) < tol_velocity)
     idx = jnp.arange(near.size)
     last_out = jnp.max(jnp.where(~near, idx, -1))
     ok = last_out + 1 < near.size
     t_up = jnp.where(ok, tr.t[jnp.minimum(last_out + 1, near.size - 1)], jnp.inf)
-    level = rbx.lqr_region_level(design, torque_limit)
+    level = rbx.control.lqr_region_level(design, torque_limit)
     inside = jax_vmap_region(design.P, up, tr.q, tr.qd) < level
     energy = jax_vmap_energy(system, params, tr.q, tr.qd)
     return dict(
@@ -130,7 +130,7 @@ def swing_up_rollout(
 def jax_vmap_region(P, up, q, qd):
     import jax
 
-    return jax.vmap(lambda a, b: rbx.region_value(P, up, rbx.State(a, b)))(q, qd)
+    return jax.vmap(lambda a, b: rbx.control.region_value(P, up, rbx.State(a, b)))(q, qd)
 
 
 def jax_vmap_energy(system, params, q, qd):

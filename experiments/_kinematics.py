@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from rbx import ConfigError, option
+from rbx.run import ConfigError, option
 
 
 @dataclasses.dataclass(frozen=True)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from rbx import ConfigError, from_dict, option
+from rbx.run import ConfigError, from_dict, option
 from rbx.systems import pendulum, planar_2r
 
 

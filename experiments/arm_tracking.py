@@ -10,7 +10,7 @@ import matplotlib
 import numpy as np
 
 import rbx
-from rbx import option
+from rbx.run import option
 
 from ._control_common import MotorConfig, require_kind, stack_motors
 from ._systems import SystemConfig
@@ -58,10 +58,10 @@ class Config:
 def _system():
     from rbx.systems import planar_2r
 
-    return rbx.with_rotor_inertia(planar_2r.system)
+    return rbx.actuation.with_rotor_inertia(planar_2r.system)
 
 
-def run(cfg: Config, run: rbx.Run) -> dict:
+def run(cfg: Config, run: rbx.run.Run) -> dict:
     dtype = run.dtype
     system = _system()
     base = cfg.system.build_params()
@@ -74,14 +74,16 @@ def run(cfg: Config, run: rbx.Run) -> dict:
         speed_limit=jnp.full((2,), jnp.inf, dtype),
     )
     params = (base, motor)  # the rotor inertia is the same in both cases
-    ref = rbx.sinusoidal_reference(
+    ref = rbx.control.sinusoidal_reference(
         offset=jnp.asarray(cfg.offset, dtype),
         amplitude=jnp.asarray(cfg.amplitude, dtype),
         frequency=jnp.asarray(cfg.frequency, dtype),
     )
     controllers = {
-        "computed torque": rbx.computed_torque_controller(system, ref, kp=cfg.ct_kp, kd=cfg.ct_kd),
-        "PD + gravity": rbx.pd_gravity_controller(
+        "computed torque": rbx.control.computed_torque_controller(
+            system, ref, kp=cfg.ct_kp, kd=cfg.ct_kd
+        ),
+        "PD + gravity": rbx.control.pd_gravity_controller(
             system,
             kp=jnp.asarray(cfg.pd_kp, dtype),
             kd=jnp.asarray(cfg.pd_kd, dtype),
@@ -105,7 +107,7 @@ def run(cfg: Config, run: rbx.Run) -> dict:
                 qd0,
                 dt=cfg.dt,
                 steps=cfg.steps,
-                controller=rbx.saturated(ctrl, m),
+                controller=rbx.control.saturated(ctrl, m),
                 save_every=cfg.save_every,
             )
 
@@ -133,7 +135,7 @@ def run(cfg: Config, run: rbx.Run) -> dict:
         ax[0, j].set_ylabel(f"q{j + 1} [rad]")
         ax[1, j].set_ylabel(f"|e{j + 1}| [rad]")
         ax[2, j].set_ylabel(f"τ{j + 1} [N·m]")
-        lim = float(rbx.output_torque_limit(one))
+        lim = float(rbx.actuation.output_torque_limit(one))
         for s in (1, -1):
             ax[2, j].axhline(s * lim, color="k", ls=":", lw=1)
         ax[2, j].set_xlabel("t [s]")
@@ -141,16 +143,18 @@ def run(cfg: Config, run: rbx.Run) -> dict:
     ax[0, 0].legend(fontsize=7, loc="lower left")
     fig.suptitle(
         f"2R arm tracking a sinusoid; motors: {cfg.motor.name} "
-        f"(peak {lim:.1f} N·m, no-load {float(rbx.output_no_load_speed(one)):.1f} rad/s)"
+        f"(peak {lim:.1f} N·m, no-load {float(rbx.actuation.output_no_load_speed(one)):.1f} rad/s)"
     )
     run.save_figure(fig, "tracking.png")
 
     # ---- figure 2: torque-speed operating points vs the envelope
     fig, ax = plt.subplots(1, 2, figsize=(12, 4.5))
     v = np.linspace(
-        -1.2 * float(rbx.output_no_load_speed(one)), 1.2 * float(rbx.output_no_load_speed(one)), 400
+        -1.2 * float(rbx.actuation.output_no_load_speed(one)),
+        1.2 * float(rbx.actuation.output_no_load_speed(one)),
+        400,
     )
-    lo, hi = (np.asarray(x) for x in rbx.torque_limits(one, jnp.asarray(v, dtype)))
+    lo, hi = (np.asarray(x) for x in rbx.actuation.torque_limits(one, jnp.asarray(v, dtype)))
     for j in range(2):
         ax[j].fill_between(v, lo, hi, color="0.9", label="motor envelope")
         ax[j].plot(v, hi, "k", lw=1)
@@ -174,7 +178,7 @@ def run(cfg: Config, run: rbx.Run) -> dict:
     settle = t >= min(1.0, t[-1] / 2)
     for (name, label), tr in results.items():
         e = q_ref - tr.q
-        lo_t, hi_t = (np.asarray(x) for x in rbx.torque_limits(motor, jnp.asarray(tr.qd)))
+        lo_t, hi_t = (np.asarray(x) for x in rbx.actuation.torque_limits(motor, jnp.asarray(tr.qd)))
         at_limit = (np.abs(tr.tau - lo_t) < 1e-9) | (np.abs(tr.tau - hi_t) < 1e-9)
         metrics[f"{name} / {label}"] = {
             "rms_error_rad": float(np.sqrt(np.mean(e[settle] ** 2))),

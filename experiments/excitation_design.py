@@ -10,7 +10,8 @@ import matplotlib
 import numpy as np
 
 import rbx
-from rbx import option
+from rbx.run import option
+from rbx.systems import pendulum, planar_2r
 
 from ._systems import SystemConfig
 
@@ -36,14 +37,14 @@ class Config:
     monte_carlo: int = option(200, ge=10, doc="noise draws for the empirical std check")
 
 
-def run(cfg: Config, run: rbx.Run) -> dict:
+def run(cfg: Config, run: rbx.run.Run) -> dict:
     system = cfg.system.system
     base = cfg.system.build_params()
     n = system.n_q
     if cfg.system.kind == "pendulum":
-        param = rbx.pendulum_parameterization(base)
+        param = pendulum.parameterization(base)
     else:
-        param = rbx.planar_2r_parameterization(base)
+        param = planar_2r.parameterization(base)
     theta = jnp.asarray(param.initial, run.dtype)
     lim = lambda v: np.broadcast_to(np.asarray(v, float), (n,))
     qmax, qdmax, taumax = lim(cfg.q_limit), lim(cfg.qd_limit), lim(cfg.tau_limit)
@@ -52,15 +53,17 @@ def run(cfg: Config, run: rbx.Run) -> dict:
     # hand-picked sine q = A sin(2π f t) (a Fourier series with one harmonic)
     k_sine = cfg.sine_frequency / cfg.base_frequency
     if abs(k_sine - round(k_sine)) > 1e-9 or round(k_sine) > cfg.harmonics:
-        raise rbx.ConfigError(
+        raise rbx.run.ConfigError(
             "sine_frequency must be an integer multiple (≤ harmonics) of base_frequency"
         )
     a = np.zeros((n, cfg.harmonics))
     a[:, int(round(k_sine)) - 1] = cfg.sine_amplitude * 2 * np.pi * cfg.sine_frequency
-    sine = rbx.FourierCoefficients(jnp.zeros(n), jnp.asarray(a), jnp.zeros((n, cfg.harmonics)))
+    sine = rbx.identification.FourierCoefficients(
+        jnp.zeros(n), jnp.asarray(a), jnp.zeros((n, cfg.harmonics))
+    )
     key = jax.random.PRNGKey(run.seed)
     init = sine._replace(b=0.3 * jax.random.normal(key, (n, cfg.harmonics)), a=sine.a * 0.8)
-    best, hist = rbx.design_excitation(
+    best, hist = rbx.identification.design_excitation(
         system,
         param,
         theta,
@@ -76,15 +79,21 @@ def run(cfg: Config, run: rbx.Run) -> dict:
     )
     out, trajs = {}, {}
     for name, c in (("sine", sine), ("optimised", best)):
-        q, qd, qdd = rbx.fourier_trajectory(c, t, base_frequency=cfg.base_frequency)
-        m = rbx.excitation_metrics(
+        q, qd, qdd = rbx.identification.fourier_trajectory(c, t, base_frequency=cfg.base_frequency)
+        m = rbx.identification.excitation_metrics(
             system, param, theta, q, qd, qdd, q_limits=q_limits, qd_max=qdmax, tau_max=taumax
         )
-        F = rbx.information_matrix(system, param, theta, q, qd, qdd, sigma=cfg.torque_noise)
+        F = rbx.identification.information_matrix(
+            system, param, theta, q, qd, qdd, sigma=cfg.torque_noise
+        )
         se = np.sqrt(np.diag(np.linalg.pinv(np.asarray(F))))
         # Monte Carlo: linear LS on noisy torques, empirical std per parameter
-        Y = np.asarray(rbx.regressor(system, param, theta, q, qd, qdd)).reshape(-1, len(theta))
-        tau = np.asarray(rbx.predicted_torque(system, param, theta, q, qd, qdd)).reshape(-1)
+        Y = np.asarray(rbx.identification.regressor(system, param, theta, q, qd, qdd)).reshape(
+            -1, len(theta)
+        )
+        tau = np.asarray(
+            rbx.identification.predicted_torque(system, param, theta, q, qd, qdd)
+        ).reshape(-1)
         t0 = tau - Y @ np.asarray(theta)
         rng = np.random.default_rng(run.seed)
         est = np.array(

@@ -12,7 +12,8 @@ import matplotlib
 import numpy as np
 
 import rbx
-from rbx import option
+from rbx.run import option
+from rbx.systems import pendulum, planar_2r
 
 from ._systems import SystemConfig
 
@@ -59,15 +60,15 @@ class Config:
 
     def __post_init__(self):
         if self.filter_window % 2 == 0 or any(w % 2 == 0 for w in self.filter_sweep):
-            raise rbx.ConfigError("filter_window and filter_sweep must be odd")
+            raise rbx.run.ConfigError("filter_window and filter_sweep must be odd")
         if self.filter_window <= self.filter_order:
-            raise rbx.ConfigError("filter_window must exceed filter_order")
+            raise rbx.run.ConfigError("filter_window must exceed filter_order")
         if self.system.params.get("coulomb_velocity_scale", 0.0) <= 0:
-            raise rbx.ConfigError(
+            raise rbx.run.ConfigError(
                 "system.params.coulomb_velocity_scale must be > 0 (smooth tanh Coulomb law)"
             )
         if self.mode == "recordings" and not (self.train_files and self.test_files):
-            raise rbx.ConfigError("mode = 'recordings' needs train_files and test_files")
+            raise rbx.run.ConfigError("mode = 'recordings' needs train_files and test_files")
 
 
 # ----------------------------------------------------------------- helpers
@@ -76,24 +77,26 @@ class Config:
 def _parameterization(cfg: Config, base):
     try:
         if cfg.system.kind == "pendulum":
-            return rbx.pendulum_parameterization(base, initial=cfg.initial or None)
-        return rbx.planar_2r_parameterization(base, initial=cfg.initial or None)
+            return pendulum.parameterization(base, initial=cfg.initial or None)
+        return planar_2r.parameterization(base, initial=cfg.initial or None)
     except ValueError as e:
-        raise rbx.ConfigError(f"initial: {e}") from e
+        raise rbx.run.ConfigError(f"initial: {e}") from e
 
 
 def _resolve(path: str, key: str) -> Path:
     for p in (Path(path), Path.cwd() / path, _REPO / path):
         if p.is_file():
             return p
-    raise rbx.ConfigError(f"{key}: recording {path!r} not found (relative to cwd or {_REPO})")
+    raise rbx.run.ConfigError(f"{key}: recording {path!r} not found (relative to cwd or {_REPO})")
 
 
-def _load(path: str, key: str, n_q: int, min_samples: int) -> rbx.Recording:
+def _load(path: str, key: str, n_q: int, min_samples: int) -> rbx.identification.Recording:
     try:
-        return rbx.load_recording(_resolve(path, key), n_q=n_q, min_samples=min_samples)
-    except rbx.DataError as e:
-        raise rbx.ConfigError(f"{key}: {e}") from e
+        return rbx.identification.load_recording(
+            _resolve(path, key), n_q=n_q, min_samples=min_samples
+        )
+    except rbx.identification.DataError as e:
+        raise rbx.run.ConfigError(f"{key}: {e}") from e
 
 
 def _reference_model(cfg: Config, base, param, name: str, table: dict):
@@ -103,7 +106,7 @@ def _reference_model(cfg: Config, base, param, name: str, table: dict):
     scale = float(table.pop("coulomb_scale", 0.0))
     unknown = sorted(set(table) - set(param.names))
     if unknown:
-        raise rbx.ConfigError(f"references.{name}: unknown parameter(s) {unknown}")
+        raise rbx.run.ConfigError(f"references.{name}: unknown parameter(s) {unknown}")
     theta = np.array(param.initial, float)
     for k, v in table.items():
         theta[param.names.index(k)] = float(v)
@@ -111,7 +114,7 @@ def _reference_model(cfg: Config, base, param, name: str, table: dict):
     system = cfg.system.system
     if law == "atan":
         if cfg.system.kind != "pendulum":
-            raise rbx.ConfigError(f"references.{name}: coulomb_law='atan' is pendulum-only")
+            raise rbx.run.ConfigError(f"references.{name}: coulomb_law='atan' is pendulum-only")
 
         def gf(p, q, qd):
             del q
@@ -119,7 +122,7 @@ def _reference_model(cfg: Config, base, param, name: str, table: dict):
 
         system = system.replace(generalized_force=gf, name="pendulum_atan")
     elif law != "tanh":
-        raise rbx.ConfigError(f"references.{name}.coulomb_law must be 'tanh' or 'atan'")
+        raise rbx.run.ConfigError(f"references.{name}.coulomb_law must be 'tanh' or 'atan'")
     return system, params, theta
 
 
@@ -136,16 +139,18 @@ def _synthetic(cfg: Config, key, truth, system):
     tau = np.sum(np.sin(2 * np.pi * f[None, None, :] * t[:, None, None] + phase[None]), -1)
     tau = amp * tau / np.sqrt(len(f))
     q0 = np.zeros(n) if cfg.system.kind == "pendulum" else np.array([-np.pi / 2, 0.0])
-    q, qd = rbx.simulate_zoh(
+    q, qd = rbx.identification.simulate_zoh(
         system, truth, jnp.asarray(q0), jnp.zeros(n), jnp.asarray(t), jnp.asarray(tau), substeps=8
     )
     qn = q + cfg.position_noise * jax.random.normal(k3, q.shape)
     qdn = qd + cfg.velocity_noise * jax.random.normal(k4, qd.shape)
-    return rbx.make_recording(t, np.asarray(qn), tau, np.asarray(qdn), name="synthetic")
+    return rbx.identification.make_recording(
+        t, np.asarray(qn), tau, np.asarray(qdn), name="synthetic"
+    )
 
 
 def _estimate_table(names, est) -> dict:
-    lo, hi = rbx.confidence_interval(est)
+    lo, hi = rbx.identification.confidence_interval(est)
     return {
         n: {
             "value": float(est.theta[i]),
@@ -157,15 +162,18 @@ def _estimate_table(names, est) -> dict:
 
 
 def _stack(datas):
-    return rbx.DerivativeData(
-        *(np.concatenate([getattr(d, k) for d in datas]) for k in rbx.DerivativeData._fields)
+    return rbx.identification.DerivativeData(
+        *(
+            np.concatenate([getattr(d, k) for d in datas])
+            for k in rbx.identification.DerivativeData._fields
+        )
     )
 
 
 # ------------------------------------------------------------------ run
 
 
-def run(cfg: Config, run: rbx.Run) -> dict:
+def run(cfg: Config, run: rbx.run.Run) -> dict:
     t_start = time.perf_counter()
     system = cfg.system.system
     base = cfg.system.build_params()
@@ -182,7 +190,7 @@ def run(cfg: Config, run: rbx.Run) -> dict:
             zip(names, truth_theta * np.where(np.asarray(param.positive), 1.5, 1.0), strict=False)
         )
         init.update(cfg.initial or {})
-        param_fit = rbx.Parameterization(
+        param_fit = rbx.identification.Parameterization(
             names,
             param.to_params,
             tuple(float(init[n]) if init[n] != 0 else 0.01 for n in names),
@@ -207,7 +215,7 @@ def run(cfg: Config, run: rbx.Run) -> dict:
         for name in tests:
             use = [k for k in train if k != name]
             if not use:
-                raise rbx.ConfigError(
+                raise rbx.run.ConfigError(
                     f"test_files: no training recording left when {name} is held out"
                 )
             folds[name] = use
@@ -215,30 +223,32 @@ def run(cfg: Config, run: rbx.Run) -> dict:
     # ---- windows and data checks (bad data -> ConfigError naming the file)
     def windows_of(rec, length):
         try:
-            return rbx.make_windows(
+            return rbx.identification.make_windows(
                 rec,
                 window=length,
                 velocity=cfg.initial_velocity,
                 filter_window=cfg.filter_window,
                 filter_order=cfg.filter_order,
             )
-        except rbx.DataError as e:
-            raise rbx.ConfigError(f"window/eval_window: {e}") from e
+        except rbx.identification.DataError as e:
+            raise rbx.run.ConfigError(f"window/eval_window: {e}") from e
 
     fit_windows = {k: windows_of(r, cfg.window) for k, r in train.items()}
     eval_windows = {k: windows_of(r, cfg.eval_window) for k, r in tests.items()}
 
     def filtered(rec, window):
         try:
-            return rbx.differentiate(rec, window=window, order=cfg.filter_order)
-        except rbx.DataError as e:
-            raise rbx.ConfigError(f"filter_window: {e}") from e
+            return rbx.identification.differentiate(rec, window=window, order=cfg.filter_order)
+        except rbx.identification.DataError as e:
+            raise rbx.run.ConfigError(f"filter_window: {e}") from e
 
     # ---- one compiled output-error solver for every fold (zero-weight padding)
-    fold_sets = {k: rbx.concat_windows(*(fit_windows[u] for u in v)) for k, v in folds.items()}
+    fold_sets = {
+        k: rbx.identification.concat_windows(*(fit_windows[u] for u in v)) for k, v in folds.items()
+    }
     w_max = max(w.q.shape[0] for w in fold_sets.values())
     solve_oe = jax.jit(
-        rbx.output_error_solver(
+        rbx.identification.output_error_solver(
             system,
             param_fit,
             substeps=cfg.substeps,
@@ -258,18 +268,18 @@ def run(cfg: Config, run: rbx.Run) -> dict:
             prog.update()
             continue
         ee_data = _stack([filtered(train[u], cfg.filter_window) for u in use])
-        ee = rbx.fit_equation_error(
+        ee = rbx.identification.fit_equation_error(
             system, param_fit, ee_data, method=cfg.ee_method, steps=cfg.ee_steps
         )
-        ls, _, nonlin = rbx.linear_least_squares(system, param_fit, ee_data)
-        w = rbx.pad_windows(fold_sets[test_name], w_max)
-        w = rbx.Windows(*(jnp.asarray(x, dtype) for x in w))
+        ls, _, nonlin = rbx.identification.linear_least_squares(system, param_fit, ee_data)
+        w = rbx.identification.pad_windows(fold_sets[test_name], w_max)
+        w = rbx.identification.Windows(*(jnp.asarray(x, dtype) for x in w))
         # Output error starts from the configured guess or the equation-error estimate,
         # whichever predicts the training windows better (the latter is often much closer
         # on clean data and useless on real, quantised data).
         starts = {"initial": th0, "equation_error": jnp.asarray(ee.theta, dtype)}
         start_rmse = {
-            k: float(rbx.shooting_rmse(system, param_fit.to_params(v), w, **oe_kw))
+            k: float(rbx.identification.shooting_rmse(system, param_fit.to_params(v), w, **oe_kw))
             for k, v in starts.items()
         }
         start = min(
@@ -278,7 +288,7 @@ def run(cfg: Config, run: rbx.Run) -> dict:
         oe = solve_oe(w, starts[start])
         dropped = 0
         if cfg.trim_factor > 0:
-            w, drop = rbx.trim_windows(
+            w, drop = rbx.identification.trim_windows(
                 system, param_fit.to_params(oe.theta), w, factor=cfg.trim_factor, **oe_kw
             )
             dropped = int(drop.sum())
@@ -301,7 +311,7 @@ def run(cfg: Config, run: rbx.Run) -> dict:
     models = {}
     for name, table in cfg.references.items():
         if not isinstance(table, dict):
-            raise rbx.ConfigError(f"references.{name}: expected a table")
+            raise rbx.run.ConfigError(f"references.{name}: expected a table")
         models[name] = _reference_model(cfg, base, param, name, table)
     heldout, heldout_med, per_fold = {}, {}, {}
     for test_name, res in results.items():
@@ -312,10 +322,12 @@ def run(cfg: Config, run: rbx.Run) -> dict:
         sets["equation_error"] = (system, param_fit.to_params(res["ee"].theta))
         sets.update({k: (s, p) for k, (s, p, _) in models.items()})
         heldout[test_name] = {
-            k: float(rbx.shooting_rmse(s, p, ew, **oe_kw)) for k, (s, p) in sets.items()
+            k: float(rbx.identification.shooting_rmse(s, p, ew, **oe_kw))
+            for k, (s, p) in sets.items()
         }
         heldout_med[test_name] = {
-            k: float(np.median(rbx.window_rmse(s, p, ew, **oe_kw))) for k, (s, p) in sets.items()
+            k: float(np.median(rbx.identification.window_rmse(s, p, ew, **oe_kw)))
+            for k, (s, p) in sets.items()
         }
         per_fold[test_name] = dict(
             trained_on=res["use"],
@@ -334,10 +346,14 @@ def run(cfg: Config, run: rbx.Run) -> dict:
     sweep = {}
     for fw in cfg.filter_sweep:
         d = _stack([filtered(train[u], fw) for u in folds[first]])
-        th, _, _ = rbx.linear_least_squares(system, param_fit, d)
+        th, _, _ = rbx.identification.linear_least_squares(system, param_fit, d)
         p_ = param_fit.to_params(th)
         ok = bool(np.all(np.asarray(th)[np.asarray(param_fit.positive)] > 0))
-        rm = float(rbx.shooting_rmse(system, p_, eval_windows[first], **oe_kw)) if ok else None
+        rm = (
+            float(rbx.identification.shooting_rmse(system, p_, eval_windows[first], **oe_kw))
+            if ok
+            else None
+        )
         sweep[str(fw)] = dict(theta=dict(zip(names, map(float, th), strict=False)), heldout_rmse=rm)
     _plot_sweep(run, cfg, names, sweep, truth_theta, first)
 
@@ -366,7 +382,7 @@ def run(cfg: Config, run: rbx.Run) -> dict:
             k: dict(zip(names, map(float, th), strict=False)) for k, (_, _, th) in models.items()
         }
     else:
-        lo, hi = rbx.confidence_interval(est0)
+        lo, hi = rbx.identification.confidence_interval(est0)
         metrics["truth"] = dict(zip(names, map(float, truth_theta), strict=False))
         metrics["inside_ci95"] = {
             n: bool(lo[i] <= truth_theta[i] <= hi[i]) for i, n in enumerate(names)
@@ -386,7 +402,10 @@ def run(cfg: Config, run: rbx.Run) -> dict:
 
 def _plot_predictions(run, cfg, test_name, rec, ew, sets, oe_kw):
     n_w = ew.q.shape[0]
-    errs = {k: np.asarray(rbx.window_rmse(s, p, ew, **oe_kw)) for k, (s, p) in sets.items()}
+    errs = {
+        k: np.asarray(rbx.identification.window_rmse(s, p, ew, **oe_kw))
+        for k, (s, p) in sets.items()
+    }
     pick = np.unique(np.linspace(0, n_w - 1, min(cfg.plot_windows, n_w)).astype(int))
     n = rec.n_q
     fig, axes = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True)
@@ -399,7 +418,7 @@ def _plot_predictions(run, cfg, test_name, rec, ew, sets, oe_kw):
     q_lo, q_hi = float(np.min(rec.q[:, 0])), float(np.max(rec.q[:, 0]))
     pad = 0.25 * max(q_hi - q_lo, 1e-3)
     for k, (s, p) in sets.items():
-        q, _ = rbx.shooting_predictions(s, p, ew, **oe_kw)
+        q, _ = rbx.identification.shooting_predictions(s, p, ew, **oe_kw)
         q = np.asarray(q)
         for j, wi in enumerate(pick):
             ax.plot(
@@ -484,7 +503,7 @@ def _plot_sweep(run, cfg, names, sweep, truth, fold):
 
 def _plot_torque_decomposition(run, cfg, system, param, theta, d):
     """τ = M q̈ + (C q̇ + G) − Q_nc split by parameter group (regressor columns × θ)."""
-    Y = np.asarray(rbx.regressor(system, param, theta, d.q, d.qd, d.qdd))[:, 0, :]
+    Y = np.asarray(rbx.identification.regressor(system, param, theta, d.q, d.qd, d.qdd))[:, 0, :]
     th = np.asarray(theta)
     fig, ax = plt.subplots(figsize=(11, 4))
     ax.plot(d.t, d.tau[:, 0], color="0.6", lw=1.2, label="measured τ (SG-smoothed)")
@@ -514,7 +533,7 @@ def _plot_estimates(run, names, fits, folds, truth):
         est = fits[k]["oe"]
         ref = truth if truth is not None else np.asarray(est.theta)
         sc = np.where(np.abs(ref) > 0, np.abs(ref), 1.0)
-        lo, hi = rbx.confidence_interval(est)
+        lo, hi = rbx.identification.confidence_interval(est)
         th = np.asarray(est.theta)
         ax.errorbar(
             x + 0.15 * j,

@@ -11,7 +11,7 @@ import matplotlib
 import numpy as np
 
 import rbx
-from rbx import option
+from rbx.run import option
 from rbx.systems import rrp_leg
 
 from ._kinematics import LegLimits
@@ -35,7 +35,7 @@ class Config:
     )
 
 
-def run(cfg: Config, run: rbx.Run) -> dict:
+def run(cfg: Config, run: rbx.run.Run) -> dict:
     dtype = run.dtype
     lo, hi = cfg.limits.lower.astype(dtype), cfg.limits.upper.astype(dtype)
     q0 = 0.5 * (lo + hi) if cfg.initial_guess is None else np.asarray(cfg.initial_guess, dtype)
@@ -57,7 +57,7 @@ def run(cfg: Config, run: rbx.Run) -> dict:
 
     tol = cfg.tol if dtype == np.float64 else max(cfg.tol, 1.2e-5)
     solve = jax.jit(
-        lambda P_: rbx.ik_dls_batch(
+        lambda P_: rbx.kinematics.ik_dls_batch(
             rrp_leg.screws,
             rrp_leg.M_home,
             P_,
@@ -80,7 +80,7 @@ def run(cfg: Config, run: rbx.Run) -> dict:
     status = np.asarray(res.status)
     iters = np.asarray(res.iterations)
     err = np.linalg.norm(np.asarray(jax.vmap(rrp_leg.fk)(res.q)) - np.asarray(P), axis=1)
-    conv = status == rbx.IKStatus.CONVERGED
+    conv = status == rbx.kinematics.IKStatus.CONVERGED
     # for out-of-reach targets the closest point is the radial projection onto the shell
     closest_gap = np.abs(err - (np.linalg.norm(np.asarray(P), axis=1) - hi[2]))
 
@@ -105,11 +105,19 @@ def run(cfg: Config, run: rbx.Run) -> dict:
     ax.set_title(f"final error, reachable targets ({conv[reachable].mean():.4%} converged)")
     ax.legend()
     ax = axes[2]
-    names = [s.name.lower().replace("_", " ") for s in rbx.IKStatus]
+    names = [s.name.lower().replace("_", " ") for s in rbx.kinematics.IKStatus]
     x = np.arange(len(names))
-    ax.bar(x - 0.2, [np.sum(status[reachable] == s) for s in rbx.IKStatus], 0.4, label="reachable")
     ax.bar(
-        x + 0.2, [np.sum(status[~reachable] == s) for s in rbx.IKStatus], 0.4, label="out of reach"
+        x - 0.2,
+        [np.sum(status[reachable] == s) for s in rbx.kinematics.IKStatus],
+        0.4,
+        label="reachable",
+    )
+    ax.bar(
+        x + 0.2,
+        [np.sum(status[~reachable] == s) for s in rbx.kinematics.IKStatus],
+        0.4,
+        label="out of reach",
     )
     ax.set_xticks(x, names)
     ax.set_yscale("symlog")
@@ -131,7 +139,7 @@ def run(cfg: Config, run: rbx.Run) -> dict:
         error=err,
         reachable=reachable,
     )
-    out_ok = status[~reachable] == rbx.IKStatus.UNREACHABLE
+    out_ok = status[~reachable] == rbx.kinematics.IKStatus.UNREACHABLE
     return {
         "targets_reachable": int(reachable.sum()),
         "targets_out_of_reach": int((~reachable).sum()),

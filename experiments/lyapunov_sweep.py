@@ -11,7 +11,7 @@ import matplotlib
 import numpy as np
 
 import rbx
-from rbx import option
+from rbx.run import option
 
 from ._systems import SystemConfig
 from .phase_portrait import PI, damping_batch, energy_barrier, pi_ticks, stable_equilibrium
@@ -32,7 +32,7 @@ class Config:
     grid: tuple[int, int] = option((151, 121), ge=2, doc="initial-state grid (θ, θ̇)")
     dt: float = option(0.02, gt=0, doc="integration step [s]")
     duration: float = option(40.0, gt=0, doc="horizon [s]")
-    method: str = option("rk4", choices=tuple(rbx.INTEGRATORS), doc="integrator")
+    method: str = option("rk4", choices=tuple(rbx.sim.INTEGRATORS), doc="integrator")
     converged_energy: float = option(
         1e-3, gt=0, lt=1, doc="converged when V < this fraction of the barrier 2mgl"
     )
@@ -54,10 +54,10 @@ class Config:
 
     def __post_init__(self):
         if self.system.kind != "pendulum":
-            raise rbx.ConfigError("system.kind: lyapunov_sweep supports the pendulum")
+            raise rbx.run.ConfigError("system.kind: lyapunov_sweep supports the pendulum")
         for c in self.candidates:
             if c not in BUILTIN_CANDIDATES and ":" not in c:
-                raise rbx.ConfigError(
+                raise rbx.run.ConfigError(
                     f"candidates: {c!r} is neither one of {list(BUILTIN_CANDIDATES)} "
                     "nor 'module:function'"
                 )
@@ -104,7 +104,7 @@ def _candidate(name: str, system, base):
     try:
         return getattr(importlib.import_module(mod), fn)
     except (ImportError, AttributeError) as e:
-        raise rbx.ConfigError(f"candidates: cannot import {name!r}: {e}") from e
+        raise rbx.run.ConfigError(f"candidates: cannot import {name!r}: {e}") from e
 
 
 def stable_manifold(system, params, saddle, *, duration, dt, window):
@@ -140,7 +140,7 @@ def stable_manifold(system, params, saddle, *, duration, dt, window):
     return branches
 
 
-def run(cfg: Config, run: rbx.Run) -> dict:
+def run(cfg: Config, run: rbx.run.Run) -> dict:
     system = cfg.system.system
     base = cfg.system.build_params()
     dtype = run.dtype
@@ -154,13 +154,13 @@ def run(cfg: Config, run: rbx.Run) -> dict:
     v_lo, v_hi = cfg.qd_range
     rate_tol = cfg.rate_tolerance * mgl * max(abs(v_lo), abs(v_hi), 1.0)
 
-    s0 = rbx.grid_states([q_lo, q_hi], [v_lo, v_hi], cfg.grid, dtype=dtype)
+    s0 = rbx.sim.grid_states([q_lo, q_hi], [v_lo, v_hi], cfg.grid, dtype=dtype)
     q0, qd0 = np.asarray(s0.q), np.asarray(s0.qd)
     Vfun = pendulum_energy
 
     def reduce(params, c, s, t):
         V = Vfun(params, s.q, s.qd)
-        vdot = rbx.lyapunov_rate(system, params, Vfun, s.q, s.qd)
+        vdot = rbx.analysis.lyapunov_rate(system, params, Vfun, s.q, s.qd)
         err = jnp.abs(vdot - analytic_rate(params, s.q, s.qd))
         return dict(
             v_prev=V,
@@ -410,7 +410,7 @@ def run(cfg: Config, run: rbx.Run) -> dict:
     ).trajectory
     pb = base.replace(damping=bmid)
     Vt = np.asarray(jax.vmap(jax.vmap(lambda q, qd: Vfun(pb, q, qd)))(tr.q, tr.qd))
-    rate = jax.vmap(jax.vmap(lambda q, qd: rbx.lyapunov_rate(system, pb, Vfun, q, qd)))
+    rate = jax.vmap(jax.vmap(lambda q, qd: rbx.analysis.lyapunov_rate(system, pb, Vfun, q, qd)))
     Vd = np.asarray(rate(tr.q, tr.qd))
     Va = np.asarray(jax.vmap(jax.vmap(lambda q, qd: analytic_rate(pb, q, qd)))(tr.q, tr.qd))
     fig, ax = plt.subplots(1, 2, figsize=(11, 3.8), layout="constrained")
@@ -436,7 +436,7 @@ def run(cfg: Config, run: rbx.Run) -> dict:
 
     # Candidate Lyapunov functions: V̇ over the plane and counterexamples.
     cq, cv = cfg.candidate_grid
-    sc = rbx.grid_states([q_lo, q_hi], [v_lo, v_hi], (cq, cv), dtype=dtype)
+    sc = rbx.sim.grid_states([q_lo, q_hi], [v_lo, v_hi], (cq, cv), dtype=dtype)
     cand_metrics = {}
     nc = len(cfg.candidates)
     fig, axes = plt.subplots(
@@ -444,7 +444,7 @@ def run(cfg: Config, run: rbx.Run) -> dict:
     )
     for ci, name in enumerate(cfg.candidates):
         V = _candidate(name, system, base)
-        cex = rbx.find_lyapunov_counterexamples(
+        cex = rbx.analysis.find_lyapunov_counterexamples(
             system,
             pb,
             V,
@@ -457,7 +457,9 @@ def run(cfg: Config, run: rbx.Run) -> dict:
             qd_bounds=[v_lo, v_hi],
         )
         vd = np.asarray(
-            jax.vmap(lambda q, qd, V=V: rbx.lyapunov_rate(system, pb, V, q, qd))(sc.q, sc.qd)
+            jax.vmap(lambda q, qd, V=V: rbx.analysis.lyapunov_rate(system, pb, V, q, qd))(
+                sc.q, sc.qd
+            )
         )
         ax = axes[0, ci]
         lim = np.max(np.abs(vd)) or 1.0

@@ -11,7 +11,7 @@ import matplotlib
 import numpy as np
 
 import rbx
-from rbx import option
+from rbx.run import option
 from rbx.systems import pendulum
 
 from ._control_common import MotorConfig, require_kind, stack_motors, swing_up_rollout
@@ -66,19 +66,19 @@ class Config:
         return (self.direct_drive, self.geared_dc)
 
 
-SYSTEM = rbx.with_rotor_inertia(pendulum.system)
+SYSTEM = rbx.actuation.with_rotor_inertia(pendulum.system)
 
 
-def run(cfg: Config, run: rbx.Run) -> dict:
+def run(cfg: Config, run: rbx.run.Run) -> dict:
     dtype = run.dtype
     base = cfg.system.build_params()
     J = float(pendulum.inertia(base))
     mgl = base.mass * base.gravity * base.length
     names = ["ideal actuator (demand)"] + [a.name for a in cfg.actuators]
-    motors = [rbx.DCMotor(stall_torque=math.inf, no_load_speed=math.inf)]
+    motors = [rbx.actuation.DCMotor(stall_torque=math.inf, no_load_speed=math.inf)]
     motors += [a.build() for a in cfg.actuators]
     names += [f"AK80-6, N = {n:g}" for n in cfg.ak80_6_gear_ratios]
-    motors += [rbx.ak80_6(gear_ratio=n) for n in cfg.ak80_6_gear_ratios]
+    motors += [rbx.actuation.ak80_6(gear_ratio=n) for n in cfg.ak80_6_gear_ratios]
     stacked = jax.tree.map(lambda x: x.astype(dtype), stack_motors(motors))
     steps = max(1, int(round(cfg.duration / cfg.dt)))
 
@@ -102,7 +102,7 @@ def run(cfg: Config, run: rbx.Run) -> dict:
     tau_d, qd_d = out["tau"][0], out["qd"][0]  # demand of the ideal actuator
 
     # which demand points can each actuator deliver (signed envelope check)?
-    lo, hi = jax.vmap(lambda m: rbx.torque_limits(m, jnp.asarray(qd_d, dtype)))(stacked)
+    lo, hi = jax.vmap(lambda m: rbx.actuation.torque_limits(m, jnp.asarray(qd_d, dtype)))(stacked)
     lo, hi = np.asarray(lo), np.asarray(hi)
     feasible = ((tau_d >= lo - 1e-9) & (tau_d <= hi + 1e-9)).mean(axis=1)
     drive = tau_d * qd_d >= 0
@@ -114,7 +114,7 @@ def run(cfg: Config, run: rbx.Run) -> dict:
     colors = plt.cm.tab10(np.arange(len(motors)) % 10)
     for ax, zoom in zip(axes, (False, True), strict=True):
         for i, m in enumerate(motors[1:], start=1):
-            _, h = rbx.torque_limits(m, jnp.asarray(v, dtype))
+            _, h = rbx.actuation.torque_limits(m, jnp.asarray(v, dtype))
             ax.plot(v, np.asarray(h), color=colors[i], lw=1.8, label=names[i])
         ax.scatter(
             np.abs(qd_d[drive]),
@@ -152,9 +152,9 @@ def run(cfg: Config, run: rbx.Run) -> dict:
     k0 = 1 + len(cfg.actuators)
     Ns = np.asarray(cfg.ak80_6_gear_ratios)
     ak = motors[k0:]
-    peak = np.array([float(rbx.output_torque_limit(m)) for m in ak])
-    w0 = np.array([float(rbx.output_no_load_speed(m)) for m in ak])
-    refl = np.array([float(rbx.reflected_inertia(m)) for m in ak])
+    peak = np.array([float(rbx.actuation.output_torque_limit(m)) for m in ak])
+    w0 = np.array([float(rbx.actuation.output_no_load_speed(m)) for m in ak])
+    refl = np.array([float(rbx.actuation.reflected_inertia(m)) for m in ak])
     t_up = out["t_up"][k0:]
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
     axes[0].semilogy(Ns, peak, "o-", label="peak output torque N η τ_lim")
@@ -191,9 +191,11 @@ def run(cfg: Config, run: rbx.Run) -> dict:
         tu = float(out["t_up"][i])
         fin = lambda x: float(x) if np.isfinite(float(x)) else None
         per[name] = {
-            "output_peak_torque": fin(min(rbx.output_torque_limit(m), rbx.output_stall_torque(m))),
-            "output_no_load_speed": fin(rbx.output_no_load_speed(m)),
-            "reflected_inertia_fraction": float(rbx.reflected_inertia(m)) / J,
+            "output_peak_torque": fin(
+                min(rbx.actuation.output_torque_limit(m), rbx.actuation.output_stall_torque(m))
+            ),
+            "output_no_load_speed": fin(rbx.actuation.output_no_load_speed(m)),
+            "reflected_inertia_fraction": float(rbx.actuation.reflected_inertia(m)) / J,
             "demand_feasible_fraction": float(feasible[i]),
             "swing_up_success": bool(out["success"][i]),
             "swing_up_time_s": tu if np.isfinite(tu) else None,

@@ -12,7 +12,7 @@ import matplotlib
 import numpy as np
 
 import rbx
-from rbx import option
+from rbx.run import option
 
 from ._systems import SystemConfig
 
@@ -46,7 +46,7 @@ class Config:
     field_grid: tuple[int, int] = option((60, 40), ge=4, doc="vector-field grid (angle, velocity)")
     dt: float = option(0.02, gt=0, doc="integration step [s]")
     duration: float = option(20.0, gt=0, doc="horizon of every rollout [s]")
-    method: str = option("rk4", choices=tuple(rbx.INTEGRATORS), doc="integrator")
+    method: str = option("rk4", choices=tuple(rbx.sim.INTEGRATORS), doc="integrator")
     save_every: int = option(2, ge=1, doc="keep every k-th state of the drawn trajectories")
     trajectory_duration: float | None = option(
         8.0, gt=0, doc="draw trajectories up to this time [s]; none: the whole horizon"
@@ -56,11 +56,11 @@ class Config:
 
     def __post_init__(self):
         if self.q_range_pi[1] <= self.q_range_pi[0]:
-            raise rbx.ConfigError("q_range_pi: hi must exceed lo")
+            raise rbx.run.ConfigError("q_range_pi: hi must exceed lo")
         if self.qd_range[1] <= self.qd_range[0]:
-            raise rbx.ConfigError("qd_range: hi must exceed lo")
+            raise rbx.run.ConfigError("qd_range: hi must exceed lo")
         if not self.damping:
-            raise rbx.ConfigError("damping: give at least one value")
+            raise rbx.run.ConfigError("damping: give at least one value")
 
     @property
     def steps(self) -> int:
@@ -143,14 +143,14 @@ def damping_batch(kind: str, params, values, n: int) -> dict:
 # ------------------------------------------------------------------ experiment
 
 
-def run(cfg: Config, run: rbx.Run) -> dict:
+def run(cfg: Config, run: rbx.run.Run) -> dict:
     kind = cfg.system.kind
     system = cfg.system.system
     base = cfg.system.build_params()
     n = system.n_q
     j = cfg.joint - 1
     if j >= n:
-        raise rbx.ConfigError(f"joint = {cfg.joint}: {system.name} has {n} joint(s)")
+        raise rbx.run.ConfigError(f"joint = {cfg.joint}: {system.name} has {n} joint(s)")
     dtype = run.dtype
     q_min = stable_equilibrium(system, base)
     barrier = energy_barrier(system, base, q_min)
@@ -159,7 +159,7 @@ def run(cfg: Config, run: rbx.Run) -> dict:
     oq = np.asarray(cfg.other_q if cfg.other_q is not None else q_min[others], float)
     oqd = np.asarray(cfg.other_qd if cfg.other_qd is not None else np.zeros(n - 1), float)
     if oq.shape != (n - 1,) or oqd.shape != (n - 1,):
-        raise rbx.ConfigError(f"other_q/other_qd: need {n - 1} value(s) for {system.name}")
+        raise rbx.run.ConfigError(f"other_q/other_qd: need {n - 1} value(s) for {system.name}")
     centre = float(q_min[j])
     lo_pi, hi_pi = (-1.0, 1.0) if cfg.wrap else cfg.q_range_pi
     q_lo, q_hi = centre + lo_pi * PI, centre + hi_pi * PI

@@ -12,7 +12,7 @@ import matplotlib
 import numpy as np
 
 import rbx
-from rbx import ConfigError, option
+from rbx.run import ConfigError, option
 
 from ._systems import SystemConfig
 
@@ -27,7 +27,7 @@ class Config:
     qd0: tuple[float, ...] = option((0.0,), doc="initial velocities [rad/s]")
     dt: float = option(0.001, gt=0, le=1.0, doc="integration step [s]")
     duration: float = option(10.0, gt=0, le=1e5, doc="simulated time [s]")
-    method: str = option("rk4", choices=tuple(rbx.INTEGRATORS), doc="fixed-step integrator")
+    method: str = option("rk4", choices=tuple(rbx.sim.INTEGRATORS), doc="fixed-step integrator")
     save_every: int = option(1, ge=1, doc="keep every k-th step (must divide the step count)")
 
     def __post_init__(self):
@@ -67,7 +67,7 @@ def _energies(system, params, tr):
     return np.asarray(T), np.asarray(V)
 
 
-def run(cfg: Config, run: rbx.Run) -> dict:
+def run(cfg: Config, run: rbx.run.Run) -> dict:
     system, module = cfg.system.system, cfg.system.module
     params = cfg.system.build_params()
     dtype = run.dtype

@@ -10,7 +10,7 @@ import matplotlib
 import numpy as np
 
 import rbx
-from rbx import option
+from rbx.run import option
 from rbx.systems import slider_crank as sc
 
 matplotlib.use("Agg")
@@ -27,7 +27,7 @@ class Config:
     points: int = option(2001, ge=11, doc="samples of q1 over [−π, π]")
 
 
-def run(cfg: Config, run: rbx.Run) -> dict:
+def run(cfg: Config, run: rbx.run.Run) -> dict:
     params = sc.Params(l1=cfg.l1, l2=cfg.l2)
     q1 = jnp.linspace(-jnp.pi, jnp.pi, cfg.points, dtype=run.dtype)
 

@@ -11,7 +11,7 @@ import matplotlib
 import numpy as np
 
 import rbx
-from rbx import ConfigError, option
+from rbx.run import ConfigError, option
 from rbx.systems import pendulum
 
 from ._control_common import MotorConfig, require_kind, swing_up_rollout
@@ -50,7 +50,7 @@ class Config:
         return max(1, int(round(self.duration / self.dt)))
 
 
-SYSTEM = rbx.with_rotor_inertia(pendulum.system)
+SYSTEM = rbx.actuation.with_rotor_inertia(pendulum.system)
 
 
 def simulate_grid(cfg: Config, base: pendulum.Params, motor, umax, damping):
@@ -75,13 +75,13 @@ def simulate_grid(cfg: Config, base: pendulum.Params, motor, umax, damping):
     return jax.jit(jax.vmap(one))(umax, damping)
 
 
-def run(cfg: Config, run: rbx.Run) -> dict:
+def run(cfg: Config, run: rbx.run.Run) -> dict:
     dtype = run.dtype
     base = cfg.system.build_params()
     motor = cfg.motor.build()
     mgl = base.mass * base.gravity * base.length
     J = float(pendulum.inertia(base))
-    I_refl = float(rbx.reflected_inertia(motor))
+    I_refl = float(rbx.actuation.reflected_inertia(motor))
     run.log(f"m g l = {mgl:.3f} N·m, J = {J:.4f} kg·m², reflected rotor inertia {I_refl:.2e}")
 
     # ---- nominal swing-up

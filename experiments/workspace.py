@@ -9,7 +9,7 @@ import matplotlib
 import numpy as np
 
 import rbx
-from rbx import option
+from rbx.run import option
 from rbx.systems import rrp_leg
 
 from ._kinematics import LegLimits
@@ -26,7 +26,7 @@ class Config:
     slice_halfwidth: float = option(0.03, gt=0, doc="half thickness of the y = 0 slice [m]")
 
 
-def run(cfg: Config, run: rbx.Run) -> dict:
+def run(cfg: Config, run: rbx.run.Run) -> dict:
     dtype = run.dtype
     lo, hi = cfg.limits.lower.astype(dtype), cfg.limits.upper.astype(dtype)
     k1, k2 = jax.random.split(jax.random.PRNGKey(run.seed))

@@ -18,9 +18,10 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from .. import _math
-from .._friction import coulomb_friction, viscous_friction
-from .._system import System, params_dataclass
+from ..actuation._friction import coulomb_friction, viscous_friction
+from ..core import _trig
+from ..core._system import System, params_dataclass
+from ..identification._identification import Parameterization
 
 
 @params_dataclass
@@ -64,7 +65,7 @@ def kinetic_energy(params: Params, q, qd):
 
 def potential_energy(params: Params, q):
     """V = m g l (1 − cos θ) [J], zero when hanging."""
-    return params.mass * params.gravity * params.length * jnp.sum(1.0 - _math.cos(q))
+    return params.mass * params.gravity * params.length * jnp.sum(1.0 - _trig.cos(q))
 
 
 def generalized_force(params: Params, q, qd):
@@ -87,3 +88,61 @@ system = System(
     coordinate_names=("theta",),
     name="pendulum",
 )
+
+
+# ------------------------------------------------------ identification
+
+
+def parameterization(
+    base,
+    *,
+    initial: dict | None = None,
+    names: tuple[str, ...] = ("J", "ml", "b", "Fc", "tau0"),
+) -> Parameterization:
+    """Base parameters of this pendulum, linear in τ̂.
+
+        τ̂ = J q̈ + (m l) g sin q + b q̇ + F_c tanh(q̇/v_s) + τ_0
+
+    θ ⊂ (J [kg·m²], ml = m·l [kg·m], b [N·m·s/rad], Fc [N·m], tau0 [N·m]);
+    entries not in ``names`` keep the base values. ``m`` and ``l`` cannot be
+    separated (only m·l enters); use :func:`rbx.identification.field_parameterization` with
+    ``("inertia", "mass", "length")`` to see the rank deficiency.
+
+    Args:
+        base: ``pendulum.Params`` (its ``length``, ``gravity`` and
+            ``coulomb_velocity_scale`` are kept).
+        initial: θ₀ by name (default from ``base``).
+        names: which base parameters to identify.
+    """
+    allowed = ("J", "ml", "b", "Fc", "tau0")
+    for n in names:
+        if n not in allowed:
+            raise ValueError(f"unknown pendulum parameter {n!r}; allowed: {allowed}")
+    defaults = {
+        "J": float(inertia(base)),
+        "ml": float(base.mass * base.length),
+        "b": float(base.damping),
+        "Fc": float(base.coulomb_friction),
+        "tau0": float(base.torque_offset),
+    }
+    defaults.update(initial or {})
+    pos = {"J": True, "ml": True, "b": True, "Fc": True, "tau0": False}
+    init = []
+    for n in names:
+        v = defaults[n]
+        if pos[n] and not v > 0:
+            v = {"J": 1.0, "ml": 1.0, "b": 1e-2, "Fc": 1e-2}[n]
+        init.append(v)
+
+    def to_params(theta):
+        d = dict(zip(names, (theta[i] for i in range(len(names))), strict=False))
+        ml = d.get("ml", base.mass * base.length)
+        return base.replace(
+            inertia=d.get("J", inertia(base)),
+            mass=ml / base.length,
+            damping=d.get("b", base.damping),
+            coulomb_friction=d.get("Fc", base.coulomb_friction),
+            torque_offset=d.get("tau0", base.torque_offset),
+        )
+
+    return Parameterization(tuple(names), to_params, tuple(init), tuple(pos[n] for n in names))

@@ -26,11 +26,13 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from .. import _math
-from .._dynamics import coriolis_matrix, gravity_vector, mass_matrix
-from .._friction import coulomb_friction, viscous_friction
-from .._system import System, params_dataclass
+from ..actuation._friction import coulomb_friction, viscous_friction
+from ..core import _trig
+from ..core._dynamics import coriolis_matrix, gravity_vector, mass_matrix
+from ..core._system import System, params_dataclass
+from ..identification._identification import Parameterization
 
 
 @params_dataclass
@@ -69,7 +71,7 @@ def _body_poses(params: Params, q):
     under ``vmap``.
     """
     zero = jnp.zeros_like(q[0])
-    O2 = (params.l1 * _math.cos(q[0]), params.l1 * _math.sin(q[0]))
+    O2 = (params.l1 * _trig.cos(q[0]), params.l1 * _trig.sin(q[0]))
     return ((zero, zero, q[0]), (O2[0], O2[1], q[0] + q[1]))
 
 
@@ -89,7 +91,7 @@ def kinetic_energy(params: Params, q, qd):
         if j == 0:  # fixed origin: v_O1 = 0
             T = T + rot
             continue
-        msx, msy = mx * _math.cos(th), mx * _math.sin(th)
+        msx, msy = mx * _trig.cos(th), mx * _trig.sin(th)
         T = T + 0.5 * m * (vx**2 + vy**2) + w * (msx * vy - msy * vx) + rot
     return T
 
@@ -100,7 +102,7 @@ def potential_energy(params: Params, q):
     for j, ((_, y, th), (m, mx, _)) in enumerate(
         zip(_body_poses(params, q), _inertias(params), strict=True)
     ):
-        V = V + mx * _math.sin(th) + (0.0 if j == 0 else m * y)
+        V = V + mx * _trig.sin(th) + (0.0 if j == 0 else m * y)
     return params.gravity * V
 
 
@@ -132,8 +134,8 @@ def fk(params: Params, q):
     q12 = q[0] + q[1]
     return jnp.stack(
         [
-            params.l1 * _math.cos(q[0]) + params.l2 * _math.cos(q12),
-            params.l1 * _math.sin(q[0]) + params.l2 * _math.sin(q12),
+            params.l1 * _trig.cos(q[0]) + params.l2 * _trig.cos(q12),
+            params.l1 * _trig.sin(q[0]) + params.l2 * _trig.sin(q12),
         ]
     )
 
@@ -221,3 +223,46 @@ __all__ = [
     "OperationalSpaceDynamics",
     "SingularConfigurationError",
 ]
+
+
+# ------------------------------------------------------ identification
+
+
+def parameterization(base, *, initial: dict | None = None) -> Parameterization:
+    """Base (identifiable) parameters of this arm.
+
+        β = (zz1 + m2 l1², zz2, mx1 + m2 l1, mx2, b1, b2, Fc1, Fc2)
+
+    M and G depend on (zz1, mx1, m2) only through zz1 + m2 l1² and
+    mx1 + m2 l1 (l1 known), so m2 is kept at its base value and zz1, mx1 are
+    solved from β. Inertias and frictions are positive, first moments free.
+    """
+    l1 = float(base.l1)
+    m2 = float(base.m2)
+    b = np.asarray(base.damping, float)
+    fc = np.asarray(base.coulomb_friction, float)
+    names = ("ZZ1R", "zz2", "MX1R", "mx2", "b1", "b2", "Fc1", "Fc2")
+    defaults = dict(
+        ZZ1R=float(base.zz1) + m2 * l1**2,
+        zz2=float(base.zz2),
+        MX1R=float(base.mx1) + m2 * l1,
+        mx2=float(base.mx2),
+        b1=b[0] if b[0] > 0 else 1e-2,
+        b2=b[1] if b[1] > 0 else 1e-2,
+        Fc1=fc[0] if fc[0] > 0 else 1e-2,
+        Fc2=fc[1] if fc[1] > 0 else 1e-2,
+    )
+    defaults.update(initial or {})
+
+    def to_params(th):
+        return base.replace(
+            zz1=th[0] - m2 * l1**2,
+            zz2=th[1],
+            mx1=th[2] - m2 * l1,
+            mx2=th[3],
+            damping=th[4:6],
+            coulomb_friction=th[6:8],
+        )
+
+    positive = (True, True, False, False, True, True, True, True)
+    return Parameterization(names, to_params, tuple(float(defaults[n]) for n in names), positive)

@@ -15,15 +15,15 @@ The prismatic joint is the actuator (force f, speed q̇₃), q₁ the output:
   actuator transmits no torque and the q̇₁ needed is unbounded.
 
 The closed forms live here; :func:`constraint` is also the input of the
-generic closed-chain tools (``rbx._closed_chain``), see :func:`solve_position`.
+generic closed-chain tools (``rbx.kinematics._closed_chain``), see :func:`solve_position`.
 """
 
 from __future__ import annotations
 
 import jax.numpy as jnp
 
-from .._closed_chain import dependent_velocity, independent_force, project
-from .._system import params_dataclass
+from ..core._system import params_dataclass
+from ..kinematics._closed_chain import dependent_velocity, independent_force, project
 
 
 @params_dataclass
@@ -123,7 +123,7 @@ def solve_position(params: Params, q_guess, *, free=(1,), tol=1e-12, max_iters=5
 
     ``free=(1,)`` solves for q₃ given q₁ (inverse position), ``free=(0,)`` for
     q₁ given q₃ (forward; the branch is the one the guess is nearest).
-    Returns a :class:`rbx._closed_chain.ProjectionResult`.
+    Returns a :class:`rbx.kinematics._closed_chain.ProjectionResult`.
     """
     return project(
         lambda q: constraint(params, q), q_guess, free=free, tol=tol, max_iters=max_iters

@@ -1,0 +1,174 @@
+"""Equations of motion derived from a System's energies by autodiff.
+
+For a Lagrangian L(q, q̇) = T(q, q̇) − V(q) with T = ½ q̇ᵀ M(q) q̇:
+
+    M(q) q̈ + C(q, q̇) q̇ + G(q) = τ + Q_nc(q, q̇)
+
+Every function here takes one example (``q``, ``qd`` of shape ``(n,)``);
+batch with ``jax.vmap``. All are differentiable in ``params`` and the state
+and keep the input dtype.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from ._linalg import _UNROLL_MAX, cholesky_solve, ldl_solve_scalars
+from ._system import System
+from ._types import Array, PyTree
+
+
+def kinetic_energy(system: System, params: PyTree, q: Array, qd: Array) -> Array:
+    """Kinetic energy T(q, q̇) [J]. ``q``, ``qd``: shape ``(n,)``."""
+    return system.kinetic_energy(params, q, qd)
+
+
+def potential_energy(system: System, params: PyTree, q: Array) -> Array:
+    """Potential energy V(q) [J]. ``q``: shape ``(n,)``."""
+    return system.potential_energy(params, q)
+
+
+def total_energy(system: System, params: PyTree, q: Array, qd: Array) -> Array:
+    """Mechanical energy E = T(q, q̇) + V(q) [J]."""
+    return system.kinetic_energy(params, q, qd) + system.potential_energy(params, q)
+
+
+def generalized_force(system: System, params: PyTree, q: Array, qd: Array) -> Array:
+    """Non-conservative generalized force Q_nc(q, q̇), shape ``(n,)`` (zero if none)."""
+    if system.generalized_force is None:
+        return jnp.zeros_like(qd)
+    return jnp.asarray(system.generalized_force(params, q, qd), dtype=qd.dtype).reshape(qd.shape)
+
+
+def _unrolled(q: Array) -> bool:
+    return q.shape[-1] <= _UNROLL_MAX
+
+
+def _mass_entries(system: System, params: PyTree, q: Array) -> list[list[Array]]:
+    """M_ij = ∂²T/∂q̇_i∂q̇_j at q̇ = 0 as nested lists of scalars (forward-over-forward).
+
+    One second-order directional derivative per entry of the upper triangle;
+    under ``vmap`` these stay scalar-shaped and XLA fuses them into one loop.
+    """
+    n = q.shape[-1]
+    T = system.kinetic_energy
+    zero = jnp.zeros_like(q)
+    eye = jnp.eye(n, dtype=q.dtype)
+    M = [[None] * n for _ in range(n)]
+    for i in range(n):
+
+        def dT_i(v, i=i):
+            return jax.jvp(lambda u: T(params, q, u), (v,), (eye[i],))[1]
+
+        for j in range(i, n):
+            M[i][j] = M[j][i] = jax.jvp(dT_i, (zero,), (eye[j],))[1]
+    return M
+
+
+def _bias_entries(system: System, params: PyTree, q: Array, qd: Array) -> list[Array]:
+    """h_i = (∂²T/∂q̇_i∂q) q̇ − ∂T/∂q_i + ∂V/∂q_i as a list of scalars (forward mode)."""
+    n = q.shape[-1]
+    T, V = system.kinetic_energy, system.potential_energy
+    eye_q = jnp.eye(n, dtype=q.dtype)
+    eye_v = jnp.eye(n, dtype=qd.dtype)
+    qd_q = qd.astype(q.dtype)
+    h = []
+    for i in range(n):
+
+        def p_i(q_, i=i):  # generalized momentum p_i = ∂T/∂q̇_i
+            return jax.jvp(lambda v: T(params, q_, v), (qd,), (eye_v[i],))[1]
+
+        dp = jax.jvp(p_i, (q,), (qd_q,))[1]
+        dT = jax.jvp(lambda q_: T(params, q_, qd), (q,), (eye_q[i],))[1]
+        dV = jax.jvp(lambda q_: V(params, q_), (q,), (eye_q[i],))[1]
+        h.append(dp - dT + dV)
+    return h
+
+
+def mass_matrix(system: System, params: PyTree, q: Array) -> Array:
+    """Mass (inertia) matrix M(q) = ∂²T/∂q̇², shape ``(n, n)`` [kg·m² for revolute joints].
+
+    T is quadratic in q̇, so the Hessian is taken at q̇ = 0 (forward-over-forward
+    autodiff, entry by entry for n ≤ 6; ``jax.hessian`` beyond).
+    """
+    if _unrolled(q):
+        return jnp.stack([jnp.stack(row) for row in _mass_entries(system, params, q)])
+    qd0 = jnp.zeros_like(q)
+    return jax.hessian(system.kinetic_energy, argnums=2)(params, q, qd0)
+
+
+def coriolis_matrix(system: System, params: PyTree, q: Array, qd: Array) -> Array:
+    """Coriolis/centrifugal matrix in Christoffel form, shape ``(n, n)``.
+
+        C_ij = Σ_k Γ_ijk q̇_k,   Γ_ijk = ½ (∂M_ij/∂q_k + ∂M_ik/∂q_j − ∂M_jk/∂q_i)
+
+    With this choice Ṁ − 2C is skew-symmetric and C q̇ equals the velocity part
+    of :func:`bias_force`.
+    """
+    dM = jax.jacfwd(mass_matrix, argnums=2)(system, params, q)  # dM[i, j, k] = ∂M_ij/∂q_k
+    return 0.5 * (
+        jnp.einsum("ijk,k->ij", dM, qd)
+        + jnp.einsum("ikj,k->ij", dM, qd)
+        - jnp.einsum("jki,k->ij", dM, qd)
+    )
+
+
+def gravity_vector(system: System, params: PyTree, q: Array) -> Array:
+    """Gravity (potential) force G(q) = ∂V/∂q, shape ``(n,)`` [N·m or N]."""
+    return jax.grad(system.potential_energy, argnums=1)(params, q)
+
+
+def bias_force(system: System, params: PyTree, q: Array, qd: Array) -> Array:
+    """Bias force h = C(q, q̇) q̇ + G(q), shape ``(n,)``, without building C.
+
+        h = (∂²T/∂q̇∂q) q̇ − ∂T/∂q + ∂V/∂q
+
+    (Jacobian-vector products of ∂T/∂q̇ along q̇; forward mode, entry by entry
+    for n ≤ 6).
+    """
+    if _unrolled(q):
+        return jnp.stack(_bias_entries(system, params, q, qd))
+    T = system.kinetic_energy
+
+    def p(q_):
+        return jax.grad(T, argnums=2)(params, q_, qd)
+
+    _, dp_dq_qd = jax.jvp(p, (q,), (qd,))
+    dT_dq = jax.grad(T, argnums=1)(params, q, qd)
+    return dp_dq_qd - dT_dq + gravity_vector(system, params, q)
+
+
+def forward_dynamics(system: System, params: PyTree, q: Array, qd: Array, tau: Array) -> Array:
+    """Joint accelerations q̈ from M q̈ = τ + Q_nc − C q̇ − G, shape ``(n,)``.
+
+    M and the bias C q̇ + G are derived in one forward-mode pass and the system
+    is solved by Cholesky (square-root-free L D Lᵀ, unrolled, for n ≤ 6; LAPACK
+    beyond); no inverse is formed.
+
+    Args:
+        q, qd: state, shape ``(n,)``.
+        tau: applied generalized force, shape ``(n,)`` (a scalar broadcasts).
+    """
+    tau = jnp.broadcast_to(jnp.asarray(tau, dtype=qd.dtype), qd.shape)
+    Q = generalized_force(system, params, q, qd)
+    if _unrolled(q):
+        M = _mass_entries(system, params, q)
+        h = _bias_entries(system, params, q, qd)
+        rhs = [tau[i] + Q[i] - h[i] for i in range(q.shape[-1])]
+        return jnp.stack(ldl_solve_scalars(M, rhs)).astype(qd.dtype)
+    M = mass_matrix(system, params, q)
+    return cholesky_solve(M, tau + Q - bias_force(system, params, q, qd))
+
+
+def inverse_dynamics(system: System, params: PyTree, q: Array, qd: Array, qdd: Array) -> Array:
+    """Generalized force τ = M q̈ + C q̇ + G − Q_nc that produces ``qdd``, shape ``(n,)``."""
+    Q = generalized_force(system, params, q, qd)
+    if _unrolled(q):
+        n = q.shape[-1]
+        M = _mass_entries(system, params, q)
+        h = _bias_entries(system, params, q, qd)
+        tau = [sum(M[i][j] * qdd[j] for j in range(n)) + h[i] - Q[i] for i in range(n)]
+        return jnp.stack(tau).astype(qd.dtype)
+    M = mass_matrix(system, params, q)
+    return M @ qdd + bias_force(system, params, q, qd) - Q

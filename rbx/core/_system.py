@@ -1,0 +1,82 @@
+"""The static description of a mechanical system: its energies and forces."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import jax
+
+from ._types import Array, PyTree
+
+
+@dataclasses.dataclass(frozen=True)
+class System:
+    """A mechanical system given by its energies: L(q, q̇) = T(q, q̇) − V(q).
+
+    The equations of motion
+
+        d/dt ∂L/∂q̇ − ∂L/∂q = τ + Q_nc(q, q̇)
+
+    are derived by autodiff from these callables (see :func:`rbx.mass_matrix`
+    and friends); no term is written by hand.
+
+    A ``System`` is static structure only: it is hashable and compares by the
+    identity of its callables, so it can be closed over or passed as a static
+    argument of ``jax.jit``. Every number lives in the ``params`` pytree that
+    each callable receives first.
+
+    Attributes:
+        kinetic_energy: ``T(params, q, qd) -> scalar`` [J]; must be quadratic
+            in ``qd`` (T = ½ q̇ᵀ M(q) q̇) for the derived M, C to be exact.
+        potential_energy: ``V(params, q) -> scalar`` [J].
+        n_q: number of generalized coordinates n.
+        coordinate_names: names of the coordinates, length n.
+        generalized_force: optional ``Q_nc(params, q, qd) -> (n,)``, the
+            non-conservative generalized force (damping, friction) [N·m or N];
+            ``None`` means zero.
+        name: a short human-readable name.
+    """
+
+    kinetic_energy: Callable[[PyTree, Array, Array], Array]
+    potential_energy: Callable[[PyTree, Array], Array]
+    n_q: int
+    coordinate_names: tuple[str, ...] = ()
+    generalized_force: Callable[[PyTree, Array, Array], Array] | None = None
+    name: str = "system"
+
+    def __post_init__(self):
+        if not isinstance(self.n_q, int) or self.n_q < 1:
+            raise ValueError(f"System.n_q must be a positive int, got {self.n_q!r}")
+        names = tuple(self.coordinate_names) or tuple(f"q{i + 1}" for i in range(self.n_q))
+        if len(names) != self.n_q:
+            raise ValueError(
+                f"System.coordinate_names has {len(names)} names for n_q={self.n_q} coordinates"
+            )
+        object.__setattr__(self, "coordinate_names", names)
+
+    def replace(self, **changes) -> System:
+        """Return a copy with some fields replaced (e.g. an extra energy term)."""
+        return dataclasses.replace(self, **changes)
+
+
+def params_dataclass(cls):
+    """Make ``cls`` a frozen dataclass registered as a JAX pytree.
+
+    Every field is a data field (a leaf or subtree seen by ``jit``, ``vmap``
+    and ``grad``); use it for parameter containers::
+
+        @rbx.params_dataclass
+        class Params:
+            mass: float = 1.0
+            length: float = 1.0
+    """
+    cls = dataclasses.dataclass(frozen=True)(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    jax.tree_util.register_dataclass(cls, data_fields=names, meta_fields=[])
+
+    def replace(self, **changes):
+        return dataclasses.replace(self, **changes)
+
+    cls.replace = replace
+    return cls

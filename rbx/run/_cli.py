@@ -1,0 +1,214 @@
+"""The ``rbx`` command: ``rbx run CONFIG`` and ``rbx list``.
+
+User errors (bad config keys, types, ranges, missing files) exit with status 2
+and one message naming the problem; no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import shutil
+import sys
+import time
+import traceback
+from pathlib import Path
+
+from ._config import (
+    ConfigError,
+    RunSettings,
+    apply_overrides,
+    dumps_toml,
+    from_dict,
+    read_toml,
+    to_dict,
+)
+
+_RUNNER_KEYS = {f.name for f in dataclasses.fields(RunSettings)}
+
+
+ENTRY_POINT_GROUP = "rbx.experiments"
+
+
+def _experiment_entry_points() -> dict:
+    from importlib.metadata import entry_points
+
+    return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def experiment_names() -> list[str]:
+    """Names of the experiment kinds registered under the ``rbx.experiments`` entry-point group.
+
+    rbx registers its own kinds (the ``experiments/`` folder, installed as
+    ``rbx_experiments``); any installed package can add kinds by declaring
+    ``[project.entry-points."rbx.experiments"] my_kind = "my_pkg.my_module"``.
+    """
+    return sorted(_experiment_entry_points())
+
+
+def load_experiment(name: str):
+    """Import the module registered as experiment kind ``name``; it must define ``Config`` and ``run``."""
+    eps = _experiment_entry_points()
+    if name not in eps:
+        raise ConfigError(
+            f"experiment = {name!r} is not known; available: {', '.join(sorted(eps))}"
+        )
+    module = eps[name].load()
+    if not (hasattr(module, "Config") and hasattr(module, "run")):
+        raise ConfigError(f"experiment {name!r} ({eps[name].value}) does not define Config and run")
+    return module
+
+
+def resolve(config_path: str | Path, overrides: list[str] = ()):
+    """Read a config file into (RunSettings, experiment module, experiment Config)."""
+    config_path = Path(config_path)
+    data = apply_overrides(read_toml(config_path), list(overrides))
+    runner = {k: v for k, v in data.items() if k in _RUNNER_KEYS}
+    rest = {k: v for k, v in data.items() if k not in _RUNNER_KEYS}
+    if "experiment" not in runner:
+        raise ConfigError(f"{config_path}: missing required key experiment")
+    settings = from_dict(RunSettings, runner)
+    if not settings.name:
+        settings = dataclasses.replace(settings, name=config_path.stem)
+    module = load_experiment(settings.experiment)
+    cfg = from_dict(module.Config, rest)
+    return settings, module, cfg
+
+
+def run_config(config_path, overrides=(), out="runs"):
+    """Run one config; returns the final run directory."""
+    import jax
+
+    from ._rundir import Run, provenance
+
+    settings, module, cfg = resolve(config_path, overrides)
+    jax.config.update("jax_enable_x64", settings.precision == "float64")
+    run = Run(
+        out, settings.experiment, settings.name, seed=settings.seed, precision=settings.precision
+    )
+    resolved = {**to_dict(settings), **to_dict(cfg)}
+    run.save_text("config.toml", dumps_toml(resolved))
+    prov = provenance(seed=settings.seed, precision=settings.precision)
+    run.log(f"output will go to {run._parent / run._final_stem}")
+    t0 = time.perf_counter()
+    try:
+        metrics = module.run(cfg, run)
+        metrics = {} if metrics is None else dict(metrics)
+        metrics.setdefault("wall_time_s", time.perf_counter() - t0)
+        run.save_json("metrics.json", metrics)
+        prov["wall_time_s"] = time.perf_counter() - t0
+        prov["files"] = sorted([*run.files, "provenance.json"])
+        run.save_json("provenance.json", prov)
+    except ConfigError:
+        shutil.rmtree(run.path, ignore_errors=True)  # a user error: nothing worth keeping
+        raise
+    except BaseException:
+        failed = run.fail()
+        print(f"rbx: run failed; partial output kept in {failed}", file=sys.stderr)
+        raise
+    final = run.finish()
+    print(f"rbx: wrote {final}", file=sys.stderr)
+    summary = {k: v for k, v in metrics.items() if isinstance(v, int | float | str)}
+    print(json.dumps(summary, indent=2))
+    return final
+
+
+def _config_dirs() -> list[Path]:
+    import rbx_experiments
+
+    shipped = Path(rbx_experiments.__file__).resolve().parent.parent / "configs"
+    dirs = [Path.cwd() / "configs", shipped]
+    out = []
+    for d in dirs:
+        if d.is_dir() and d.resolve() not in [o.resolve() for o in out]:
+            out.append(d)
+    return out
+
+
+def list_all(stream=None):
+    """Print the experiments and the shipped configs (to ``stream``, default stdout)."""
+    stream = sys.stdout if stream is None else stream
+    print("experiments:", file=stream)
+    for name in experiment_names():
+        module = load_experiment(name)
+        doc = (module.__doc__ or "").strip().splitlines()
+        print(f"  {name:20s} {doc[0] if doc else ''}", file=stream)
+    for d in _config_dirs():
+        print(f"configs ({d}):", file=stream)
+        for p in sorted(d.glob("*.toml")):
+            try:
+                exp = read_toml(p).get("experiment", "?")
+            except ConfigError:
+                exp = "(invalid TOML)"
+            print(f"  {p.name:36s} experiment = {exp}", file=stream)
+
+
+def _use_all_cpu_cores():
+    """Expose one XLA CPU device per core so sweeps shard over all of them.
+
+    Runs before JAX's backend starts (the first computation), only in the
+    command-line entry point, and only if the user has not chosen a device
+    count in ``XLA_FLAGS``; ``RBX_CPU_DEVICES=1`` keeps a single CPU device.
+    GPUs are unaffected (the flag counts host devices only).
+    """
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" in flags:
+        return
+    raw = os.environ.get("RBX_CPU_DEVICES", "")
+    try:
+        n = int(raw) if raw else len(os.sched_getaffinity(0))
+    except (ValueError, AttributeError):
+        n = os.cpu_count() or 1
+    if n > 1:
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
+
+
+def main(argv=None) -> int:
+    """Parse ``argv`` and run a command; returns the exit status."""
+    parser = argparse.ArgumentParser(prog="rbx", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    p_run = sub.add_parser("run", help="run an experiment from a TOML config")
+    p_run.add_argument("config", help="path to a TOML config (see `rbx list`)")
+    p_run.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config key (dotted for tables, TOML value syntax); repeatable",
+    )
+    p_run.add_argument(
+        "--out", default="runs", help="root directory for run outputs (default: runs)"
+    )
+    sub.add_parser("list", help="list experiments and shipped configs")
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "list":
+            list_all()
+        else:
+            run_config(args.config, args.overrides, args.out)
+    except ConfigError as e:
+        print(f"rbx: error: {e}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # e.g. `rbx list | head`
+        sys.stderr.close()
+        return 0
+    except KeyboardInterrupt:
+        print("rbx: interrupted", file=sys.stderr)
+        return 130
+    except Exception:
+        traceback.print_exc()
+        return 1
+    return 0
+
+
+def console_main():
+    """The ``rbx`` console script: use every CPU core, then :func:`main`."""
+    _use_all_cpu_cores()
+    sys.exit(main())
+
+
+if __name__ == "__main__":
+    console_main()

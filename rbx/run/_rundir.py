@@ -1,0 +1,208 @@
+"""Run directories: resolved config, metrics, figures, arrays and provenance.
+
+A run writes ``<out>/<experiment>/<YYYYmmdd-HHMMSS>-<name>/``. The directory
+is assembled under a hidden ``.partial`` name and renamed into place when the
+run succeeds, so an existing run is never overwritten and a crashed run never
+looks complete (it is kept as ``…-failed`` for inspection). Each file is
+written to a temporary name and renamed (atomic on POSIX).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import io
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..sim._progress import Progress
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` via a temporary file and ``os.replace``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def to_jsonable(obj: Any, *, path: str = "metrics") -> Any:
+    """Convert numpy/JAX scalars and arrays to JSON values; raise on NaN/inf."""
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v, path=f"{path}.{k}") for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [to_jsonable(v, path=f"{path}[{i}]") for i, v in enumerate(obj)]
+    if hasattr(obj, "__array__") and not isinstance(obj, str | bytes):
+        arr = np.asarray(obj)
+        if arr.ndim == 0:
+            return to_jsonable(arr.item(), path=path)
+        return to_jsonable(arr.tolist(), path=path)
+    if isinstance(obj, float):
+        if not math.isfinite(obj):
+            raise ValueError(f"{path} is {obj}: refusing to write a non-finite metric")
+        return obj
+    if isinstance(obj, bool | int | str) or obj is None:
+        return obj
+    if isinstance(obj, np.generic):
+        return to_jsonable(obj.item(), path=path)
+    raise TypeError(f"{path}: cannot write {type(obj).__name__} to JSON")
+
+
+def _git_commit() -> dict:
+    root = Path(__file__).resolve().parent.parent
+    try:
+        commit = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
+        if commit.returncode != 0:
+            return {"commit": None, "dirty": None}
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
+        return {"commit": commit.stdout.strip(), "dirty": bool(dirty.stdout.strip())}
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "dirty": None}
+
+
+def provenance(*, seed: int, precision: str) -> dict:
+    """Versions, git commit, precision, seed, devices and the command line."""
+    import jax
+    import jaxlib
+
+    from .. import __version__
+
+    return {
+        "rbx_version": __version__,
+        "jax_version": jax.__version__,
+        "jaxlib_version": jaxlib.__version__,
+        "numpy_version": np.__version__,
+        "python": sys.version.split()[0],
+        "platform": platform.platform(),
+        "devices": [str(d) for d in jax.devices()],
+        "git": _git_commit(),
+        "precision": precision,
+        "x64_enabled": bool(jax.config.jax_enable_x64),
+        "seed": seed,
+        "argv": sys.argv,
+        "started": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
+    }
+
+
+class Run:
+    """Where an experiment writes its outputs; created by the runner.
+
+    Attributes:
+        path: the run directory (while running, its ``.partial`` name).
+        experiment, name: what runs.
+        seed: PRNG seed from the config.
+        precision: "float32" or "float64"; ``dtype`` is the matching NumPy dtype.
+    """
+
+    def __init__(
+        self, root: str | Path, experiment: str, name: str, *, seed=0, precision="float64"
+    ):
+        self.experiment = experiment
+        self.name = name
+        self.seed = int(seed)
+        self.precision = precision
+        self.dtype = np.dtype(precision)
+        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+        self._parent = Path(root) / experiment
+        self._parent.mkdir(parents=True, exist_ok=True)
+        self._final_stem = f"{stamp}-{name}"
+        self.path = Path(tempfile.mkdtemp(dir=self._parent, prefix=f".{self._final_stem}.partial-"))
+        self.files: list[str] = []
+
+    # -- writers ---------------------------------------------------------
+    def file(self, name: str) -> Path:
+        """Path of a new file ``name`` in the run; refuses to overwrite."""
+        p = self.path / name
+        if p.exists():
+            raise FileExistsError(f"{p} already written in this run")
+        self.files.append(name)
+        return p
+
+    def save_json(self, name: str, obj) -> Path:
+        """Write ``obj`` as indented JSON (non-finite numbers are an error)."""
+        text = json.dumps(to_jsonable(obj, path=name.removesuffix(".json")), indent=2)
+        return atomic_write_bytes(self.file(name), (text + "\n").encode())
+
+    def save_text(self, name: str, text: str) -> Path:
+        """Write a text file."""
+        return atomic_write_bytes(self.file(name), text.encode())
+
+    def save_arrays(self, name: str, **arrays) -> Path:
+        """Write arrays to ``name`` (``.npz``, uncompressed)."""
+        name = name if name.endswith(".npz") else name + ".npz"
+        buf = io.BytesIO()
+        np.savez(buf, **{k: np.asarray(v) for k, v in arrays.items()})
+        return atomic_write_bytes(self.file(name), buf.getvalue())
+
+    def save_figure(self, fig, name: str, *, dpi: int = 150) -> Path:
+        """Write a matplotlib figure as PNG and close it."""
+        import matplotlib.pyplot as plt
+
+        name = name if name.endswith(".png") else name + ".png"
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+        plt.close(fig)
+        return atomic_write_bytes(self.file(name), buf.getvalue())
+
+    def progress(self, total: int, *, desc: str = "", unit: str = "it") -> Progress:
+        """A :class:`~rbx.sim.Progress` display on stderr."""
+        return Progress(total, desc=desc or self.experiment, unit=unit)
+
+    def log(self, message: str):
+        """Print a status line on stderr."""
+        print(f"[{self.experiment}] {message}", file=sys.stderr, flush=True)
+
+    # -- lifecycle (runner) ----------------------------------------------
+    def finish(self) -> Path:
+        """Rename the partial directory to its final, never-overwritten name."""
+        for i in range(1000):
+            stem = self._final_stem if i == 0 else f"{self._final_stem}-{i + 1}"
+            final = self._parent / stem
+            if final.exists():  # os.rename would replace an empty directory
+                continue
+            try:
+                os.rename(self.path, final)
+            except OSError:  # taken meanwhile by a concurrent run
+                continue
+            self.path = final
+            return final
+        raise RuntimeError(f"could not find a free run directory name for {self._final_stem}")
+
+    def fail(self) -> Path:
+        """Keep a crashed run's partial output as ``…-failed``."""
+        final = self._parent / f"{self._final_stem}-failed"
+        i = 1
+        while final.exists():
+            i += 1
+            final = self._parent / f"{self._final_stem}-failed-{i}"
+        os.rename(self.path, final)
+        self.path = final
+        return final

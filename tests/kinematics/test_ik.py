@@ -1,0 +1,157 @@
+"""Batched IK (damped least squares / LM, optax variant) on the RRP leg and the UR5."""
+
+import jax
+import jax.numpy as jnp
+import modern_robotics as mr
+import numpy as np
+import optax
+from _kinematics_chains import UR5_HOME, UR5_SCREWS
+
+import rbx
+from rbx import kinematics as screw
+from rbx.systems import rrp_leg as leg
+
+LO = np.array(leg.DEFAULT_LOWER)
+HI = np.array(leg.DEFAULT_UPPER)
+Q0 = 0.5 * (LO + HI)
+
+
+def _leg_ik(p, point, max_iters):
+    return rbx.kinematics.ik_dls(
+        leg.screws, leg.M_home, p, Q0, lower=LO, upper=HI, point=point, max_iters=max_iters
+    )
+
+
+# one compiled solver for all leg tests (the point offset and the cap are traced)
+_SOLVE_ONE = jax.jit(_leg_ik)
+_SOLVE = jax.jit(jax.vmap(_leg_ik, in_axes=(0, None, None)))
+ORIGIN = np.zeros(3)
+
+
+_PAD = 2048  # every batch is padded to this size so that _SOLVE compiles once
+
+
+def _solve_leg(P, point=ORIGIN, max_iters=30):
+    P = np.asarray(P)
+    padded = np.concatenate([P, np.broadcast_to(P[:1], (_PAD - len(P), 3))])
+    res = _SOLVE(padded, point, max_iters)
+    return jax.tree_util.tree_map(lambda x: x[: len(P)], res)
+
+
+def test_leg_batch_converges_within_limits():
+    Q = np.asarray(leg.sample_joints(jax.random.PRNGKey(0), _PAD))
+    P = np.asarray(jax.vmap(leg.fk)(Q))
+    res = _solve_leg(P)
+    status = np.asarray(res.status)
+    assert np.mean(status == rbx.kinematics.IKStatus.CONVERGED) >= 0.999
+    q = np.asarray(res.q)
+    err = np.linalg.norm(np.asarray(jax.vmap(leg.fk)(q)) - P, axis=1)
+    assert np.all(err[status == 0] <= 1e-10)
+    np.testing.assert_allclose(np.asarray(res.error)[status == 0], err[status == 0], atol=1e-15)
+    assert np.all((q >= LO) & (q <= HI))
+    assert np.asarray(res.iterations).max() <= 30
+    # FK(IK(x)) = x and, within these limits, IK is unique: it matches the analytic solution
+    sols, valid = jax.vmap(lambda p: leg.ik_analytic(p, lower=LO, upper=HI))(P[:200])
+    best = np.where(np.asarray(valid), np.abs(np.asarray(sols) - q[:200, None]).max(-1), np.inf)
+    assert np.all(best.min(1) < 1e-8)
+
+
+def test_unreachable_targets_give_closest_point():
+    d = np.array([[0.3, -0.4, 0.8], [0.1, 0.2, 0.9], [-0.5, 0.1, 0.5]])
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    P = np.concatenate([1.5 * d, 0.1 * d])  # beyond q3,max = 1 and inside q3,min = 0.2
+    res = _solve_leg(P)
+    np.testing.assert_array_equal(np.asarray(res.status), rbx.kinematics.IKStatus.UNREACHABLE)
+    closest = np.concatenate([1.0 * d, 0.2 * d])
+    np.testing.assert_allclose(np.asarray(jax.vmap(leg.fk)(res.q)), closest, atol=1e-7)
+    np.testing.assert_allclose(np.asarray(res.error), [0.5] * 3 + [0.1] * 3, atol=1e-7)
+    assert np.asarray(res.iterations).max() < 30
+
+
+def test_iteration_cap_is_reported():
+    p = np.asarray(leg.fk(np.array([1.2, -1.0, 0.9])))
+    res = _SOLVE_ONE(p, ORIGIN, 2)
+    assert int(res.status) == rbx.kinematics.IKStatus.MAX_ITERS and int(res.iterations) == 2
+
+
+def test_batch_helper_and_vmap_match_single_solves():
+    P = np.asarray(leg.sample_workspace(jax.random.PRNGKey(2), 40))
+    a = _solve_leg(P)
+    b = jax.jit(
+        lambda P_: rbx.kinematics.ik_dls_batch(
+            leg.screws, leg.M_home, P_, Q0, lower=LO, upper=HI, batch_size=16
+        )
+    )(P)
+    np.testing.assert_allclose(a.q, b.q, atol=1e-14)
+    np.testing.assert_array_equal(a.status, b.status)
+    for i in (0, 7):
+        one = _SOLVE_ONE(P[i], ORIGIN, 30)
+        np.testing.assert_allclose(one.q, a.q[i], atol=1e-14)
+        assert int(one.iterations) == int(a.iterations[i])
+
+
+def test_tool_point_offset():
+    r = np.array([0.0, 0.05, 0.1])
+    Q = np.asarray(leg.sample_joints(jax.random.PRNGKey(7), 50))
+    P = np.asarray(jax.vmap(lambda q: screw.point_position(leg.screws, leg.M_home, q, point=r))(Q))
+    res = _solve_leg(P, r)
+    ok = np.asarray(res.status) == rbx.kinematics.IKStatus.CONVERGED
+    assert ok.mean() >= 0.95
+    got = jax.vmap(lambda q: screw.point_position(leg.screws, leg.M_home, q, point=r))(res.q)
+    np.testing.assert_allclose(np.asarray(got)[ok], P[ok], atol=1e-10)
+
+
+def test_ur5_pose_ik_against_ikinspace():
+    rng = np.random.default_rng(5)
+    Qt = rng.uniform(-2, 2, size=(8, 6))
+    Q0s = Qt + rng.normal(scale=0.2, size=Qt.shape)
+    T = np.stack([mr.FKinSpace(UR5_HOME, UR5_SCREWS.T, q) for q in Qt])
+    solve = jax.vmap(lambda t, q0: screw.ik_dls(UR5_SCREWS, UR5_HOME, t, q0, max_iters=50))
+    res = jax.jit(solve)(T, Q0s)
+    assert np.all(np.asarray(res.status) == rbx.kinematics.IKStatus.CONVERGED)
+    T_got = np.asarray(jax.vmap(lambda q: screw.fk_space(UR5_SCREWS, UR5_HOME, q))(res.q))
+    np.testing.assert_allclose(T_got, T, atol=1e-9)
+    n_mr = 0
+    for i in range(len(Qt)):
+        q_mr, ok = mr.IKinSpace(UR5_SCREWS.T, UR5_HOME, T[i], Q0s[i], 1e-10, 1e-10)
+        n_mr += ok
+        if ok:  # both are solutions of the same pose
+            np.testing.assert_allclose(mr.FKinSpace(UR5_HOME, UR5_SCREWS.T, q_mr), T[i], atol=1e-8)
+    assert n_mr >= 1
+
+
+def test_optax_variant_with_posture_term():
+    q_true = np.array([0.3, -0.8, 1.0, 0.2, -0.5, 0.4])
+    p = np.asarray(screw.point_position(UR5_SCREWS, UR5_HOME, q_true))
+    q_rest = np.zeros(6)
+
+    @jax.jit
+    def solve(w):
+        cost = rbx.kinematics.position_posture_cost(
+            UR5_SCREWS, UR5_HOME, p, q_rest=q_rest, posture_weight=w
+        )
+        lo, hi = -np.full(6, 2.0), np.full(6, 2.0)
+        return rbx.kinematics.ik_optax(
+            cost, q_rest, optax.adam(2e-2), steps=1500, lower=lo, upper=hi
+        )
+
+    q_small, hist = solve(1e-6)
+    assert np.asarray(hist)[-1] < 1e-2 * np.asarray(hist)[0]
+    err = np.linalg.norm(np.asarray(screw.point_position(UR5_SCREWS, UR5_HOME, q_small)) - p)
+    assert err < 2e-3
+    q_big, _ = solve(1e-1)
+    # a heavier posture term keeps the solution closer to q_rest (at a larger position error)
+    assert np.linalg.norm(q_big) < np.linalg.norm(q_small)
+    assert np.all(np.abs(np.asarray(q_small)) <= 2.0)
+
+
+def test_float32():
+    P = jnp.asarray(leg.sample_workspace(jax.random.PRNGKey(3), 20), jnp.float32)
+    res = jax.vmap(
+        lambda p: rbx.kinematics.ik_dls(
+            leg.screws, leg.M_home, p, jnp.asarray(Q0, jnp.float32), lower=LO, upper=HI
+        )
+    )(P)
+    assert res.q.dtype == jnp.float32 and res.error.dtype == jnp.float32
+    assert np.mean(np.asarray(res.status) == 0) >= 0.95
+    assert np.asarray(res.error).max() < 1e-4

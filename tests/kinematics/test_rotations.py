@@ -1,0 +1,133 @@
+"""rbx.rotations against SciPy's Rotation (scalar-last quaternions there) and the closed forms."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from rbx import kinematics as rot
+
+RNG = np.random.default_rng(1)
+N = 64
+
+
+def _to_wxyz(q_xyzw):
+    return np.concatenate([q_xyzw[..., 3:], q_xyzw[..., :3]], axis=-1)
+
+
+RPY = np.concatenate(
+    [
+        RNG.uniform([-np.pi, -np.pi / 2, -np.pi], [np.pi, np.pi / 2, np.pi], size=(N, 3)),
+        [[0.3, np.pi / 2, -0.4], [0.3, -np.pi / 2, 1.2], [0.0, 0.0, 0.0], [np.pi, 0.0, 0.0]],
+        [[0.1, np.pi / 2 - 1e-9, 0.2], [-2.0, -np.pi / 2 + 1e-7, 3.0]],
+    ]
+)
+REF = Rotation.from_euler("xyz", RPY)  # extrinsic x-y-z = Rz(yaw) Ry(pitch) Rx(roll)
+
+
+@jax.jit
+def _all(rpy):
+    R = jax.vmap(rot.rpy_to_matrix)(rpy)
+    q = jax.vmap(rot.rpy_to_quat)(rpy)
+    return dict(
+        R=R,
+        q=q,
+        q_from_R=jax.vmap(rot.matrix_to_quat)(R),
+        R_from_q=jax.vmap(rot.quat_to_matrix)(q),
+        rpy_from_R=jax.vmap(rot.matrix_to_rpy)(R),
+        rpy_from_q=jax.vmap(rot.quat_to_rpy)(q),
+        aa=jax.vmap(rot.matrix_to_axis_angle)(R),
+    )
+
+
+OUT = {k: np.asarray(v) if not isinstance(v, tuple) else v for k, v in _all(RPY).items()}
+
+
+def test_matrix_and_quaternion_match_scipy():
+    np.testing.assert_allclose(OUT["R"], REF.as_matrix(), atol=1e-15)
+    q_ref = _to_wxyz(REF.as_quat())
+    for q in (OUT["q"], OUT["q_from_R"]):
+        assert np.all(q[:, 0] >= 0)  # canonical representative
+        assert np.all(jax.vmap(lambda a, b: rot.quat_allclose(a, b, atol=1e-14))(q, q_ref))
+    np.testing.assert_allclose(OUT["R_from_q"], REF.as_matrix(), atol=1e-15)
+
+
+def test_rpy_round_trip_including_gimbal_lock():
+    for key in ("rpy_from_R", "rpy_from_q"):
+        rpy = OUT[key]
+        assert np.all(np.isfinite(rpy))
+        np.testing.assert_allclose(jax.vmap(rot.rpy_to_matrix)(rpy), REF.as_matrix(), atol=2e-15)
+        regular = np.abs(np.cos(RPY[:, 1])) > 1e-6
+        np.testing.assert_allclose(rpy[regular], RPY[regular], atol=1e-13)
+        np.testing.assert_allclose(np.abs(rpy[:, 1]), np.abs(RPY[:, 1]), atol=1e-14)
+
+
+def test_gimbal_lock_conventions():
+    for pitch in (np.pi / 2, -np.pi / 2):
+        R = rot.rpy_to_matrix(np.array([0.7, pitch, 0.2]))
+        rpy = np.asarray(rot.matrix_to_rpy(R))
+        assert rpy[2] == 0.0 and np.isclose(rpy[1], pitch, atol=1e-15)
+        # only roll − yaw (pitch = +π/2) or roll + yaw (pitch = −π/2) is defined
+        expected = 0.7 - 0.2 if pitch > 0 else 0.7 + 0.2
+        np.testing.assert_allclose(rpy[0], expected, atol=1e-14)
+        assert bool(rot.is_gimbal_locked(rpy))
+        g = jax.grad(lambda R_: jnp.sum(rot.matrix_to_rpy(R_)))(R)
+        assert np.all(np.isfinite(np.asarray(g)))
+    # the report's asin-based pitch overflows its domain by rounding; atan2 needs no clip
+    R = Rotation.from_euler("xyz", [0.0, np.pi / 2, 0.0]).as_matrix()
+    R[2, 0] = -1.0 - 1e-16 * 4
+    assert np.isfinite(np.asarray(rot.matrix_to_rpy(R))).all()
+
+
+def test_axis_angle():
+    axis, angle = OUT["aa"]
+    rv = REF.as_rotvec()
+    np.testing.assert_allclose(np.asarray(angle), np.linalg.norm(rv, axis=1), atol=1e-13)
+    big = np.linalg.norm(rv, axis=1) > 1e-6
+    np.testing.assert_allclose(
+        np.asarray(axis)[big], rv[big] / np.linalg.norm(rv[big], axis=1, keepdims=True), atol=1e-12
+    )
+    R = jax.vmap(rot.axis_angle_to_matrix)(axis, angle)
+    np.testing.assert_allclose(R, REF.as_matrix(), atol=1e-14)
+    q = jax.vmap(rot.axis_angle_to_quat)(axis, angle)
+    assert np.all(jax.vmap(rot.quat_allclose)(q, OUT["q"]))
+    a, th = rot.quat_to_axis_angle(np.array([1.0, 0, 0, 0]))
+    np.testing.assert_allclose(a, [1, 0, 0])
+    assert float(th) == 0.0
+
+
+def test_quaternion_sign_ambiguity_and_distance():
+    q = OUT["q"][:8]
+    q2 = OUT["q"][8:16]
+    d = np.asarray(jax.vmap(rot.quat_distance)(q, q2))
+    d_neg = np.asarray(jax.vmap(rot.quat_distance)(q, -q2))
+    np.testing.assert_allclose(d, d_neg, atol=0)
+    ref = (Rotation.from_quat(REF.as_quat()[:8]).inv() * REF[8:16]).magnitude()
+    np.testing.assert_allclose(d, ref, atol=1e-12)
+    assert np.all(jax.vmap(rot.quat_allclose)(q, -q))
+    assert not bool(rot.quat_allclose(q[0], q2[0]))
+    # precise for nearby rotations (2 arccos|a·b| would lose half the digits)
+    small = Rotation.from_rotvec([1e-9, 0, 0])
+    a = _to_wxyz((REF[0] * small).as_quat())
+    np.testing.assert_allclose(rot.quat_distance(OUT["q"][0], a), 1e-9, rtol=1e-6)
+    np.testing.assert_allclose(rot.quat_canonical(-q[0]), q[0])
+
+
+def test_quaternion_product_composes_rotations():
+    a, b = OUT["q"][0], OUT["q"][1]
+    ab = rot.quat_multiply(a, b)
+    np.testing.assert_allclose(rot.quat_to_matrix(ab), OUT["R"][0] @ OUT["R"][1], atol=1e-15)
+    np.testing.assert_allclose(rot.quat_to_matrix(rot.quat_conjugate(a)), OUT["R"][0].T, atol=1e-15)
+
+
+def test_vmap_matches_single_and_float32():
+    i = 5
+    np.testing.assert_allclose(rot.matrix_to_rpy(OUT["R"][i]), OUT["rpy_from_R"][i], atol=1e-15)
+    np.testing.assert_allclose(rot.matrix_to_quat(OUT["R"][i]), OUT["q_from_R"][i], atol=1e-15)
+    r32 = jnp.asarray(RPY[i], jnp.float32)
+    for f in (rot.rpy_to_matrix, rot.rpy_to_quat):
+        assert f(r32).dtype == jnp.float32
+    R32 = rot.rpy_to_matrix(r32)
+    for f in (rot.matrix_to_rpy, rot.matrix_to_quat):
+        assert f(R32).dtype == jnp.float32
+    np.testing.assert_allclose(rot.matrix_to_rpy(R32), RPY[i], atol=1e-5)

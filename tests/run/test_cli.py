@@ -1,0 +1,191 @@
+"""The `rbx` command in-process: config errors exit 2 naming the key; run directories."""
+
+import json
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import rbx
+from rbx.run import _cli as cli
+
+ROOT = Path(__file__).resolve().parents[2]
+PEND = ROOT / "configs" / "pendulum_simulate.toml"
+ARM = ROOT / "configs" / "planar_2r_simulate.toml"
+FAST = ["--set", "duration=0.2", "--set", "dt=0.01", "--set", "save_every=1"]
+
+
+def _run(capsys, *argv):
+    code = cli.main(list(map(str, argv)))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def _write(tmp_path, text, name="cfg.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize(
+    "overrides,key",
+    [
+        (["--set", "dtt=0.1"], "dtt"),  # unknown key
+        (["--set", "system.params.masss=1.0"], "system.params.masss"),  # unknown nested key
+        (["--set", "dt=fast"], "dt"),  # wrong type
+        (["--set", "steps_per_plot=3"], "steps_per_plot"),
+        (["--set", "dt=0"], "dt"),  # dt ≤ 0
+        (["--set", "dt=-0.01"], "dt"),
+        (["--set", "system.params.mass=-1.0"], "system.params.mass"),  # negative mass
+        (["--set", "system.params.damping=[1, 2]"], "system.params.damping"),
+        (["--set", "method=leapfrog"], "method"),
+        (["--set", "q0=[1.0, 2.0]"], "q0"),  # wrong length for the pendulum
+        (["--set", "precision=float16"], "precision"),
+        (["--set", "seed=-1"], "seed"),
+        (["--set", "save_every=7"], "save_every"),
+        (["--set", "system.kind=triple_pendulum"], "system.kind"),
+        (["--set", "experiment=nonexistent"], "nonexistent"),
+        (["--set", "dt"], "dt"),  # bad --set syntax
+        (["--set", "=3"], "empty key"),
+    ],
+)
+def test_config_errors_exit_2_naming_the_key(capsys, tmp_path, overrides, key):
+    code, out, err = _run(capsys, "run", PEND, *overrides, "--out", tmp_path)
+    assert code == 2, err
+    assert key in err
+    assert "Traceback" not in err and "Traceback" not in out
+    assert not list(tmp_path.rglob("metrics.json"))
+
+
+def test_arm_range_and_unknown_key_errors(capsys, tmp_path):
+    code, _, err = _run(capsys, "run", ARM, "--set", "system.params.zz2=-0.1", "--out", tmp_path)
+    assert code == 2 and "system.params.zz2" in err
+    code, _, err = _run(capsys, "run", ARM, "--set", "system.params.mass=1", "--out", tmp_path)
+    assert code == 2 and "system.params.mass" in err and "allowed" in err
+
+
+def test_file_errors_exit_2(capsys, tmp_path):
+    code, _, err = _run(capsys, "run", tmp_path / "missing.toml", "--out", tmp_path)
+    assert code == 2 and "missing.toml" in err and "Traceback" not in err
+    bad = _write(tmp_path, "experiment = simulate\n")  # invalid TOML
+    code, _, err = _run(capsys, "run", bad, "--out", tmp_path)
+    assert code == 2 and "invalid TOML" in err
+    noexp = _write(tmp_path, "dt = 0.1\n", "noexp.toml")
+    code, _, err = _run(capsys, "run", noexp, "--out", tmp_path)
+    assert code == 2 and "experiment" in err
+    wrong = _write(tmp_path, 'experiment = "simulate"\ndt = "0.1"\n', "wrong.toml")
+    code, _, err = _run(capsys, "run", wrong, "--out", tmp_path)
+    assert code == 2 and "dt" in err and "number" in err
+
+
+def test_list_shows_experiments_and_configs(capsys):
+    code, out, _ = _run(capsys, "list")
+    assert code == 0
+    assert "simulate" in out
+    assert "pendulum_simulate.toml" in out and "planar_2r_simulate.toml" in out
+
+
+def _run_dirs(out):
+    return sorted(p for p in (out / "simulate").iterdir() if not p.name.startswith("."))
+
+
+def test_run_directory_contents_and_no_overwrite(capsys, tmp_path):
+    code, _, err = _run(capsys, "run", ARM, *FAST, "--set", "seed=3", "--out", tmp_path)
+    assert code == 0, err
+    code, _, err = _run(capsys, "run", ARM, *FAST, "--set", "seed=3", "--out", tmp_path)
+    assert code == 0, err
+    runs = _run_dirs(tmp_path)
+    assert len(runs) == 2 and runs[0] != runs[1]
+    assert all(r.name.endswith(("planar_2r_simulate", "planar_2r_simulate-2")) for r in runs)
+    first = runs[0]
+    names = {p.name for p in first.iterdir()}
+    expected = {
+        "config.toml",
+        "metrics.json",
+        "provenance.json",
+        "trajectory.npz",
+        "trajectory.png",
+        "energy.png",
+        "end_effector_path.png",
+    }
+    assert expected <= names
+    assert not [n for n in names if n.endswith(".tmp")]
+    for png in first.glob("*.png"):
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    cfg = tomllib.loads((first / "config.toml").read_text())
+    assert cfg["experiment"] == "simulate" and cfg["seed"] == 3 and cfg["duration"] == 0.2
+    assert cfg["system"]["kind"] == "planar_2r"
+    prov = json.loads((first / "provenance.json").read_text())
+    assert prov["rbx_version"] == rbx.__version__
+    import jax
+
+    assert prov["jax_version"] == jax.__version__
+    assert prov["precision"] == "float64" and prov["seed"] == 3
+    assert "commit" in prov["git"]
+    metrics = json.loads((first / "metrics.json").read_text())
+    assert metrics["steps"] == 20
+    assert 0 <= metrics["energy_drift_undamped_relative"] < 1e-3
+    arrays = np.load(first / "trajectory.npz")
+    assert arrays["q"].shape == (21, 2) and arrays["q"].dtype == np.float64
+    assert arrays["end_effector"].shape == (21, 2)
+    np.testing.assert_allclose(arrays["q"][0], [0.3, 0.8])
+
+
+def test_set_overrides_take_effect(capsys, tmp_path):
+    code, _, err = _run(
+        capsys,
+        "run",
+        PEND,
+        *FAST,
+        "--set",
+        "q0=[0.5]",
+        "--set",
+        "system.params.damping=0.0",
+        "--set",
+        "name=custom",
+        "--out",
+        tmp_path,
+    )
+    assert code == 0, err
+    (run,) = _run_dirs(tmp_path)
+    assert run.name.endswith("-custom")
+    cfg = tomllib.loads((run / "config.toml").read_text())
+    assert cfg["q0"] == [0.5] and cfg["system"]["params"]["damping"] == 0.0
+    arrays = np.load(run / "trajectory.npz")
+    np.testing.assert_allclose(arrays["q"][0], [0.5])
+    np.testing.assert_allclose(arrays["q"], arrays["q_undamped"], atol=1e-15)  # no damping
+
+
+def test_float32_precision_run(capsys, tmp_path):
+    try:
+        code, _, err = _run(
+            capsys, "run", PEND, *FAST, "--set", "precision=float32", "--out", tmp_path
+        )
+    finally:
+        import jax
+
+        jax.config.update("jax_enable_x64", True)  # the runner switched x64 off
+    assert code == 0, err
+    (run,) = _run_dirs(tmp_path)
+    arrays = np.load(run / "trajectory.npz")
+    assert arrays["q"].dtype == np.float32 and arrays["energy"].dtype == np.float32
+    prov = json.loads((run / "provenance.json").read_text())
+    assert prov["precision"] == "float32" and prov["x64_enabled"] is False
+
+
+@pytest.mark.parametrize(
+    "config",
+    sorted(p.name for p in (Path(__file__).resolve().parents[2] / "configs").glob("*.toml")),
+)
+def test_resolved_config_round_trips(tmp_path, config):
+    """A run's written config.toml re-reads to the same resolved config (runs can be redone)."""
+    from rbx.run._config import dumps_toml
+
+    path = Path(__file__).resolve().parents[2] / "configs" / config
+    settings, _, cfg = cli.resolve(path)
+    written = tmp_path / "config.toml"
+    written.write_text(dumps_toml({**rbx.run.to_dict(settings), **rbx.run.to_dict(cfg)}))
+    settings2, _, cfg2 = cli.resolve(written)
+    assert settings2 == settings
+    assert rbx.run.to_dict(cfg2) == rbx.run.to_dict(cfg)
