@@ -49,7 +49,7 @@ def experiment_names() -> list[str]:
 
 
 def load_experiment(name: str):
-    """Import the module registered as experiment kind ``name``; it must define ``Config`` and ``run``."""
+    """Import the module registered as experiment kind ``name`` (defines ``Config``, ``run``)."""
     eps = _experiment_entry_points()
     if name not in eps:
         raise ConfigError(
