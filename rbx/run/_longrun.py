@@ -1,0 +1,179 @@
+"""Long runs from the command line: resume, Ctrl-C, several processes, compile cache.
+
+- **Resume.** ``rbx run --resume RUN_DIR`` reopens a run directory left by a
+  killed or interrupted run (the hidden ``.<stem>.partial-…`` name or
+  ``<stem>-failed``), checks that the config resolves exactly as the one
+  stored there, keeps its sweep stores (``sweeps/<label>/``, see
+  :class:`rbx.sim.SweepStore`) and runs the experiment again: every
+  checkpointed sweep computes only its missing chunks; the rest (plots,
+  metrics) is recomputed from scratch.
+- **Ctrl-C.** While a checkpointed sweep computes, the first SIGINT lets
+  the chunks in flight finish and be written, then the run stops with status
+  130 and says how to resume; a second SIGINT (or one outside a sweep)
+  stops at once.
+- **Compile cache.** JAX's persistent compilation cache, switched on here
+  (the CLI) and never by importing rbx.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from ..sim._checkpoint import SweepStore
+from ._config import ConfigError
+
+_PARTIAL_RE = re.compile(r"^\.(?P<stem>.+)\.partial-[^/]+$")
+_FAILED_RE = re.compile(r"^(?P<stem>.+)-failed(-\d+)?$")
+KEEP_ON_RESUME = ("config.toml", "sweeps")
+
+
+# ------------------------------------------------------------------ resume
+
+
+def run_dir_stem(path: str | Path) -> str:
+    """The final name ``<YYYYmmdd-HHMMSS>-<name>`` of a partial or failed run directory."""
+    path = Path(path)
+    for pattern in (_PARTIAL_RE, _FAILED_RE):
+        m = pattern.match(path.name)
+        if m:
+            return m.group("stem")
+    raise ConfigError(
+        f"--resume {path}: not an unfinished run directory (expected a '.<stem>.partial-…' "
+        "or '<stem>-failed' directory; a finished run has nothing to resume)"
+    )
+
+
+def check_resumable(path: str | Path) -> Path:
+    """The run directory, after checking it exists and holds its ``config.toml``."""
+    path = Path(path)
+    if not path.is_dir():
+        raise ConfigError(f"--resume {path}: no such run directory")
+    run_dir_stem(path)
+    if not (path / "config.toml").is_file():
+        raise ConfigError(f"--resume {path}: config.toml is missing, cannot resume")
+    return path
+
+
+def config_difference(stored: dict, resolved: dict, prefix: str = "") -> list[str]:
+    """Dotted keys whose values differ between two resolved configs, with both values."""
+    out = []
+    for key in sorted(set(stored) | set(resolved)):
+        a, b = stored.get(key, "(absent)"), resolved.get(key, "(absent)")
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += config_difference(a, b, f"{prefix}{key}.")
+        elif a != b:
+            out.append(f"{prefix}{key}: {a!r} in the run, {b!r} now")
+    return out
+
+
+def clear_for_resume(path: Path):
+    """Remove what a run wrote besides its config and sweep stores (it is written again)."""
+    for p in path.iterdir():
+        if p.name in KEEP_ON_RESUME:
+            continue
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p)
+        else:
+            p.unlink()
+
+
+def resume_command(path: Path) -> str:
+    return f"rbx run --resume {path}"
+
+
+# ------------------------------------------------------------------ Ctrl-C
+
+
+class StopOnInterrupt:
+    """SIGINT handling for a run: finish the chunks in flight, then stop.
+
+    Use as a context manager around the run (main thread only). Sweeps get
+    ``stop=self.event`` through :func:`sweep_store`; while one of them is
+    computing, SIGINT sets the event (the sweep then raises
+    :class:`rbx.sim.SweepInterrupted`); otherwise, or on a second SIGINT, it
+    raises :class:`KeyboardInterrupt` at once.
+    """
+
+    def __init__(self, stream=None):
+        self.event = threading.Event()
+        self.stores: list[SweepStore] = []
+        self.stream = sys.stderr if stream is None else stream
+        self._previous = None
+
+    def _handle(self, signum, frame):
+        if self.event.is_set() or not any(s.active for s in self.stores):
+            raise KeyboardInterrupt
+        self.event.set()
+        print(
+            "rbx: interrupt: finishing the chunks in flight and writing them, then stopping "
+            "(press Ctrl-C again to stop at once)",
+            file=self.stream,
+            flush=True,
+        )
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+        return False
+
+
+def sweep_store(run, label: str, *, stop: StopOnInterrupt | None = None) -> SweepStore:
+    """A :class:`~rbx.sim.SweepStore` for ``run`` at ``<run>/sweeps/<label>``."""
+    if not re.fullmatch(r"[A-Za-z0-9_.-]+", label) or label.startswith("."):
+        raise ValueError(f"sweep_store: label {label!r} must be a plain file name")
+    root = getattr(run, "store_root", None) or Path(run.path) / "sweeps"
+    store = SweepStore(Path(root) / label, stop=None if stop is None else stop.event, log=run.log)
+    if stop is not None:
+        stop.stores.append(store)
+    return store
+
+
+def interrupted_message(err: BaseException, run_dir: Path | None) -> str:
+    """The status line for an interrupted run."""
+    from ..sim._checkpoint import SweepInterrupted
+
+    what = "rbx: interrupted"
+    if isinstance(err, SweepInterrupted):
+        what += f" after writing {err.done}/{err.total} chunks of {err.store.path.name}"
+    if run_dir is not None:
+        what += f"; partial run kept in {run_dir}; continue it with: {resume_command(run_dir)}"
+    return what
+
+
+# ------------------------------------------------------------ compile cache
+
+
+def default_compile_cache_dir() -> Path:
+    """``$RBX_COMPILE_CACHE``, else ``$XDG_CACHE_HOME/rbx/jax``, else ``~/.cache/rbx/jax``."""
+    if os.environ.get("RBX_COMPILE_CACHE"):
+        return Path(os.environ["RBX_COMPILE_CACHE"]).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "rbx" / "jax"
+
+
+def enable_compile_cache(path: str | Path, *, min_compile_time_s: float = 0.0):
+    """Turn on JAX's persistent compilation cache in ``path`` (call before compiling).
+
+    Compiled executables are stored on disk, keyed by the computation, the
+    JAX/XLA version, the backend and its flags, so a later process compiling
+    the same function loads it instead. Programs whose compilation takes less
+    than ``min_compile_time_s`` are not stored.
+    """
+    import jax
+
+    path = Path(path).expanduser()
+    path.mkdir(parents=True, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_time_s))
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
