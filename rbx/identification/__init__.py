@@ -1,11 +1,22 @@
 """Identification of model parameters from recordings: data, filters,
-equation-error and output-error fits, uncertainty and excitation design.
+equation-error and output-error fits over many recordings, actuator and
+sensor effects, uncertainty and excitation design.
 """
 
 from ._data import DataError as DataError
 from ._data import Recording as Recording
 from ._data import load_recording as load_recording
 from ._data import make_recording as make_recording
+from ._effects import EffectOptions as EffectOptions
+from ._effects import Effects as Effects
+from ._effects import ModelParams as ModelParams
+from ._effects import with_effects as with_effects
+from ._equation_error import DerivativeData as DerivativeData
+from ._equation_error import equation_error_solver as equation_error_solver
+from ._equation_error import fit_equation_error as fit_equation_error
+from ._equation_error import linear_least_squares as linear_least_squares
+from ._equation_error import predicted_torque as predicted_torque
+from ._equation_error import regressor as regressor
 from ._excitation import ExcitationMetrics as ExcitationMetrics
 from ._excitation import FourierCoefficients as FourierCoefficients
 from ._excitation import design_excitation as design_excitation
@@ -17,26 +28,23 @@ from ._filters import differentiate as differentiate
 from ._filters import resample_uniform as resample_uniform
 from ._filters import savgol_coefficients as savgol_coefficients
 from ._filters import savgol_filter as savgol_filter
-from ._identification import DerivativeData as DerivativeData
-from ._identification import Estimate as Estimate
-from ._identification import Parameterization as Parameterization
-from ._identification import Windows as Windows
-from ._identification import concat_windows as concat_windows
-from ._identification import confidence_interval as confidence_interval
-from ._identification import equation_error_solver as equation_error_solver
-from ._identification import field_parameterization as field_parameterization
-from ._identification import fit_equation_error as fit_equation_error
-from ._identification import fit_output_error as fit_output_error
-from ._identification import gauss_newton_uncertainty as gauss_newton_uncertainty
-from ._identification import identifiable_combinations as identifiable_combinations
-from ._identification import linear_least_squares as linear_least_squares
-from ._identification import make_windows as make_windows
-from ._identification import output_error_solver as output_error_solver
-from ._identification import pad_windows as pad_windows
-from ._identification import predicted_torque as predicted_torque
-from ._identification import regressor as regressor
-from ._identification import shooting_predictions as shooting_predictions
-from ._identification import shooting_rmse as shooting_rmse
-from ._identification import simulate_zoh as simulate_zoh
-from ._identification import trim_windows as trim_windows
-from ._identification import window_rmse as window_rmse
+from ._output_error import fit_output_error as fit_output_error
+from ._output_error import output_error_solver as output_error_solver
+from ._parameterization import Parameterization as Parameterization
+from ._parameterization import field_parameterization as field_parameterization
+from ._shooting import shooting_predictions as shooting_predictions
+from ._shooting import shooting_rmse as shooting_rmse
+from ._shooting import simulate_window as simulate_window
+from ._shooting import simulate_zoh as simulate_zoh
+from ._shooting import trim_windows as trim_windows
+from ._shooting import window_rmse as window_rmse
+from ._uncertainty import Estimate as Estimate
+from ._uncertainty import confidence_interval as confidence_interval
+from ._uncertainty import gauss_newton_uncertainty as gauss_newton_uncertainty
+from ._uncertainty import identifiable_combinations as identifiable_combinations
+from ._uncertainty import information_criteria as information_criteria
+from ._windows import Windows as Windows
+from ._windows import complete_windows as complete_windows
+from ._windows import concat_windows as concat_windows
+from ._windows import make_windows as make_windows
+from ._windows import pad_windows as pad_windows

@@ -23,7 +23,8 @@ import optax
 
 from ..core._system import System
 from ..core._types import Array
-from ._identification import Parameterization, predicted_torque, regressor
+from ._equation_error import predicted_torque, regressor
+from ._parameterization import Parameterization
 
 
 class FourierCoefficients(NamedTuple):

@@ -20,8 +20,8 @@ import jax.numpy as jnp
 
 from ..actuation._friction import coulomb_friction, viscous_friction
 from ..core import _trig
-from ..core._system import System, params_dataclass
-from ..identification._identification import Parameterization
+from ..core._system import System, param, params_dataclass
+from ..identification._parameterization import Parameterization
 
 
 @params_dataclass
@@ -41,14 +41,16 @@ class Params:
             it enters Q_nc as −τ_0 (so τ = J θ̈ + … + τ_0).
     """
 
-    mass: float = 1.0
-    length: float = 1.0
-    damping: float = 0.0
-    coulomb_friction: float = 0.0
-    gravity: float = 9.81
-    inertia: float | None = None
-    coulomb_velocity_scale: float = 0.0
-    torque_offset: float = 0.0
+    mass: float = param(1.0, gt=0, doc="m [kg]")
+    length: float = param(1.0, gt=0, doc="pivot to centre of mass l [m]")
+    damping: float = param(0.0, ge=0, doc="viscous b [N·m·s/rad]")
+    coulomb_friction: float = param(0.0, ge=0, doc="Coulomb F_c [N·m]")
+    gravity: float = param(9.81, ge=0, doc="g [m/s²]")
+    inertia: float | None = param(None, gt=0, doc="J about the pivot [kg·m²]; none: m l²")
+    coulomb_velocity_scale: float = param(
+        0.0, ge=0, doc="0: exact sign(θ̇); > 0: tanh(θ̇/scale) [rad/s]"
+    )
+    torque_offset: float = param(0.0, doc="constant torque offset τ_0 [N·m] (Q_nc gets −τ_0)")
 
 
 def inertia(params: Params):

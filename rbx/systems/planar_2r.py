@@ -31,8 +31,8 @@ import numpy as np
 from ..actuation._friction import coulomb_friction, viscous_friction
 from ..core import _trig
 from ..core._dynamics import coriolis_matrix, gravity_vector, mass_matrix
-from ..core._system import System, params_dataclass
-from ..identification._identification import Parameterization
+from ..core._system import System, param, params_dataclass
+from ..identification._parameterization import Parameterization
 
 
 @params_dataclass
@@ -51,17 +51,23 @@ class Params:
         coulomb_velocity_scale: 0 for exact sign(q̇), > 0 for tanh(q̇/scale).
     """
 
-    l1: float = 1.0
-    m2: float = 1.0
-    mx1: float = 0.5
-    mx2: float = 0.5
-    zz1: float = 1.0 / 3.0
-    zz2: float = 1.0 / 3.0
-    gravity: float = 9.81
-    damping: tuple[float, float] | jax.Array = (0.0, 0.0)
-    coulomb_friction: tuple[float, float] | jax.Array = (0.0, 0.0)
-    l2: float = 1.0
-    coulomb_velocity_scale: float = 0.0
+    l1: float = param(1.0, gt=0, doc="link 1 length, joint 1 to joint 2 [m]")
+    m2: float = param(1.0, gt=0, doc="mass of body 2 [kg]")
+    mx1: float = param(0.5, doc="first moment of body 1 along link 1 [kg·m]")
+    mx2: float = param(0.5, doc="first moment of body 2 along link 2 [kg·m]")
+    zz1: float = param(1.0 / 3.0, gt=0, doc="inertia of body 1 about joint 1 [kg·m²]")
+    zz2: float = param(1.0 / 3.0, gt=0, doc="inertia of body 2 about joint 2 [kg·m²]")
+    gravity: float = param(9.81, ge=0, doc="g along −y [m/s²]")
+    damping: tuple[float, float] | jax.Array = param(
+        (0.0, 0.0), ge=0, doc="per-joint viscous b [N·m·s/rad]"
+    )
+    coulomb_friction: tuple[float, float] | jax.Array = param(
+        (0.0, 0.0), ge=0, doc="per-joint Coulomb F_c [N·m]"
+    )
+    l2: float = param(1.0, gt=0, doc="link 2 length, joint 2 to the end effector [m]")
+    coulomb_velocity_scale: float = param(
+        0.0, ge=0, doc="0: exact sign(q̇); > 0: tanh(q̇/scale) [rad/s]"
+    )
 
 
 def _body_poses(params: Params, q):

@@ -1,0 +1,274 @@
+"""Simulation of shooting windows and their prediction errors.
+
+In each window the model is simulated from the measured (or estimated)
+state (q, q̇)(t_s) under the measured torque: held constant between samples
+(zero-order hold; the sample intervals t_{k+1} − t_k may differ), or, for a
+model with a transport delay, interpolated linearly and shifted,
+τ_m(t − d) (see :mod:`rbx.identification._effects`). Each sample interval is
+integrated by ``substeps`` steps of the chosen integrator; a first-order
+torque lag adds its state u_f and is integrated by RK4 on (q, q̇, u_f).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..core._dynamics import forward_dynamics
+from ..core._system import System
+from ..core._types import PyTree, State
+from ..sim._integrators import INTEGRATORS
+from ._data import DataError
+from ._effects import Effects, friction_torque, input_torque, split_params
+from ._windows import Windows, complete_windows
+
+
+def _interp(x, xp, fp):
+    """Piecewise-linear f(x) through (xp, fp), xp non-decreasing (repeats allowed), clamped."""
+    L = xp.shape[0]
+    i = jnp.clip(jnp.searchsorted(xp, x, side="right") - 1, 0, max(L - 2, 0))
+    j = jnp.minimum(i + 1, L - 1)
+    dx = xp[j] - xp[i]
+    ok = dx > 0
+    frac = jnp.clip(jnp.where(ok, (x - xp[i]) / jnp.where(ok, dx, 1.0), 0.0), 0.0, 1.0)
+    return fp[i] + frac * (fp[j] - fp[i])
+
+
+def _measured_torque(e: Effects, ts, us):
+    """τ_m(t) as a function of time: linear interpolation, shifted by the delay, per joint."""
+    d = jnp.zeros(us.shape[1], us.dtype) if e.delay is None else e.delay
+
+    def tau_at(t):
+        return jax.vmap(lambda dj, uj: _interp(t - dj, ts, uj), in_axes=(0, 1))(d, us)
+
+    return tau_at
+
+
+def _rk4_lag(system, sp, e, tau_at, recording, x, t, h):
+    """One RK4 step of (q, q̇, u_f) with T u̇_f = u(t) − u_f."""
+
+    def f(t_, s):
+        q, qd, uf = s
+        qdd = forward_dynamics(system, sp, q, qd, uf - friction_torque(e, qd))
+        return (qd, qdd, (input_torque(e, tau_at(t_), recording) - uf) / e.lag)
+
+    add = lambda s, k, c: tuple(a + c * b for a, b in zip(s, k, strict=True))
+    k1 = f(t, x)
+    k2 = f(t + 0.5 * h, add(x, k1, 0.5 * h))
+    k3 = f(t + 0.5 * h, add(x, k2, 0.5 * h))
+    k4 = f(t + h, add(x, k3, h))
+    return tuple(
+        a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
+        for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)
+    )
+
+
+def simulate_window(
+    system: System,
+    params,
+    q0,
+    qd0,
+    t,
+    tau,
+    *,
+    history_t=None,
+    history_tau=None,
+    recording=0,
+    substeps: int = 1,
+    method: str = "rk4",
+):
+    """Simulate one window from (q0, q̇0) at t[0] under the measured torque.
+
+    Args:
+        params: the system's params, or :class:`~rbx.identification.ModelParams`
+            with actuator/sensor effects.
+        q0, qd0: initial state, shape ``(n,)``.
+        t: sample times, shape ``(K + 1,)`` [s] (repeated times: zero-length
+            padding intervals).
+        tau: torques, shape ``(K + 1, n)``.
+        history_t, history_tau: torque samples before t[0], ``(H,)`` and ``(H, n)``.
+        recording: index of the window's recording (per-recording offsets).
+        substeps: integrator steps per sample interval.
+        method: one of :data:`rbx.sim.INTEGRATORS` (a lag always uses RK4).
+
+    Returns:
+        ``(q, qd)`` at the sample times, each ``(K + 1, n)`` (initial state first).
+    """
+    sp, e = split_params(params)
+    t = jnp.asarray(t)
+    tau = jnp.asarray(tau)
+    interpolate = e.delay is not None
+    if interpolate or e.lag is not None:
+        ts, us = t, tau
+        if history_t is not None and np.shape(history_t)[0] > 0:
+            ts = jnp.concatenate([jnp.asarray(history_t, t.dtype), t])
+            us = jnp.concatenate([jnp.asarray(history_tau, tau.dtype), tau])
+        tau_at = _measured_torque(e, ts, us)
+    dts = jnp.diff(t) / substeps
+    t0s = t[:-1]
+
+    if e.lag is not None:
+        if method != "rk4":
+            raise ValueError(f"a torque lag is integrated by RK4 only, got method={method!r}")
+        zoh = None if interpolate else tau[:-1]
+        uf0 = input_torque(e, tau_at(t[0]) if interpolate else tau[0], recording)
+
+        def interval(x, inp):
+            h, ta, u = inp
+            at = tau_at if zoh is None else (lambda _t: u)
+
+            def sub(c, _):
+                s, tt = c
+                return (_rk4_lag(system, sp, e, at, recording, s, tt, h), tt + h), None
+
+            (x, _), _ = jax.lax.scan(sub, (x, ta), None, length=substeps)
+            return x, x[:2]
+
+        inputs = (dts, t0s, tau[:-1])
+        _, (q, qd) = jax.lax.scan(interval, (q0, qd0, uf0), inputs)
+    else:
+        step = INTEGRATORS[method]
+
+        def interval(state, inp):
+            h, ta, u = inp
+
+            def accel(q, qd, tt):
+                tm = tau_at(tt) if interpolate else u
+                tq = input_torque(e, tm, recording) - friction_torque(e, qd)
+                return forward_dynamics(system, sp, q, qd, tq)
+
+            def sub(c, _):
+                s, tt = c
+                return (step(accel, s, tt, h), tt + h), None
+
+            (state, _), _ = jax.lax.scan(sub, (state, ta), None, length=substeps)
+            return state, state
+
+        _, (q, qd) = jax.lax.scan(interval, State(q0, qd0), (dts, t0s, tau[:-1]))
+    return jnp.concatenate([q0[None], q], 0), jnp.concatenate([qd0[None], qd], 0)
+
+
+def simulate_zoh(
+    system: System, params: PyTree, q0, qd0, t, tau, *, substeps: int = 1, method: str = "rk4"
+):
+    """Simulate from (q0, q̇0) at t[0] under τ held constant on each [t_k, t_{k+1}).
+
+    Each interval (possibly of different length) is integrated by
+    ``substeps`` steps of the chosen integrator.
+
+    Args:
+        q0, qd0: initial state, shape ``(n,)``.
+        t: sample times, shape ``(K + 1,)`` [s].
+        tau: torques, shape ``(K + 1, n)`` (the last row is unused).
+
+    Returns:
+        ``(q, qd)`` at the sample times, each ``(K + 1, n)`` (initial state first).
+    """
+    sp, _ = split_params(params)
+    return simulate_window(system, sp, q0, qd0, t, tau, substeps=substeps, method=method)
+
+
+@functools.partial(jax.jit, static_argnames=("system", "substeps", "method"))
+def _predictions(system, params, windows: Windows, x0, substeps, method):
+    q0, qd0 = (windows.q[:, 0], windows.qd[:, 0]) if x0 is None else x0
+
+    def one(q0_, qd0_, t, tau, ht, hu, rec):
+        return simulate_window(
+            system,
+            params,
+            q0_,
+            qd0_,
+            t,
+            tau,
+            history_t=ht,
+            history_tau=hu,
+            recording=rec,
+            substeps=substeps,
+            method=method,
+        )
+
+    w = windows
+    return jax.vmap(one)(q0, qd0, w.t, w.tau, w.history_t, w.history_tau, w.recording)
+
+
+def shooting_predictions(
+    system: System, params, windows: Windows, *, x0=None, substeps: int = 1, method="rk4"
+):
+    """Simulate every window from its measured (or given) initial state.
+
+    Args:
+        params: system params or :class:`~rbx.identification.ModelParams`.
+        x0: optional initial states ``(q0, qd0)``, each ``(W, n)``.
+
+    Returns:
+        ``(q, qd)`` predictions, each of shape ``(W, K + 1, n)``.
+    """
+    if method not in INTEGRATORS:
+        raise ValueError(f"unknown integrator {method!r}; allowed: {sorted(INTEGRATORS)}")
+    return _predictions(system, params, complete_windows(windows), x0, substeps, method)
+
+
+def window_rmse(system, params, windows: Windows, *, substeps: int = 1, method="rk4"):
+    """Position RMSE of each window's prediction from its measured state, shape ``(W,)`` [rad].
+
+        e_w = √( Σ_{k≥1} m_wk |q_meas − q_sim|² / (n Σ_{k≥1} m_wk) )   (m the sample mask)
+
+    A window whose prediction diverges gives ``inf`` or ``nan``.
+    """
+    w = complete_windows(windows)
+    q, _ = shooting_predictions(system, params, w, substeps=substeps, method=method)
+    m = jnp.asarray(w.mask)[:, 1:]
+    se = jnp.sum((q[:, 1:] - w.q[:, 1:]) ** 2, axis=2)
+    return jnp.sqrt(jnp.sum(m * se, 1) / (q.shape[2] * jnp.maximum(jnp.sum(m, 1), 1)))
+
+
+def shooting_rmse(system, params, windows: Windows, *, substeps: int = 1, method="rk4"):
+    """Position RMSE over all windows' predicted samples [rad].
+
+        RMSE = √( Σ_w ω_w Σ_{k≥1} m_wk |q_meas − q_sim|² / (n Σ_w ω_w Σ_{k≥1} m_wk) )
+
+    (ω the window weights, m the sample mask; windows of equal length count equally).
+    """
+    w = complete_windows(windows)
+    e2 = window_rmse(system, params, w, substeps=substeps, method=method) ** 2
+    cnt = jnp.sum(jnp.asarray(w.mask)[:, 1:], 1)
+    om = jnp.asarray(w.weight, e2.dtype) * cnt
+    return jnp.sqrt(jnp.sum(jnp.where(om > 0, om * e2, 0.0)) / jnp.sum(om))
+
+
+def trim_windows(
+    system: System, params, windows: Windows, *, factor: float, substeps=1, method="rk4"
+):
+    """Zero the weight of windows whose prediction RMSE exceeds ``factor`` × the median.
+
+    A robust (trimmed) multiple-shooting step: a window whose prediction
+    diverges (e.g. a fall from the upright decided by an unmeasured
+    disturbance) says little about θ but dominates a least-squares fit. A
+    window whose prediction is not finite (overflow, NaN) is always dropped;
+    the median is taken over the finite ones.
+
+    Returns:
+        ``(windows, dropped)`` with the new weights and a boolean ``(W,)`` mask
+        of the windows dropped now.
+
+    Raises:
+        DataError: no active window has a finite prediction.
+    """
+    if not factor > 0:
+        raise ValueError(f"factor must be > 0, got {factor}")
+    windows = complete_windows(windows)
+    e = np.asarray(window_rmse(system, params, windows, substeps=substeps, method=method))
+    w = np.asarray(windows.weight)
+    active = w > 0
+    finite = np.isfinite(e)
+    if not np.any(active & finite):
+        raise DataError(
+            f"trim_windows: no active window has a finite prediction ({int(active.sum())} active)"
+        )
+    med = np.median(e[active & finite])
+    dropped = active & (~finite | (e > factor * med))
+    new_w = np.where(dropped, 0.0, w).astype(np.asarray(windows.q).dtype)
+    return windows._replace(weight=jnp.asarray(new_w)), dropped
