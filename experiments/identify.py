@@ -1,37 +1,56 @@
-"""Identify inertia, damping and friction (equation error + multiple-shooting output error)."""
+"""Identify inertia, friction and actuator effects from recordings (equation error + multiple
+shooting output error), with leave-one-recording-out evaluation and model selection."""
 
 from __future__ import annotations
 
 import dataclasses
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import matplotlib
 import numpy as np
 
 import rbx
 from rbx.run import option
-from rbx.systems import pendulum, planar_2r
 
+from . import _identify_figures
 from ._systems import SystemConfig
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
 _REPO = Path(__file__).resolve().parent.parent
+EFFECTS = ("gain", "offset", "recording_offsets", "delay", "lag", "stribeck", "coulomb_asymmetry")
+
+
+def _check_variant(spec: str, key: str) -> tuple[str, ...]:
+    parts = () if spec == "base" else tuple(spec.split("+"))
+    bad = [p for p in parts if p not in EFFECTS]
+    if bad or len(set(parts)) != len(parts):
+        raise rbx.run.ConfigError(
+            f"{key}: {spec!r} is not 'base' or effects joined by '+' (each once) from {EFFECTS}"
+        )
+    return parts
 
 
 @dataclasses.dataclass(frozen=True)
 class Config:
     mode: str = option("synthetic", choices=("synthetic", "recordings"), doc="data source")
     system: SystemConfig = option(SystemConfig(), doc="truth (synthetic) or fixed values")
-    initial: dict = option({}, doc="initial guesses by parameter name (default: system.params)")
+    initial: dict = option({}, doc="initial guesses by parameter name (default: see docs)")
     # recordings
     train_files: tuple[str, ...] = option((), doc="CSV recordings to fit (repo- or cwd-relative)")
-    test_files: tuple[str, ...] = option((), doc="held-out CSVs; each fitted on train minus itself")
+    test_files: tuple[str, ...] = option(
+        (), doc="held-out CSVs, each fitted on train_files minus itself (default: train_files)"
+    )
+    recording_weights: dict = option({}, doc="weight of each recording's windows, by file stem")
+    joint_fit: bool = option(False, doc="also fit on every train file and report it")
     references: dict = option({}, doc="reference parameter sets: name -> {param: value, ...}")
+    # model: actuator and sensor effects, and the variants compared
+    effects: tuple[str, ...] = option((), doc=f"effects of the identified model, from {EFFECTS}")
+    model_selection: tuple[str, ...] = option(
+        (), doc="model variants compared: 'base' or effects joined by '+', e.g. 'delay+lag'"
+    )
+    delay_history: float = option(0.05, gt=0, le=1.0, doc="torque kept before a window [s]")
     # synthetic data
     duration: float = option(10.0, gt=0, doc="synthetic recording length [s]")
     sample_dt: float = option(0.005, gt=0, doc="synthetic sample interval [s]")
@@ -40,6 +59,9 @@ class Config:
     velocity_noise: float = option(0.02, ge=0, doc="σ of velocity noise [rad/s]")
     torque_amplitude: tuple[float, ...] = option((1.0,), gt=0, doc="per-joint amplitude [N·m]")
     frequencies: tuple[float, ...] = option((0.2, 0.45, 0.9, 1.7), gt=0, doc="sines [Hz]")
+    start_perturbation: float = option(
+        0.3, ge=0, lt=0.9, doc="synthetic start: every parameter off the truth by ±(1 ± ⅓)×this"
+    )
     # equation error
     filter_window: int = option(15, ge=5, doc="Savitzky–Golay window [samples, odd]")
     filter_order: int = option(3, ge=2, doc="Savitzky–Golay polynomial degree")
@@ -67,20 +89,68 @@ class Config:
             raise rbx.run.ConfigError(
                 "system.params.coulomb_velocity_scale must be > 0 (smooth tanh Coulomb law)"
             )
-        if self.mode == "recordings" and not (self.train_files and self.test_files):
-            raise rbx.run.ConfigError("mode = 'recordings' needs train_files and test_files")
+        if self.mode == "recordings" and not self.train_files:
+            raise rbx.run.ConfigError("mode = 'recordings' needs train_files")
+        for i, v in enumerate(self.model_selection):
+            _check_variant(v, f"model_selection[{i}]")
+        if self.effects:
+            _check_variant("+".join(self.effects), "effects")
+        for k, v in self.recording_weights.items():
+            if not isinstance(v, int | float) or not (np.isfinite(v) and v >= 0):
+                raise rbx.run.ConfigError(
+                    f"recording_weights.{k}: must be a finite number >= 0, got {v!r}"
+                )
 
 
-# ----------------------------------------------------------------- helpers
+# ------------------------------------------------------------ model and data
 
 
-def _parameterization(cfg: Config, base):
+class Model(NamedTuple):
+    """The system, its fixed params, its base parameterisation and (synthetic) the truth."""
+
+    system: rbx.System
+    base: object
+    param: rbx.identification.Parameterization
+    truth: np.ndarray | None
+
+
+def _system_param(cfg: Config, base, names=None, initial=None):
+    module = cfg.system.module
+    kw = {} if names is None else dict(names=names)
     try:
-        if cfg.system.kind == "pendulum":
-            return pendulum.parameterization(base, initial=cfg.initial or None)
-        return planar_2r.parameterization(base, initial=cfg.initial or None)
+        return module.parameterization(base, initial=initial or None, **kw)
     except ValueError as e:
         raise rbx.run.ConfigError(f"initial: {e}") from e
+
+
+def _perturbed_start(param, truth: np.ndarray, cfg: Config, seed: int) -> tuple[float, ...]:
+    """Every parameter off the truth by a seed-determined ±(0.67…1.33)·perturbation."""
+    rng = np.random.default_rng(seed)
+    u = cfg.start_perturbation * rng.uniform(2 / 3, 4 / 3, truth.shape)
+    sign = rng.choice([-1.0, 1.0], truth.shape)
+    scale = np.maximum(np.abs(truth), np.asarray(param.scale))
+    start = np.where(param.positive, truth * (1 + sign * u), truth + sign * u * scale)
+    start = np.where(np.asarray(param.positive) & ~(start > 0), scale * 0.1, start)
+    out = dict(zip(param.names, map(float, start), strict=True))
+    unknown = sorted(set(cfg.initial) - set(param.names))
+    if unknown:
+        raise rbx.run.ConfigError(f"initial: unknown parameter(s) {unknown}")
+    out.update({k: float(v) for k, v in cfg.initial.items()})
+    return tuple(out[n] for n in param.names)
+
+
+def _model(cfg: Config, seed: int) -> Model:
+    system, base = cfg.system.system, cfg.system.build_params()
+    if cfg.mode == "recordings":
+        return Model(system, base, _system_param(cfg, base, initial=cfg.initial), None)
+    plain = _system_param(cfg, base)
+    truth_d = cfg.system.module.base_parameters(base)
+    truth = np.array([truth_d[n] for n in plain.names])
+    start = _perturbed_start(plain, truth, cfg, seed)
+    param = rbx.identification.Parameterization(
+        plain.names, plain.to_params, start, plain.positive, plain.scale
+    )
+    return Model(system, base, param, truth)
 
 
 def _resolve(path: str, key: str) -> Path:
@@ -90,45 +160,25 @@ def _resolve(path: str, key: str) -> Path:
     raise rbx.run.ConfigError(f"{key}: recording {path!r} not found (relative to cwd or {_REPO})")
 
 
-def _load(path: str, key: str, n_q: int, min_samples: int) -> rbx.identification.Recording:
-    try:
-        return rbx.identification.load_recording(
-            _resolve(path, key), n_q=n_q, min_samples=min_samples
-        )
-    except rbx.identification.DataError as e:
-        raise rbx.run.ConfigError(f"{key}: {e}") from e
+def _load(cfg: Config, key: str, files, n_q: int) -> dict:
+    min_samples = max(cfg.filter_window + 2 * (cfg.filter_window // 2), 3)
+    out = {}
+    for i, p in enumerate(files):
+        try:
+            rec = rbx.identification.load_recording(
+                _resolve(p, f"{key}[{i}]"), n_q=n_q, min_samples=min_samples
+            )
+        except rbx.identification.DataError as e:
+            raise rbx.run.ConfigError(f"{key}[{i}]: {e}") from e
+        if rec.name in out:
+            raise rbx.run.ConfigError(f"{key}[{i}]: a second recording named {rec.name!r}")
+        out[rec.name] = rec
+    return out
 
 
-def _reference_model(cfg: Config, base, param, name: str, table: dict):
-    """System and params of a fixed reference set (pendulum: optional atan Coulomb law)."""
-    table = dict(table)
-    law = table.pop("coulomb_law", "tanh")
-    scale = float(table.pop("coulomb_scale", 0.0))
-    unknown = sorted(set(table) - set(param.names))
-    if unknown:
-        raise rbx.run.ConfigError(f"references.{name}: unknown parameter(s) {unknown}")
-    theta = np.array(param.initial, float)
-    for k, v in table.items():
-        theta[param.names.index(k)] = float(v)
-    params = param.to_params(jnp.asarray(theta))
-    system = cfg.system.system
-    if law == "atan":
-        if cfg.system.kind != "pendulum":
-            raise rbx.run.ConfigError(f"references.{name}: coulomb_law='atan' is pendulum-only")
-
-        def gf(p, q, qd):
-            del q
-            return -p.damping * qd - p.coulomb_friction * jnp.arctan(scale * qd) - p.torque_offset
-
-        system = system.replace(generalized_force=gf, name="pendulum_atan")
-    elif law != "tanh":
-        raise rbx.run.ConfigError(f"references.{name}.coulomb_law must be 'tanh' or 'atan'")
-    return system, params, theta
-
-
-def _synthetic(cfg: Config, key, truth, system):
+def _synthetic(cfg: Config, key, model: Model):
     """Simulated recording: ZOH sum-of-sines torque, jittered sample times, noise."""
-    n = system.n_q
+    n = model.system.n_q
     k1, k2, k3, k4 = jax.random.split(key, 4)
     N = int(round(cfg.duration / cfg.sample_dt))
     jit = cfg.time_jitter * cfg.sample_dt * jax.random.uniform(k1, (N + 1,), minval=-1, maxval=1)
@@ -140,7 +190,13 @@ def _synthetic(cfg: Config, key, truth, system):
     tau = amp * tau / np.sqrt(len(f))
     q0 = np.zeros(n) if cfg.system.kind == "pendulum" else np.array([-np.pi / 2, 0.0])
     q, qd = rbx.identification.simulate_zoh(
-        system, truth, jnp.asarray(q0), jnp.zeros(n), jnp.asarray(t), jnp.asarray(tau), substeps=8
+        model.system,
+        model.base,
+        jnp.asarray(q0),
+        jnp.zeros(n),
+        jnp.asarray(t),
+        jnp.asarray(tau),
+        substeps=8,
     )
     qn = q + cfg.position_noise * jax.random.normal(k3, q.shape)
     qdn = qd + cfg.velocity_noise * jax.random.normal(k4, qd.shape)
@@ -149,7 +205,406 @@ def _synthetic(cfg: Config, key, truth, system):
     )
 
 
-def _estimate_table(names, est) -> dict:
+def _recordings(cfg: Config, model: Model, seed: int) -> tuple[dict, dict]:
+    if cfg.mode == "synthetic":
+        rec = _synthetic(cfg, jax.random.PRNGKey(seed), model)
+        return {"synthetic": rec}, {"synthetic": rec}
+    n_q = model.system.n_q
+    train = _load(cfg, "train_files", cfg.train_files, n_q)
+    tests = _load(cfg, "test_files", cfg.test_files, n_q) if cfg.test_files else dict(train)
+    unknown = sorted(set(cfg.recording_weights) - set(train))
+    if unknown:
+        raise rbx.run.ConfigError(f"recording_weights: no train file named {unknown}")
+    return train, tests
+
+
+def _folds(cfg: Config, train: dict, tests: dict) -> dict[str, tuple[str, ...]]:
+    """Each test recording → the training recordings of its fit (train minus itself)."""
+    if cfg.mode == "synthetic":
+        return {"synthetic": ("synthetic",)}
+    folds = {}
+    for name in tests:
+        use = tuple(k for k in train if k != name)
+        if not use:
+            raise rbx.run.ConfigError(
+                f"test_files: no training recording left when {name} is held out"
+            )
+        folds[name] = use
+    return folds
+
+
+# ------------------------------------------------------------------ variants
+
+
+class Variant(NamedTuple):
+    """A model variant: its effects and the parameterisation θ = (system, effects)."""
+
+    name: str
+    effects: tuple[str, ...]
+    param: rbx.identification.Parameterization
+    n_system: int
+
+
+def _variant(cfg: Config, model: Model, name: str, effects, recordings) -> Variant:
+    """The pendulum's own τ₀ is dropped when an offset effect takes its place."""
+    param = model.param
+    if cfg.system.kind == "pendulum" and {"offset", "recording_offsets"} & set(effects):
+        names = tuple(n for n in param.names if n != "tau0")
+        idx = [param.names.index(n) for n in names]
+        sub = _system_param(cfg, model.base, names=names)
+        param = rbx.identification.Parameterization(
+            names,
+            sub.to_params,
+            tuple(param.initial[i] for i in idx),
+            sub.positive,
+            tuple(param.scale[i] for i in idx),
+        )
+    if not effects:
+        return Variant(name, (), param, param.size)
+    opts = rbx.identification.EffectOptions(
+        **{e: True for e in effects},
+        velocity_scale=float(cfg.system.params["coulomb_velocity_scale"]),
+    )
+    full = rbx.identification.with_effects(
+        param, opts, n_q=model.system.n_q, recordings=tuple(recordings)
+    )
+    return Variant(name, tuple(effects), full, param.size)
+
+
+def _variants(cfg: Config, model: Model, recordings) -> dict[str, Variant]:
+    out = {"identified": _variant(cfg, model, "identified", cfg.effects, recordings)}
+    for i, spec in enumerate(cfg.model_selection):
+        effects = _check_variant(spec, f"model_selection[{i}]")
+        out[f"variant:{spec}"] = _variant(cfg, model, f"variant:{spec}", effects, recordings)
+    return out
+
+
+def _for_evaluation(params):
+    """Held-out recordings have no offset of their own: use the training recordings' mean."""
+    if not isinstance(params, rbx.identification.ModelParams):
+        return params
+    e = params.effects
+    if e.recording_offset is None:
+        return params
+    mean = jnp.mean(e.recording_offset, 0)
+    off = mean if e.offset is None else e.offset + mean
+    return params._replace(effects=e._replace(offset=off, recording_offset=None))
+
+
+# --------------------------------------------------------------------- fits
+
+
+class Fit(NamedTuple):
+    """One model fitted on one set of training recordings."""
+
+    variant: str
+    trained_on: tuple[str, ...]
+    estimate: rbx.identification.Estimate
+    start: str
+    windows: rbx.identification.Windows
+    dropped: int
+
+
+class EquationErrorFit(NamedTuple):
+    estimate: rbx.identification.Estimate
+    linear_ls: np.ndarray
+    nonlinearity: float
+
+
+def _windows(cfg: Config, recs: dict, use, length: float, *, history: float):
+    ws = []
+    for name in use:
+        try:
+            ws.append(
+                rbx.identification.make_windows(
+                    recs[name],
+                    window=length,
+                    velocity=cfg.initial_velocity,
+                    filter_window=cfg.filter_window,
+                    filter_order=cfg.filter_order,
+                    history=history,
+                    weight=float(cfg.recording_weights.get(name, 1.0)),
+                )
+            )
+        except rbx.identification.DataError as e:
+            raise rbx.run.ConfigError(f"window/eval_window: {e}") from e
+    return rbx.identification.concat_windows(*ws)
+
+
+def _filtered(cfg: Config, rec, window: int):
+    try:
+        return rbx.identification.differentiate(rec, window=window, order=cfg.filter_order)
+    except rbx.identification.DataError as e:
+        raise rbx.run.ConfigError(f"filter_window: {e}") from e
+
+
+def _stacked(cfg: Config, recs: dict, use, window: int):
+    ds = [_filtered(cfg, recs[u], window) for u in use]
+    fields = rbx.identification.DerivativeData._fields
+    return rbx.identification.DerivativeData(
+        *(np.concatenate([getattr(d, k) for d in ds]) for k in fields)
+    )
+
+
+def _equation_error(cfg: Config, model: Model, recs: dict, use) -> EquationErrorFit:
+    data = _stacked(cfg, recs, use, cfg.filter_window)
+    ee = rbx.identification.fit_equation_error(
+        model.system, model.param, data, method=cfg.ee_method, steps=cfg.ee_steps
+    )
+    ls, _, nonlin = rbx.identification.linear_least_squares(model.system, model.param, data)
+    return EquationErrorFit(ee, np.asarray(ls), float(nonlin))
+
+
+def _solver(cfg: Config, model: Model, variant: Variant):
+    return rbx.identification.output_error_solver(
+        model.system,
+        variant.param,
+        substeps=cfg.substeps,
+        integrator=cfg.integrator,
+        estimate_initial_states=cfg.estimate_initial_states,
+        method=cfg.oe_method,
+        steps=cfg.oe_steps,
+    )
+
+
+def _oe_kw(cfg: Config) -> dict:
+    return dict(substeps=cfg.substeps, method=cfg.integrator)
+
+
+def _output_error(cfg, model, variant, solve, windows, ee: EquationErrorFit, use) -> Fit:
+    """Start from the better of the configured guess and the equation-error estimate
+    (often much closer on clean data, useless on quantised real data); trim; refit."""
+    p, ns = variant.param, variant.n_system
+    tail = jnp.asarray(p.initial[ns:], windows.q.dtype)
+    sys_names = p.names[:ns]
+    ee_sys = [float(ee.estimate.theta[model.param.names.index(n)]) for n in sys_names]
+    starts = {
+        "initial": jnp.asarray(p.initial, windows.q.dtype),
+        "equation_error": jnp.concatenate([jnp.asarray(ee_sys, windows.q.dtype), tail]),
+    }
+    rmse = {
+        k: float(
+            rbx.identification.shooting_rmse(model.system, p.to_params(v), windows, **_oe_kw(cfg))
+        )
+        for k, v in starts.items()
+    }
+    start = min(rmse, key=lambda k: rmse[k] if np.isfinite(rmse[k]) else np.inf)
+    est = solve(windows, starts[start])
+    dropped = 0
+    if cfg.trim_factor > 0:
+        windows, drop = rbx.identification.trim_windows(
+            model.system, p.to_params(est.theta), windows, factor=cfg.trim_factor, **_oe_kw(cfg)
+        )
+        dropped = int(drop.sum())
+        if dropped:
+            est = solve(windows, est.theta)
+    return Fit(variant.name, tuple(use), est, start, windows, dropped)
+
+
+# ------------------------------------------------------------------ compute
+
+
+class IdentifyResult(NamedTuple):
+    """Everything ``summarize`` and ``figures`` need.
+
+    Attributes:
+        cfg, model: the configuration and the model.
+        variants: name → :class:`Variant` ("identified" first).
+        folds: test recording → its training recordings.
+        equation_error: "+"-joined training set → :class:`EquationErrorFit`.
+        fits: (variant, "+"-joined training set) → :class:`Fit`.
+        joint: the fits on every training recording (``joint_fit``), by variant.
+        tests: test recordings; eval_windows: their evaluation windows.
+        models: test → model name → (system, params) used for its prediction.
+        predictions: test → model name → predicted q, ``(W, K + 1, n)``.
+        references: reference name → θ.
+        sweep: filter window → {theta, heldout_rmse}.
+        fit_time: seconds from data load to the last estimate.
+    """
+
+    cfg: Config
+    model: Model
+    variants: dict
+    folds: dict
+    equation_error: dict
+    fits: dict
+    joint: dict
+    tests: dict
+    eval_windows: dict
+    models: dict
+    predictions: dict
+    references: dict
+    sweep: dict
+    fit_time: float
+
+
+def _reference_model(cfg: Config, model: Model, name: str, table: dict):
+    """System and params of a fixed reference set (pendulum: optional atan Coulomb law)."""
+    if not isinstance(table, dict):
+        raise rbx.run.ConfigError(f"references.{name}: expected a table")
+    table = dict(table)
+    law = table.pop("coulomb_law", "tanh")
+    scale = table.pop("coulomb_scale", None)
+    param = model.param
+    unknown = sorted(set(table) - set(param.names))
+    if unknown:
+        raise rbx.run.ConfigError(f"references.{name}: unknown parameter(s) {unknown}")
+    theta = np.array(param.initial, float)
+    for k, v in table.items():
+        theta[param.names.index(k)] = float(v)
+    params = param.to_params(jnp.asarray(theta))
+    system = model.system
+    if law == "atan":
+        if cfg.system.kind != "pendulum":
+            raise rbx.run.ConfigError(f"references.{name}: coulomb_law='atan' is pendulum-only")
+        if not isinstance(scale, int | float) or not scale > 0:
+            raise rbx.run.ConfigError(
+                f"references.{name}.coulomb_scale: coulomb_law='atan' needs a scale > 0 "
+                f"[s/rad], got {scale!r}"
+            )
+        k = float(scale)
+
+        def gf(p, q, qd):
+            del q
+            return -p.damping * qd - p.coulomb_friction * jnp.arctan(k * qd) - p.torque_offset
+
+        system = system.replace(generalized_force=gf, name="pendulum_atan")
+    elif law != "tanh":
+        raise rbx.run.ConfigError(f"references.{name}.coulomb_law must be 'tanh' or 'atan'")
+    return system, params, theta
+
+
+def _common_shape(sets) -> tuple[int, int, int]:
+    sets = [rbx.identification.complete_windows(w) for w in sets]
+    return (
+        max(w.q.shape[0] for w in sets),
+        max(w.q.shape[1] for w in sets),
+        max(w.history_t.shape[1] for w in sets),
+    )
+
+
+def _fit_all(cfg, model, variants, train, training_sets, dtype, progress):
+    """Fit every variant on every training set, one compiled solver per variant."""
+    history = cfg.delay_history if any("delay" in v.effects for v in variants.values()) else 0.0
+    raw = {
+        k: _windows(cfg, train, use, cfg.window, history=history)
+        for k, use in training_sets.items()
+    }
+    W, K1, H = _common_shape(raw.values())
+    ws = {
+        k: rbx.identification.complete_windows(
+            rbx.identification.pad_windows(w, W, n_samples=K1, n_history=H), dtype=dtype
+        )
+        for k, w in raw.items()
+    }
+    ws = {k: rbx.identification.Windows(*(jnp.asarray(x) for x in w)) for k, w in ws.items()}
+    ee = {k: _equation_error(cfg, model, train, use) for k, use in training_sets.items()}
+    fits = {}
+    for v in variants.values():
+        solve = jax.jit(_solver(cfg, model, v))
+        for k, use in training_sets.items():
+            fits[(v.name, k)] = _output_error(cfg, model, v, solve, ws[k], ee[k], use)
+            if progress is not None:
+                progress.update()
+    return ee, fits
+
+
+def _predict(cfg, system, params, windows):
+    q, _ = rbx.identification.shooting_predictions(system, params, windows, **_oe_kw(cfg))
+    return np.asarray(q)
+
+
+def _filter_sweep(cfg, model, train, use, eval_windows):
+    sweep = {}
+    for fw in cfg.filter_sweep:
+        d = _stacked(cfg, train, use, fw)
+        th, _, _ = rbx.identification.linear_least_squares(model.system, model.param, d)
+        ok = bool(np.all(np.asarray(th)[np.asarray(model.param.positive)] > 0))
+        rm = None
+        if ok:
+            p_ = model.param.to_params(th)
+            rm = float(
+                rbx.identification.shooting_rmse(model.system, p_, eval_windows, **_oe_kw(cfg))
+            )
+        sweep[str(fw)] = dict(
+            theta=dict(zip(model.param.names, map(float, th), strict=True)), heldout_rmse=rm
+        )
+    return sweep
+
+
+def compute(cfg: Config, *, seed: int = 0, dtype="float64", log=None, progress=None):
+    """Load or simulate the data, fit every variant per fold, predict the held-out recordings."""
+    t_start = time.perf_counter()
+    model = _model(cfg, seed)
+    train, tests = _recordings(cfg, model, seed)
+    folds = _folds(cfg, train, tests)
+    variants = _variants(cfg, model, list(train))
+    sets = {"+".join(use): use for use in folds.values()}
+    if cfg.joint_fit:
+        sets.setdefault("+".join(train), tuple(train))
+    if progress is not None:
+        progress.total = len(sets) * len(variants)
+    ee, fits = _fit_all(cfg, model, variants, train, sets, dtype, progress)
+    fit_time = time.perf_counter() - t_start
+    refs = {k: _reference_model(cfg, model, k, t) for k, t in cfg.references.items()}
+    eval_windows = {
+        k: _windows(cfg, tests, (k,), cfg.eval_window, history=cfg.delay_history) for k in folds
+    }
+    models, preds = {}, {}
+    for test, use in folds.items():
+        key = "+".join(use)
+        m = {
+            v: (
+                model.system,
+                _for_evaluation(variants[v].param.to_params(fits[(v, key)].estimate.theta)),
+            )
+            for v in variants
+        }
+        m["equation_error"] = (model.system, model.param.to_params(ee[key].estimate.theta))
+        m.update({k: (s, p) for k, (s, p, _) in refs.items()})
+        models[test] = m
+        preds[test] = {k: _predict(cfg, s, p, eval_windows[test]) for k, (s, p) in m.items()}
+    first = next(iter(folds))
+    sweep = _filter_sweep(cfg, model, train, folds[first], eval_windows[first])
+    joint = {}
+    if cfg.joint_fit:
+        jk = "+".join(train)
+        joint = {v: fits[(v, jk)] for v in variants}
+    if log is not None:
+        log(f"fit (data load to estimates) took {fit_time:.1f} s")
+    return IdentifyResult(
+        cfg,
+        model,
+        variants,
+        folds,
+        ee,
+        fits,
+        joint,
+        tests,
+        eval_windows,
+        models,
+        preds,
+        {k: th for k, (_, _, th) in refs.items()},
+        sweep,
+        fit_time,
+    )
+
+
+# ---------------------------------------------------------------- summarize
+
+
+def _rmse(pred, windows, per_window=False):
+    w = rbx.identification.complete_windows(windows)
+    m = np.asarray(w.mask)[:, 1:]
+    se = np.sum((pred[:, 1:] - np.asarray(w.q)[:, 1:]) ** 2, axis=2)
+    n = pred.shape[2]
+    with np.errstate(invalid="ignore", over="ignore"):
+        if per_window:
+            return np.sqrt(np.sum(m * se, 1) / (n * np.maximum(m.sum(1), 1)))
+        return float(np.sqrt(np.sum(np.where(m > 0, se, 0.0)) / (n * m.sum())))
+
+
+def estimate_table(names, est) -> dict:
     lo, hi = rbx.identification.confidence_interval(est)
     return {
         n: {
@@ -161,414 +616,125 @@ def _estimate_table(names, est) -> dict:
     }
 
 
-def _stack(datas):
-    return rbx.identification.DerivativeData(
-        *(
-            np.concatenate([getattr(d, k) for d in datas])
-            for k in rbx.identification.DerivativeData._fields
+def _criteria(cfg, r: IdentifyResult, fit: Fit) -> dict:
+    """AIC/BIC of a fit, with its nuisance initial states counted."""
+    n_extra = 0
+    if cfg.estimate_initial_states:
+        n_extra = int(np.sum(np.asarray(fit.windows.weight) > 0)) * 2 * r.model.system.n_q
+    return rbx.identification.information_criteria(fit.estimate, n_extra=n_extra)
+
+
+def _model_selection(r: IdentifyResult) -> dict:
+    out = {}
+    for name, v in r.variants.items():
+        held = {t: _rmse(r.predictions[t][name], r.eval_windows[t]) for t in r.folds}
+        med = {
+            t: float(np.median(_rmse(r.predictions[t][name], r.eval_windows[t], True)))
+            for t in r.folds
+        }
+        row = dict(
+            effects=list(v.effects),
+            n_parameters=v.param.size,
+            heldout_rmse=held,
+            heldout_median_window_rmse=med,
+            mean_heldout_rmse=float(np.mean(list(held.values()))),
+            criteria_by_fold={
+                t: _criteria(r.cfg, r, r.fits[(name, "+".join(u))]) for t, u in r.folds.items()
+            },
         )
+        if r.joint:
+            row["joint_criteria"] = _criteria(r.cfg, r, r.joint[name])
+        out[name] = row
+    return out
+
+
+def _fold_summary(r: IdentifyResult, test: str, use) -> dict:
+    key = "+".join(use)
+    fit = r.fits[("identified", key)]
+    ee = r.equation_error[key]
+    names = r.model.param.names
+    return dict(
+        trained_on=list(use),
+        output_error=estimate_table(r.variants["identified"].param.names, fit.estimate),
+        equation_error=estimate_table(names, ee.estimate),
+        linear_least_squares=dict(zip(names, map(float, ee.linear_ls), strict=True)),
+        model_nonlinearity=ee.nonlinearity,
+        windows_trimmed=fit.dropped,
+        output_error_start=fit.start,
+        oe_residual_rms=float(np.sqrt(fit.estimate.cost)),
     )
 
 
-# ------------------------------------------------------------------ run
-
-
-def run(cfg: Config, run: rbx.run.Run) -> dict:
-    t_start = time.perf_counter()
-    system = cfg.system.system
-    base = cfg.system.build_params()
-    param = _parameterization(cfg, base)
-    names = param.names
-    dtype = run.dtype
-    oe_kw = dict(substeps=cfg.substeps, method=cfg.integrator)
-    min_samples = max(cfg.filter_window + 2 * (cfg.filter_window // 2), 3)
-
-    if cfg.mode == "synthetic":
-        truth_theta = np.array(param.initial, float)
-        # start from a perturbed point (1.5 × truth) unless initial guesses are given
-        init = dict(
-            zip(names, truth_theta * np.where(np.asarray(param.positive), 1.5, 1.0), strict=False)
-        )
-        init.update(cfg.initial or {})
-        param_fit = rbx.identification.Parameterization(
-            names,
-            param.to_params,
-            tuple(float(init[n]) if init[n] != 0 else 0.01 for n in names),
-            param.positive,
-        )
-        rec = _synthetic(cfg, jax.random.PRNGKey(run.seed), base, system)
-        train = {"synthetic": rec}
-        folds = {"synthetic": ["synthetic"]}
-        tests = {"synthetic": rec}
-    else:
-        param_fit = param
-        truth_theta = None
-        train = {
-            Path(p).stem: _load(p, f"train_files[{i}]", system.n_q, min_samples)
-            for i, p in enumerate(cfg.train_files)
-        }
-        tests = {
-            Path(p).stem: _load(p, f"test_files[{i}]", system.n_q, min_samples)
-            for i, p in enumerate(cfg.test_files)
-        }
-        folds = {}
-        for name in tests:
-            use = [k for k in train if k != name]
-            if not use:
-                raise rbx.run.ConfigError(
-                    f"test_files: no training recording left when {name} is held out"
-                )
-            folds[name] = use
-
-    # ---- windows and data checks (bad data -> ConfigError naming the file)
-    def windows_of(rec, length):
-        try:
-            return rbx.identification.make_windows(
-                rec,
-                window=length,
-                velocity=cfg.initial_velocity,
-                filter_window=cfg.filter_window,
-                filter_order=cfg.filter_order,
-            )
-        except rbx.identification.DataError as e:
-            raise rbx.run.ConfigError(f"window/eval_window: {e}") from e
-
-    fit_windows = {k: windows_of(r, cfg.window) for k, r in train.items()}
-    eval_windows = {k: windows_of(r, cfg.eval_window) for k, r in tests.items()}
-
-    def filtered(rec, window):
-        try:
-            return rbx.identification.differentiate(rec, window=window, order=cfg.filter_order)
-        except rbx.identification.DataError as e:
-            raise rbx.run.ConfigError(f"filter_window: {e}") from e
-
-    # ---- one compiled output-error solver for every fold (zero-weight padding)
-    fold_sets = {
-        k: rbx.identification.concat_windows(*(fit_windows[u] for u in v)) for k, v in folds.items()
+def summarize(r: IdentifyResult) -> dict:
+    cfg = r.cfg
+    ident = r.variants["identified"]
+    names = ident.param.names
+    est0 = r.fits[("identified", "+".join(next(iter(r.folds.values()))))].estimate
+    heldout = {
+        t: {k: _rmse(p, r.eval_windows[t]) for k, p in pr.items()}
+        for t, pr in r.predictions.items()
     }
-    w_max = max(w.q.shape[0] for w in fold_sets.values())
-    solve_oe = jax.jit(
-        rbx.identification.output_error_solver(
-            system,
-            param_fit,
-            substeps=cfg.substeps,
-            integrator=cfg.integrator,
-            estimate_initial_states=cfg.estimate_initial_states,
-            method=cfg.oe_method,
-            steps=cfg.oe_steps,
-        )
-    )
-    th0 = jnp.asarray(param_fit.initial, dtype)
-    fits, results = {}, {}
-    prog = run.progress(len(folds), desc="identify", unit="fold")
-    for test_name, use in folds.items():
-        key = "+".join(use)
-        if key in fits:
-            results[test_name] = fits[key]
-            prog.update()
-            continue
-        ee_data = _stack([filtered(train[u], cfg.filter_window) for u in use])
-        ee = rbx.identification.fit_equation_error(
-            system, param_fit, ee_data, method=cfg.ee_method, steps=cfg.ee_steps
-        )
-        ls, _, nonlin = rbx.identification.linear_least_squares(system, param_fit, ee_data)
-        w = rbx.identification.pad_windows(fold_sets[test_name], w_max)
-        w = rbx.identification.Windows(*(jnp.asarray(x, dtype) for x in w))
-        # Output error starts from the configured guess or the equation-error estimate,
-        # whichever predicts the training windows better (the latter is often much closer
-        # on clean data and useless on real, quantised data).
-        starts = {"initial": th0, "equation_error": jnp.asarray(ee.theta, dtype)}
-        start_rmse = {
-            k: float(rbx.identification.shooting_rmse(system, param_fit.to_params(v), w, **oe_kw))
-            for k, v in starts.items()
-        }
-        start = min(
-            start_rmse, key=lambda k: start_rmse[k] if np.isfinite(start_rmse[k]) else np.inf
-        )
-        oe = solve_oe(w, starts[start])
-        dropped = 0
-        if cfg.trim_factor > 0:
-            w, drop = rbx.identification.trim_windows(
-                system, param_fit.to_params(oe.theta), w, factor=cfg.trim_factor, **oe_kw
-            )
-            dropped = int(drop.sum())
-            if dropped:
-                oe = solve_oe(w, oe.theta)
-        fits[key] = results[test_name] = dict(
-            ee=ee,
-            ls=np.asarray(ls),
-            nonlin=float(nonlin),
-            oe=oe,
-            dropped=dropped,
-            use=use,
-            start=start,
-        )
-        prog.update()
-    prog.close()
-    fit_time = time.perf_counter() - t_start
-
-    # ---- references and held-out predictions
-    models = {}
-    for name, table in cfg.references.items():
-        if not isinstance(table, dict):
-            raise rbx.run.ConfigError(f"references.{name}: expected a table")
-        models[name] = _reference_model(cfg, base, param, name, table)
-    heldout, heldout_med, per_fold = {}, {}, {}
-    for test_name, res in results.items():
-        if test_name not in tests:
-            continue
-        ew = eval_windows[test_name]
-        sets = {"identified": (system, param_fit.to_params(res["oe"].theta))}
-        sets["equation_error"] = (system, param_fit.to_params(res["ee"].theta))
-        sets.update({k: (s, p) for k, (s, p, _) in models.items()})
-        heldout[test_name] = {
-            k: float(rbx.identification.shooting_rmse(s, p, ew, **oe_kw))
-            for k, (s, p) in sets.items()
-        }
-        heldout_med[test_name] = {
-            k: float(np.median(rbx.identification.window_rmse(s, p, ew, **oe_kw)))
-            for k, (s, p) in sets.items()
-        }
-        per_fold[test_name] = dict(
-            trained_on=res["use"],
-            output_error=_estimate_table(names, res["oe"]),
-            equation_error=_estimate_table(names, res["ee"]),
-            linear_least_squares=dict(zip(names, map(float, res["ls"]), strict=False)),
-            model_nonlinearity=res["nonlin"],
-            windows_trimmed=res["dropped"],
-            output_error_start=res["start"],
-            oe_residual_rms=float(np.sqrt(res["oe"].cost)),
-        )
-        _plot_predictions(run, cfg, test_name, tests[test_name], ew, sets, oe_kw)
-
-    # ---- filter-window sweep (equation error by linear LS) on the first fold
-    first = next(iter(folds))
-    sweep = {}
-    for fw in cfg.filter_sweep:
-        d = _stack([filtered(train[u], fw) for u in folds[first]])
-        th, _, _ = rbx.identification.linear_least_squares(system, param_fit, d)
-        p_ = param_fit.to_params(th)
-        ok = bool(np.all(np.asarray(th)[np.asarray(param_fit.positive)] > 0))
-        rm = (
-            float(rbx.identification.shooting_rmse(system, p_, eval_windows[first], **oe_kw))
-            if ok
-            else None
-        )
-        sweep[str(fw)] = dict(theta=dict(zip(names, map(float, th), strict=False)), heldout_rmse=rm)
-    _plot_sweep(run, cfg, names, sweep, truth_theta, first)
-
-    res0 = results[first]
-    _plot_torque_decomposition(
-        run, cfg, system, param_fit, res0["oe"].theta, filtered(tests[first], cfg.filter_window)
-    )
-    _plot_estimates(run, names, fits, folds, truth_theta)
-    _plot_identifiability(run, cfg, system, base, res0)
-    est0 = res0["oe"]
+    median = {
+        t: {k: float(np.median(_rmse(p, r.eval_windows[t], True))) for k, p in pr.items()}
+        for t, pr in r.predictions.items()
+    }
     metrics = dict(
         mode=cfg.mode,
         parameter_names=list(names),
-        fit_time_s=fit_time,
-        folds=per_fold,
+        effects=list(cfg.effects),
+        fit_time_s=r.fit_time,
+        folds={t: _fold_summary(r, t, u) for t, u in r.folds.items()},
         correlation=np.asarray(est0.correlation).tolist(),
         relative_singular_values=(
             np.asarray(est0.singular_values) / float(est0.singular_values[0])
         ).tolist(),
-        filter_sweep=sweep,
+        filter_sweep=r.sweep,
     )
+    if len(r.variants) > 1:
+        metrics["model_selection"] = _model_selection(r)
+    if r.joint:
+        fit = r.joint["identified"]
+        metrics["joint"] = dict(
+            trained_on=list(fit.trained_on),
+            output_error=estimate_table(names, fit.estimate),
+            windows_trimmed=fit.dropped,
+            criteria=_criteria(cfg, r, fit),
+        )
     if cfg.mode == "recordings":
         metrics["heldout_rmse"] = heldout
-        metrics["heldout_median_window_rmse"] = heldout_med
+        metrics["heldout_median_window_rmse"] = median
         metrics["references"] = {
-            k: dict(zip(names, map(float, th), strict=False)) for k, (_, _, th) in models.items()
+            k: dict(zip(r.model.param.names, map(float, th), strict=True))
+            for k, th in r.references.items()
         }
-    else:
-        lo, hi = rbx.identification.confidence_interval(est0)
-        metrics["truth"] = dict(zip(names, map(float, truth_theta), strict=False))
-        metrics["inside_ci95"] = {
-            n: bool(lo[i] <= truth_theta[i] <= hi[i]) for i, n in enumerate(names)
-        }
-        metrics["relative_error"] = {
-            n: float(abs(est0.theta[i] - truth_theta[i]) / max(abs(truth_theta[i]), 1e-12))
-            for i, n in enumerate(names)
-        }
-        metrics["prediction_rmse"] = heldout["synthetic"]
-    run.save_json("estimates.json", per_fold)
-    run.log(f"fit (data load to estimates) took {fit_time:.1f} s")
+        return metrics
+    truth = r.model.truth
+    lo, hi = rbx.identification.confidence_interval(est0)
+    th = np.asarray(est0.theta)[: len(truth)]
+    sys_names = r.model.param.names
+    metrics["truth"] = dict(zip(sys_names, map(float, truth), strict=True))
+    metrics["start"] = dict(zip(sys_names, map(float, r.model.param.initial), strict=True))
+    metrics["inside_ci95"] = {n: bool(lo[i] <= truth[i] <= hi[i]) for i, n in enumerate(sys_names)}
+    metrics["relative_error"] = {
+        n: float(abs(th[i] - truth[i]) / max(abs(truth[i]), 1e-12)) for i, n in enumerate(sys_names)
+    }
+    metrics["prediction_rmse"] = heldout["synthetic"]
     return metrics
 
 
-# ----------------------------------------------------------------- figures
+# ---------------------------------------------------------------------- run
 
 
-def _plot_predictions(run, cfg, test_name, rec, ew, sets, oe_kw):
-    n_w = ew.q.shape[0]
-    errs = {
-        k: np.asarray(rbx.identification.window_rmse(s, p, ew, **oe_kw))
-        for k, (s, p) in sets.items()
-    }
-    pick = np.unique(np.linspace(0, n_w - 1, min(cfg.plot_windows, n_w)).astype(int))
-    n = rec.n_q
-    fig, axes = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True)
-    ax = axes[0]
-    ax.plot(rec.t, rec.q[:, 0], color="0.6", lw=1, label="measured")
-    fixed = dict(identified="C0", equation_error="C4", published="C3", nominal="C2")
-    others = iter(c for c in (f"C{i}" for i in range(10)) if c not in fixed.values())
-    colors = {k: fixed.get(k) or next(others) for k in sets}
-    residuals = {}
-    q_lo, q_hi = float(np.min(rec.q[:, 0])), float(np.max(rec.q[:, 0]))
-    pad = 0.25 * max(q_hi - q_lo, 1e-3)
-    for k, (s, p) in sets.items():
-        q, _ = rbx.identification.shooting_predictions(s, p, ew, **oe_kw)
-        q = np.asarray(q)
-        for j, wi in enumerate(pick):
-            ax.plot(
-                ew.t[wi],
-                q[wi, :, 0],
-                color=colors[k],
-                lw=1.4,
-                label=k if j == 0 else None,
-            )
-        res = (q - np.asarray(ew.q))[:, :, 0]
-        residuals[k] = res
-        axes[1].plot(
-            np.asarray(ew.t).ravel(),
-            res.ravel(),
-            ".",
-            ms=1.5,
-            color=colors[k],
-            label=f"{k} (RMSE {np.sqrt(np.mean(res**2)):.3g} rad)",
-        )
-    ax.set_ylim(q_lo - pad, q_hi + pad)  # diverging predictions leave the frame
-    ax.set_ylabel(r"$q_1$ [rad]")
-    ax.set_title(
-        f"{test_name}: {cfg.eval_window:g} s predictions from measured states "
-        f"({len(pick)} of {n_w} windows shown)" + ("" if n == 1 else ", joint 1")
-    )
-    ax.legend(fontsize=8, ncol=2)
-    best = min(residuals, key=lambda k: float(np.mean(residuals[k] ** 2)))
-    spread = float(np.percentile(np.abs(residuals[best]), 99)) or 1e-3
-    axes[1].set_ylim(-3 * spread, 3 * spread)  # the best model's 99th percentile, ×3
-    axes[1].set_ylabel(r"$q_{sim} - q_{meas}$ [rad]")
-    axes[1].set_xlabel("time [s]")
-    axes[1].set_title("prediction residuals (all windows)")
-    axes[1].legend(fontsize=8, markerscale=6)
-    for a in axes:
-        a.grid(alpha=0.3)
-    run.save_figure(fig, f"predictions_{test_name}.png")
-    fig, ax = plt.subplots(figsize=(8, 3.5))
-    for k, e in errs.items():
-        ax.semilogy(np.asarray(ew.t[:, 0]), e, "o-", ms=3, color=colors[k], label=k)
-    ax.set_xlabel("window start [s]")
-    ax.set_ylabel("window RMSE [rad]")
-    ax.set_title(f"{test_name}: per-window prediction error")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    run.save_figure(fig, f"window_rmse_{test_name}.png")
+def figures(r: IdentifyResult, run: rbx.run.Run, metrics: dict | None = None):
+    selection = (metrics or {}).get("model_selection")
+    _identify_figures.all_figures(r, run, selection)
 
 
-def _plot_sweep(run, cfg, names, sweep, truth, fold):
-    fws = [int(k) for k in sweep]
-    th = np.array([[sweep[str(f)]["theta"][n] for n in names] for f in fws])
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    ref = (
-        truth
-        if truth is not None
-        else th[fws.index(cfg.filter_window)]
-        if cfg.filter_window in fws
-        else th[-1]
-    )
-    for i, n in enumerate(names):
-        axes[0].plot(fws, th[:, i] / (ref[i] if ref[i] != 0 else 1.0), "o-", label=n)
-    axes[0].set_xscale("log")
-    axes[0].set_xlabel("Savitzky–Golay window [samples]")
-    axes[0].set_ylabel(
-        "estimate / " + ("truth" if truth is not None else f"value at W={cfg.filter_window}")
-    )
-    axes[0].set_title("equation-error (linear LS) estimates vs filter window")
-    axes[0].legend(fontsize=8)
-    rm = [sweep[str(f)]["heldout_rmse"] for f in fws]
-    axes[1].plot(
-        [f for f, r in zip(fws, rm, strict=False) if r is not None],
-        [r for r in rm if r is not None],
-        "o-",
-    )
-    axes[1].set_xscale("log")
-    axes[1].set_xlabel("Savitzky–Golay window [samples]")
-    axes[1].set_ylabel(f"{cfg.eval_window:g} s prediction RMSE [rad]")
-    axes[1].set_title(f"prediction on {fold} with the LS estimate")
-    for a in axes:
-        a.grid(alpha=0.3)
-    run.save_figure(fig, "filter_window_sweep.png")
-
-
-def _plot_torque_decomposition(run, cfg, system, param, theta, d):
-    """τ = M q̈ + (C q̇ + G) − Q_nc split by parameter group (regressor columns × θ)."""
-    Y = np.asarray(rbx.identification.regressor(system, param, theta, d.q, d.qd, d.qdd))[:, 0, :]
-    th = np.asarray(theta)
-    fig, ax = plt.subplots(figsize=(11, 4))
-    ax.plot(d.t, d.tau[:, 0], color="0.6", lw=1.2, label="measured τ (SG-smoothed)")
-    labels = {
-        "J": "inertia J q̈",
-        "ml": "gravity ml g sin q",
-        "b": "viscous b q̇",
-        "Fc": "Coulomb F_c tanh(q̇/v_s)",
-        "tau0": "offset τ₀",
-    }
-    for i, n in enumerate(param.names):
-        ax.plot(d.t, Y[:, i] * th[i], lw=1, label=labels.get(n, n))
-    ax.plot(d.t, Y @ th + 0 * d.t, "k--", lw=0.8, label="model total")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("torque, joint 1 [N·m]")
-    ax.set_title("torque decomposition of the identified model")
-    ax.legend(fontsize=7, ncol=3)
-    ax.grid(alpha=0.3)
-    run.save_figure(fig, "torque_decomposition.png")
-
-
-def _plot_estimates(run, names, fits, folds, truth):
-    fig, ax = plt.subplots(figsize=(9, 4))
-    keys = list(dict.fromkeys("+".join(v) for v in folds.values()))
-    x = np.arange(len(names))
-    for j, k in enumerate(keys):
-        est = fits[k]["oe"]
-        ref = truth if truth is not None else np.asarray(est.theta)
-        sc = np.where(np.abs(ref) > 0, np.abs(ref), 1.0)
-        lo, hi = rbx.identification.confidence_interval(est)
-        th = np.asarray(est.theta)
-        ax.errorbar(
-            x + 0.15 * j,
-            th / sc,
-            yerr=1.96 * np.asarray(est.std_error) / sc,
-            fmt="o",
-            capsize=3,
-            label=f"output error, fit on {k} (95 % CI)",
-        )
-        ee = fits[k]["ee"]
-        ax.plot(x + 0.15 * j + 0.05, np.asarray(ee.theta) / sc, "x", label=f"equation error, {k}")
-    if truth is not None:
-        ax.plot(x, np.sign(truth), "k_", ms=20, mew=2, label="truth")
-    ax.set_xticks(x, names)
-    ax.set_ylabel("estimate / " + ("|truth|" if truth is not None else "|output-error estimate|"))
-    ax.set_title("identified parameters with Gauss–Newton 95 % intervals")
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
-    run.save_figure(fig, "estimates.png")
-
-
-def _plot_identifiability(run, cfg, system, base, res):
-    est = res["oe"]
-    s = np.asarray(est.singular_values) / float(est.singular_values[0])
-    corr = np.asarray(est.correlation)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    axes[0].semilogy(np.arange(1, len(s) + 1), s, "o-")
-    axes[0].set_xlabel("index")
-    axes[0].set_ylabel("σ_i / σ_1 of J·diag|θ|")
-    axes[0].set_title("identifiability (output-error Jacobian)")
-    axes[0].grid(alpha=0.3)
-    im = axes[1].imshow(corr, vmin=-1, vmax=1, cmap="RdBu_r")
-    n = corr.shape[0]
-    axes[1].set_xticks(range(n))
-    axes[1].set_yticks(range(n))
-    axes[1].set_title("parameter correlation")
-    fig.colorbar(im, ax=axes[1])
-    run.save_figure(fig, "identifiability.png")
+def run(cfg: Config, run: rbx.run.Run) -> dict:
+    prog = run.progress(1, desc="identify", unit="fit")
+    r = compute(cfg, seed=run.seed, dtype=run.dtype, log=run.log, progress=prog)
+    prog.close()
+    metrics = summarize(r)
+    run.save_json("estimates.json", metrics["folds"])
+    figures(r, run, metrics)
+    return metrics

@@ -219,12 +219,22 @@ def concat_windows(*ws: Windows) -> Windows:
     )
 
 
-def pad_windows(windows: Windows, n_windows: int) -> Windows:
-    """Pad to ``n_windows`` windows with zero-weight copies (one compiled fit for all sizes)."""
+def pad_windows(
+    windows: Windows, n_windows: int, *, n_samples: int | None = None, n_history: int | None = None
+) -> Windows:
+    """Pad to a common shape, so one compiled fit serves every fold and recording set.
+
+    Args:
+        n_windows: W' ≥ W; the extra windows are zero-weight copies of the first.
+        n_samples: K' + 1 ≥ K + 1 samples per window (masked copies of the last).
+        n_history: H' ≥ H history torque samples (copies of the earliest).
+    """
     windows = complete_windows(windows)
-    W = windows.q.shape[0]
+    W, K1, _ = np.shape(windows.q)
+    H = np.shape(windows.history_t)[1]
     if n_windows < W:
         raise ValueError(f"cannot pad {W} windows down to {n_windows}")
+    windows = _pad_samples(windows, n_samples or K1, H if n_history is None else n_history)
     idx = np.concatenate([np.arange(W), np.zeros(n_windows - W, int)])
     padded = Windows(*(np.asarray(x)[idx] for x in windows))
     weight = np.concatenate([np.asarray(windows.weight), np.zeros(n_windows - W)])
