@@ -95,6 +95,17 @@ system = System(
 # ------------------------------------------------------ identification
 
 
+def base_parameters(params) -> dict:
+    """The base parameters of ``params``: {J, ml = m·l, b, Fc, tau0} (SI units)."""
+    return {
+        "J": float(inertia(params)),
+        "ml": float(params.mass * params.length),
+        "b": float(params.damping),
+        "Fc": float(params.coulomb_friction),
+        "tau0": float(params.torque_offset),
+    }
+
+
 def parameterization(
     base,
     *,
@@ -120,13 +131,7 @@ def parameterization(
     for n in names:
         if n not in allowed:
             raise ValueError(f"unknown pendulum parameter {n!r}; allowed: {allowed}")
-    defaults = {
-        "J": float(inertia(base)),
-        "ml": float(base.mass * base.length),
-        "b": float(base.damping),
-        "Fc": float(base.coulomb_friction),
-        "tau0": float(base.torque_offset),
-    }
+    defaults = base_parameters(base)
     defaults.update(initial or {})
     pos = {"J": True, "ml": True, "b": True, "Fc": True, "tau0": False}
     init = []

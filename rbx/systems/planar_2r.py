@@ -234,6 +234,24 @@ __all__ = [
 # ------------------------------------------------------ identification
 
 
+def base_parameters(params) -> dict:
+    """The base parameters of ``params``: ZZ1R = zz1 + m2 l1², zz2, MX1R = mx1 + m2 l1, mx2,
+    b1, b2, Fc1, Fc2 (SI units)."""
+    l1, m2 = float(params.l1), float(params.m2)
+    b = np.asarray(params.damping, float)
+    fc = np.asarray(params.coulomb_friction, float)
+    return dict(
+        ZZ1R=float(params.zz1) + m2 * l1**2,
+        zz2=float(params.zz2),
+        MX1R=float(params.mx1) + m2 * l1,
+        mx2=float(params.mx2),
+        b1=float(b[0]),
+        b2=float(b[1]),
+        Fc1=float(fc[0]),
+        Fc2=float(fc[1]),
+    )
+
+
 def parameterization(base, *, initial: dict | None = None) -> Parameterization:
     """Base (identifiable) parameters of this arm.
 
@@ -245,19 +263,10 @@ def parameterization(base, *, initial: dict | None = None) -> Parameterization:
     """
     l1 = float(base.l1)
     m2 = float(base.m2)
-    b = np.asarray(base.damping, float)
-    fc = np.asarray(base.coulomb_friction, float)
     names = ("ZZ1R", "zz2", "MX1R", "mx2", "b1", "b2", "Fc1", "Fc2")
-    defaults = dict(
-        ZZ1R=float(base.zz1) + m2 * l1**2,
-        zz2=float(base.zz2),
-        MX1R=float(base.mx1) + m2 * l1,
-        mx2=float(base.mx2),
-        b1=b[0] if b[0] > 0 else 1e-2,
-        b2=b[1] if b[1] > 0 else 1e-2,
-        Fc1=fc[0] if fc[0] > 0 else 1e-2,
-        Fc2=fc[1] if fc[1] > 0 else 1e-2,
-    )
+    defaults = base_parameters(base)
+    for k in ("b1", "b2", "Fc1", "Fc2"):
+        defaults[k] = defaults[k] if defaults[k] > 0 else 1e-2
     defaults.update(initial or {})
 
     def to_params(th):
