@@ -85,7 +85,7 @@ def swing_up_rollout(
     """Energy shaping + LQR swing-up of a pendulum from rest at the bottom (vmappable).
 
     ``system`` is ``rbx.actuation.with_rotor_inertia(pendulum.system)`` and ``params`` the
-    pair (pendulum params, ``motor``); the command is clipped to ± torque_limit
+    ``rbx.actuation.WithRotor(pendulum params, motor)``; the command is clipped to ± torque_limit
     and then to the motor's torque-speed envelope. Returns a dict of arrays:
     the trajectory, the swing-up time ``t_up`` (first time after which
     |w(θ − π)| < tol_angle and |θ̇| < tol_velocity hold to the end; inf if
@@ -99,11 +99,11 @@ def swing_up_rollout(
     ctrl, design = rbx.control.swing_up_controller(
         system, params, torque_limit=torque_limit, gain=gain, Q=Q, R=R, q_target=up
     )
-    ctrl = rbx.control.saturated(ctrl, motor)
+    ctrl = rbx.control.motor_limited(ctrl, motor)
     tr = rbx.simulate(
         system, params, jnp.zeros(1), jnp.zeros(1), dt=dt, steps=steps, controller=ctrl
     )
-    err = rbx.control.wrap_angle(tr.q[:, 0] - math.pi)
+    err = rbx.core.wrap_angle(tr.q[:, 0] - math.pi)
     near = (jnp.abs(err) < tol_angle) & (jnp.abs(tr.qd[:, 0]) < tol_velocity)
     idx = jnp.arange(near.size)
     last_out = jnp.max(jnp.where(~near, idx, -1))

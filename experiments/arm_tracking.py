@@ -73,7 +73,7 @@ def run(cfg: Config, run: rbx.run.Run) -> dict:
         torque_limit=jnp.full((2,), jnp.inf, dtype),
         speed_limit=jnp.full((2,), jnp.inf, dtype),
     )
-    params = (base, motor)  # the rotor inertia is the same in both cases
+    params = rbx.actuation.WithRotor(base, motor)  # the rotor inertia is the same in both cases
     ref = rbx.control.sinusoidal_reference(
         offset=jnp.asarray(cfg.offset, dtype),
         amplitude=jnp.asarray(cfg.amplitude, dtype),
@@ -107,7 +107,7 @@ def run(cfg: Config, run: rbx.run.Run) -> dict:
                 qd0,
                 dt=cfg.dt,
                 steps=cfg.steps,
-                controller=rbx.control.saturated(ctrl, m),
+                controller=rbx.control.motor_limited(ctrl, m),
                 save_every=cfg.save_every,
             )
 

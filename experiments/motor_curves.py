@@ -85,7 +85,7 @@ def run(cfg: Config, run: rbx.run.Run) -> dict:
     def one(motor):
         return swing_up_rollout(
             SYSTEM,
-            (base, motor),
+            rbx.actuation.WithRotor(base, motor),
             motor,
             torque_limit=jnp.asarray(cfg.torque_limit, dtype),
             gain=cfg.gain,

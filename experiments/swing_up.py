@@ -59,7 +59,7 @@ def simulate_grid(cfg: Config, base: pendulum.Params, motor, umax, damping):
     def one(u, b):
         out = swing_up_rollout(
             SYSTEM,
-            (base.replace(damping=b), motor),
+            rbx.actuation.WithRotor(base.replace(damping=b), motor),
             motor,
             torque_limit=u,
             gain=cfg.gain,
@@ -88,7 +88,7 @@ def run(cfg: Config, run: rbx.run.Run) -> dict:
     nominal = jax.jit(
         lambda u: swing_up_rollout(
             SYSTEM,
-            (base, motor),
+            rbx.actuation.WithRotor(base, motor),
             motor,
             torque_limit=u,
             gain=cfg.gain,

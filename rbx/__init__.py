@@ -33,7 +33,7 @@ from .core._dynamics import kinetic_energy as kinetic_energy
 from .core._dynamics import mass_matrix as mass_matrix
 from .core._dynamics import potential_energy as potential_energy
 from .core._dynamics import total_energy as total_energy
-from .sim._integrators import simulate as simulate
+from .sim._rollout import simulate as simulate
 from .sim._sweep import sweep as sweep
 
 from . import core as core

@@ -21,11 +21,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import NamedTuple
 
 import jax.numpy as jnp
 
+from ..core._extend import base_params, on_base
 from ..core._system import System, params_dataclass
-from ..core._types import Array
+from ..core._types import Array, FrictionLaw, PyTree
 
 SMOOTHINGS = ("tanh", "atan")
 """Names of the smooth approximations of sign(q̇)."""
@@ -149,28 +151,33 @@ def joint_friction(fp: FrictionParams, qd: Array, *, smoothing: str = "tanh") ->
     )
 
 
+class WithFriction(NamedTuple):
+    """Params of a system from :func:`with_friction`.
+
+    Attributes:
+        base: the base system's params.
+        friction: the friction law's params (a :class:`FrictionParams` for
+            the default :func:`joint_friction`).
+    """
+
+    base: PyTree
+    friction: PyTree
+
+
 @dataclasses.dataclass(frozen=True)
 class _FrictionForce:
     base: object
-    friction: object
+    law: object
 
     def __call__(self, params, q, qd):
-        base_params, fp = params
-        tau_f = jnp.asarray(self.friction(fp, qd), qd.dtype).reshape(qd.shape)
+        base = base_params(params)
+        tau_f = jnp.asarray(self.law(params.friction, qd), qd.dtype).reshape(qd.shape)
         if self.base is None:
             return -tau_f
-        return jnp.asarray(self.base(base_params, q, qd), qd.dtype).reshape(qd.shape) - tau_f
+        return jnp.asarray(self.base(base, q, qd), qd.dtype).reshape(qd.shape) - tau_f
 
 
-@dataclasses.dataclass(frozen=True)
-class _Base:
-    fn: object
-
-    def __call__(self, params, *args):
-        return self.fn(params[0], *args)
-
-
-def with_friction(system: System, friction=joint_friction) -> System:
+def with_friction(system: System, friction: FrictionLaw = joint_friction) -> System:
     """The system with an extra friction torque on every joint.
 
         Q_nc'(q, q̇) = Q_nc(q, q̇) − τ_f(q̇)
@@ -179,13 +186,15 @@ def with_friction(system: System, friction=joint_friction) -> System:
     ``(n,)``) and its own params ``fp`` (default :func:`joint_friction` with
     a :class:`FrictionParams`; use ``functools.partial(joint_friction,
     smoothing="atan")`` or any law of this module). The new system's params
-    are the pair ``(base_params, fp)``; T and V are unchanged. Per-joint laws
+    are a :class:`WithFriction` ``(base, friction)``, e.g.
+    ``WithFriction(base=planar_2r.Params(), friction=FrictionParams(coulomb=0.1))``;
+    T and V are unchanged. Per-joint laws
     compose by broadcasting coefficients of shape ``(n,)``, or by a
     ``friction`` that stacks different laws.
     """
     return System(
-        kinetic_energy=_Base(system.kinetic_energy),
-        potential_energy=_Base(system.potential_energy),
+        kinetic_energy=on_base(system.kinetic_energy),
+        potential_energy=on_base(system.potential_energy),
         n_q=system.n_q,
         coordinate_names=system.coordinate_names,
         generalized_force=_FrictionForce(system.generalized_force, friction),

@@ -11,11 +11,18 @@ so at full supply voltage the torque falls linearly with speed,
 
 the *torque-speed line* from the stall torque τ_s to the no-load speed ω_0.
 A gearbox of ratio N (motor turns per output turn) and efficiency η maps the
-motor to the joint (backlash-free, the same η in every quadrant):
+motor to the joint (backlash-free). Its loss always takes power out of the
+flow, so which side it is on depends on the direction of the power:
 
-    τ = N η τ_m,   q̇ = ω_m / N,   ω_m = N q̇.
+    motoring    (τ q̇ ≥ 0, motor drives the load):   τ = N η τ_m
+    back-driven (τ q̇ < 0, load drives the motor):   τ = N τ_m / η
+    q̇ = ω_m / N,   ω_m = N q̇
 
-So at the output the stall torque scales by N·η and the no-load speed by 1/N.
+so the motor-side power τ_m ω_m is never below the load power τ q̇ (the
+gearbox never creates energy: τ_m ω_m − τ q̇ = (1 − η) |τ_m ω_m| or
+(1 − η) |τ q̇| ≥ 0). At the output the stall torque scales by N·η and the
+no-load speed by 1/N; when braking, the joint can absorb up to 1/η² times
+the torque it can drive with at the same motor current.
 
 All quantities of :class:`DCMotor` are at the *motor shaft*; the functions
 here take and return *joint-side* torques [N·m] and speeds [rad/s] unless
@@ -31,8 +38,9 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
+from ..core._extend import base_params, on_base
 from ..core._system import System, params_dataclass
-from ..core._types import Array
+from ..core._types import Array, PyTree
 
 
 @params_dataclass
@@ -95,15 +103,15 @@ def dc_motor_from_electrical(
     )
 
 
-# Published figures of the T-Motor AK80-6 (DFKI torque_limited_simple_pendulum,
-# docs/reference.md, "Physical Parameters of the Actuator" / "Motor Constants";
-# see also data/dfki_pendulum/README.md): 24 V supply, peak current 24 A,
-# k_t = 0.091 N·m/A, peak motor torque 2.184 N·m, peak output torque 12 N·m,
-# gear 6:1, phase-to-phase resistance 0.170 Ω, "max. velocity at 24 V" at the
-# motor 251.2 rad/s (2400 rpm), max. output velocity 38.2 rad/s, rotor inertia
-# 6.0719e-5 kg·m².
+# The T-Motor AK80-6 as published in the DFKI torque_limited_simple_pendulum
+# documentation (docs/reference.md, "Physical Parameters of the Actuator" and
+# "Motor Constants (before the gearbox)"). Published there: 24 V supply; peak
+# current 24 A; torque constant k_t = 0.091 N·m/A; peak motor torque 2.184 N·m;
+# peak output torque 12 N·m; gear 6:1; phase-to-phase resistance 0.170 Ω;
+# "max. velocity at 24 V" 251.2 rad/s (2400 rpm) at the motor; max. output
+# velocity 38.2 rad/s (365 rpm, after the gearbox); rotor inertia
+# 6.0719e-5 kg·m² (also in data/dfki_pendulum/README.md).
 _AK80_6 = dict(
-    voltage=24.0,
     torque_constant=0.091,
     resistance=0.170,
     peak_current=24.0,
@@ -118,20 +126,34 @@ _AK80_6 = dict(
 def ak80_6(*, gear_ratio=6.0) -> DCMotor:
     """The T-Motor AK80-6 quasi-direct-drive actuator (optionally re-geared).
 
-    Values (sources: the DFKI torque_limited_simple_pendulum documentation,
-    ``docs/reference.md``, and ``data/dfki_pendulum/README.md``):
+    Published (DFKI torque_limited_simple_pendulum documentation,
+    ``docs/reference.md``; the rotor inertia also in
+    ``data/dfki_pendulum/README.md``):
 
+    - torque constant k_t = 0.091 N·m/A, taken as the back-EMF constant too;
+    - torque limit k_t · 24 A = 2.184 N·m at the motor (the published peak);
     - no-load speed ω_0 = 251.2 rad/s at the motor (published "max. velocity
       at 24 V", 2400 rpm; 41.9 rad/s at the 6:1 output);
-    - stall torque τ_s = k_t V / R = 0.091 · 24 / 0.170 = 12.85 N·m at the
-      motor (the voltage line; never reached because of the current limit);
-    - torque limit k_t · 24 A = 2.184 N·m at the motor (published peak);
-    - efficiency η = 12 / (6 · 2.184) = 0.916, the ratio of the published
-      peak output torque (12 N·m) to N times the peak motor torque
-      (an assumption: the data sheet gives no efficiency);
-    - speed limit 38.2 rad/s at the output (published), i.e. 229.2 rad/s at
-      the motor for the stock 6:1 gear; kept at the motor side when re-geared;
+    - resistance R = 0.170 Ω (phase to phase);
+    - speed limit 38.2 rad/s *at the output* (published "max. velocity after
+      the gearbox"), i.e. 229.2 rad/s at the motor for the stock 6:1 gear;
+      kept on the motor side when re-geared (7.2 rad/s at the joint for
+      N = 32);
     - rotor inertia I_m = 6.0719e-5 kg·m².
+
+    Inferred (the data sheet does not give them):
+
+    - stall torque τ_s = k_t² ω_0 / R = 12.24 N·m at the motor, so that the
+      torque-speed line of :class:`DCMotor` has the published k_t, R and ω_0
+      (its slope k_t²/R is the back-EMF damping). The implied supply
+      V = k_t ω_0 = 22.9 V is 5 % below the published 24 V: the sheet's
+      k_e = 0.009524 V/rpm and k_v = 100 rpm/V disagree by that much, and
+      ω_0 = 24 V / k_t would be 263.7 rad/s. Never reached in use: the
+      current limit (2.184 N·m) binds first;
+    - efficiency η = 12 / (6 · 2.184) = 0.916, the ratio of the published
+      peak output torque to N times the peak motor torque (the rated
+      figures, 6 N·m and 1.092 N·m, give the same ratio); applied as in the
+      module docstring (N η τ_m when motoring, N τ_m / η when back-driven).
 
     Args:
         gear_ratio: N; 6 is the product, other values model the same motor
@@ -140,7 +162,7 @@ def ak80_6(*, gear_ratio=6.0) -> DCMotor:
     d = _AK80_6
     peak_motor = d["torque_constant"] * d["peak_current"]
     return DCMotor(
-        stall_torque=d["torque_constant"] * d["voltage"] / d["resistance"],
+        stall_torque=d["torque_constant"] ** 2 * d["no_load_speed"] / d["resistance"],
         no_load_speed=d["no_load_speed"],
         torque_constant=d["torque_constant"],
         gear_ratio=gear_ratio,
@@ -164,8 +186,40 @@ def voltage(motor: DCMotor):
     return motor.torque_constant * motor.no_load_speed
 
 
+def output_torque(motor: DCMotor, motor_torque: Array, qd: Array) -> Array:
+    """Joint torque from the motor torque τ_m at joint speed q̇ through the gearbox [N·m].
+
+        τ = N η τ_m   if τ_m q̇ ≥ 0 (motoring, including q̇ = 0)
+        τ = N τ_m / η if τ_m q̇ < 0 (back-driven: the load feeds power to the motor)
+
+    Elementwise; the result has the dtype of ``motor_torque`` (float).
+    """
+    tm = jnp.asarray(motor_torque)
+    dtype = tm.dtype if jnp.issubdtype(tm.dtype, jnp.floating) else jnp.result_type(float)
+    tm = tm.astype(dtype)
+    qd = jnp.asarray(qd, dtype)
+    N, eta = jnp.asarray(motor.gear_ratio, dtype), jnp.asarray(motor.efficiency, dtype)
+    return jnp.where(tm * qd >= 0, N * eta * tm, N * tm / eta)
+
+
+def motor_torque(motor: DCMotor, tau: Array, qd: Array) -> Array:
+    """Motor torque τ_m giving the joint torque τ at joint speed q̇ [N·m].
+
+        τ_m = τ / (N η)   if τ q̇ ≥ 0 (motoring),
+        τ_m = η τ / N     if τ q̇ < 0 (back-driven)
+
+    The inverse of :func:`output_torque`.
+    """
+    tau = jnp.asarray(tau)
+    dtype = tau.dtype if jnp.issubdtype(tau.dtype, jnp.floating) else jnp.result_type(float)
+    tau = tau.astype(dtype)
+    qd = jnp.asarray(qd, dtype)
+    N, eta = jnp.asarray(motor.gear_ratio, dtype), jnp.asarray(motor.efficiency, dtype)
+    return jnp.where(tau * qd >= 0, tau / (N * eta), eta * tau / N)
+
+
 def output_stall_torque(motor: DCMotor):
-    """Stall torque at the joint, N η τ_s [N·m]."""
+    """Stall torque at the joint, N η τ_s [N·m] (q̇ = 0 counts as motoring)."""
     return motor.gear_ratio * motor.efficiency * motor.stall_torque
 
 
@@ -175,7 +229,10 @@ def output_no_load_speed(motor: DCMotor):
 
 
 def output_torque_limit(motor: DCMotor):
-    """Peak (current-limited) torque at the joint, N η τ_limit [N·m]."""
+    """Peak (current-limited) driving torque at the joint, N η τ_limit [N·m].
+
+    When back-driven the joint can hold up to N τ_limit / η (see :func:`torque_limits`).
+    """
     return motor.gear_ratio * motor.efficiency * motor.torque_limit
 
 
@@ -185,13 +242,19 @@ def output_speed_limit(motor: DCMotor):
 
 
 def torque_speed_line(motor: DCMotor, qd: Array) -> Array:
-    """The full-voltage torque-speed line at the joint, τ(q̇) = N η τ_s (1 − N q̇ / ω_0) [N·m].
+    """The full-voltage torque-speed line at the joint [N·m].
 
+        τ_m(q̇) = τ_s (1 − N q̇ / ω_0),   τ = output_torque(τ_m, q̇)
+
+    i.e. N η τ_s (1 − N q̇/ω_0) between stall and no-load (motoring), and
+    through 1/η beyond (q̇ < 0 or q̇ > ω_0/N, where the load drives the motor).
     ``qd``: joint speed [rad/s], any shape. No current or speed limit applied.
     """
     qd = jnp.asarray(qd)
-    wm = motor.gear_ratio * qd
-    return output_stall_torque(motor) * (1.0 - wm / motor.no_load_speed)
+    if not jnp.issubdtype(qd.dtype, jnp.floating):
+        qd = qd.astype(jnp.result_type(float))
+    tm = motor.stall_torque * (1.0 - motor.gear_ratio * qd / motor.no_load_speed)
+    return output_torque(motor, jnp.asarray(tm, qd.dtype), qd)
 
 
 def torque_limits(motor: DCMotor, qd: Array) -> tuple[Array, Array]:
@@ -207,8 +270,12 @@ def torque_limits(motor: DCMotor, qd: Array) -> tuple[Array, Array]:
     in the direction of motion beyond the speed limit). In the braking
     quadrants (τ ω_m < 0) the back-EMF helps the supply, so more than the
     stall torque is available up to the current limit. Zero torque
-    (coasting) is always allowed. Both bounds are then scaled to the joint
-    by N η. The envelope is odd: τ_min(−q̇) = −τ_max(q̇).
+    (coasting) is always allowed. Both bounds are then taken to the joint
+    by :func:`output_torque`: × N η where the bound drives the motion
+    (τ q̇ ≥ 0), × N / η where it brakes it. The envelope is odd:
+    τ_min(−q̇) = −τ_max(q̇). Every non-zero bound is feasible (|i| ≤ i_max,
+    |V| ≤ V) and tight for |ω_m| ≤ ω_0; far beyond ω_0 braking at the
+    current limit would need more than the supply voltage (not modelled).
 
     Args:
         motor: a :class:`DCMotor` (fields broadcast with ``qd``).
@@ -229,11 +296,10 @@ def torque_limits(motor: DCMotor, qd: Array) -> tuple[Array, Array]:
     lo = jnp.minimum(zero, jnp.maximum(-lim, -ts * (1.0 + wm / w0)))
     hi = jnp.where(wm >= wlim, zero, hi)
     lo = jnp.where(wm <= -wlim, zero, lo)
-    scale = cast(motor.gear_ratio) * cast(motor.efficiency)
-    return scale * lo, scale * hi
+    return output_torque(motor, lo, qd), output_torque(motor, hi, qd)
 
 
-def saturate(motor: DCMotor, tau: Array, qd: Array) -> Array:
+def clip_to_motor_envelope(motor: DCMotor, tau: Array, qd: Array) -> Array:
     """Clip a requested joint torque to the motor's envelope at the current speed.
 
         τ_applied = clip(τ, τ_min(q̇), τ_max(q̇))   (see :func:`torque_limits`)
@@ -255,12 +321,13 @@ class OperatingPoint(NamedTuple):
     """Motor quantities for a joint torque τ at joint speed q̇ (each of their shape).
 
     Attributes:
-        motor_torque: τ_m = τ / (N η) [N·m].
+        motor_torque: τ_m = τ / (N η) motoring, η τ / N back-driven (:func:`motor_torque`) [N·m].
         motor_speed: ω_m = N q̇ [rad/s].
         current: i = τ_m / k_t [A].
         voltage: V = R i + k_t ω_m [V].
         mechanical_power: P_out = τ q̇ at the joint [W].
         electrical_power: P_in = V i = R i² + k_t ω_m i [W].
+        motor_power: P_m = τ_m ω_m at the motor shaft [W].
     """
 
     motor_torque: Array
@@ -269,26 +336,43 @@ class OperatingPoint(NamedTuple):
     voltage: Array
     mechanical_power: Array
     electrical_power: Array
+    motor_power: Array
 
 
 def operating_point(motor: DCMotor, tau: Array, qd: Array) -> OperatingPoint:
     """Current, voltage and power for joint torque τ at joint speed q̇.
 
-        τ_m = τ/(N η),  ω_m = N q̇,  i = τ_m/k_t,  V = R i + k_t ω_m,
-        P_out = τ q̇,   P_in = V i = R i² + τ_m ω_m
+        τ_m = motor_torque(τ, q̇),  ω_m = N q̇,  i = τ_m/k_t,  V = R i + k_t ω_m,
+        P_out = τ q̇,   P_m = τ_m ω_m,   P_in = V i = R i² + P_m
 
-    (P_in − P_out = R i² + (1 − η) τ_m ω_m: copper and gear losses.)
+    Copper loss P_in − P_m = R i² ≥ 0 and gear loss P_m − P_out ≥ 0 in every
+    quadrant ((1 − η) P_m motoring, (1 − η) |P_out| back-driven).
     """
     tau = jnp.asarray(tau)
+    if not jnp.issubdtype(tau.dtype, jnp.floating):
+        tau = tau.astype(jnp.result_type(float))
     qd = jnp.asarray(qd, tau.dtype)
-    tm = tau / (motor.gear_ratio * motor.efficiency)
+    tm = motor_torque(motor, tau, qd)
     wm = motor.gear_ratio * qd
     i = tm / motor.torque_constant
     v = resistance(motor) * i + motor.torque_constant * wm
-    return OperatingPoint(tm, wm, i, v, tau * qd, v * i)
+    return OperatingPoint(tm, wm, i, v, tau * qd, v * i, tm * wm)
 
 
 # ---------------------------------------------------------------- reflected inertia
+
+
+class WithRotor(NamedTuple):
+    """Params of a system from :func:`with_rotor_inertia`.
+
+    Attributes:
+        base: the base system's params.
+        motor: a :class:`DCMotor` (its ``rotor_inertia`` and ``gear_ratio``
+            are used; fields scalar or shape ``(n,)``).
+    """
+
+    base: PyTree
+    motor: DCMotor
 
 
 @dataclasses.dataclass(frozen=True)
@@ -296,18 +380,7 @@ class _RotorKineticEnergy:
     base: object
 
     def __call__(self, params, q, qd):
-        base_params, rotor = params
-        return self.base(base_params, q, qd) + rotor_kinetic_energy(rotor, qd)
-
-
-@dataclasses.dataclass(frozen=True)
-class _OnBase:
-    """Call ``fn`` with the base params of a ``(base_params, extra)`` pair."""
-
-    fn: object
-
-    def __call__(self, params, *args):
-        return self.fn(params[0], *args)
+        return self.base(base_params(params), q, qd) + rotor_kinetic_energy(params.motor, qd)
 
 
 def rotor_kinetic_energy(rotor, qd: Array) -> Array:
@@ -332,19 +405,19 @@ def with_rotor_inertia(system: System) -> System:
     of Spong's model, is neglected: exact for a ground-mounted motor, the
     usual approximation for N ≫ 1; the rotor's mass belongs to the link).
 
-    The new system's params are the pair ``(base_params, rotor)`` with
-    ``rotor`` a :class:`DCMotor` (fields scalar or shape ``(n,)``), e.g.::
+    The new system's params are a :class:`WithRotor` ``(base, motor)`` with
+    ``motor`` a :class:`DCMotor` (fields scalar or shape ``(n,)``), e.g.::
 
         sys_m = rbx.actuation.with_rotor_inertia(pendulum.system)
-        params = (pendulum.Params(...), rbx.actuation.ak80_6())
+        params = rbx.actuation.WithRotor(base=pendulum.Params(...), motor=rbx.actuation.ak80_6())
 
     Calling it twice on the same system gives equal (hash-equal) systems,
     so jitted rollouts are not recompiled.
     """
-    gf = None if system.generalized_force is None else _OnBase(system.generalized_force)
+    gf = None if system.generalized_force is None else on_base(system.generalized_force)
     return System(
         kinetic_energy=_RotorKineticEnergy(system.kinetic_energy),
-        potential_energy=_OnBase(system.potential_energy),
+        potential_energy=on_base(system.potential_energy),
         n_q=system.n_q,
         coordinate_names=system.coordinate_names,
         generalized_force=gf,
@@ -355,24 +428,3 @@ def with_rotor_inertia(system: System) -> System:
 def reflected_inertia(motor: DCMotor):
     """Rotor inertia seen at the joint, I_m N² [kg·m²]."""
     return motor.rotor_inertia * motor.gear_ratio**2
-
-
-__all__ = [
-    "DCMotor",
-    "OperatingPoint",
-    "ak80_6",
-    "dc_motor_from_electrical",
-    "operating_point",
-    "output_no_load_speed",
-    "output_speed_limit",
-    "output_stall_torque",
-    "output_torque_limit",
-    "reflected_inertia",
-    "resistance",
-    "rotor_kinetic_energy",
-    "saturate",
-    "torque_limits",
-    "torque_speed_line",
-    "voltage",
-    "with_rotor_inertia",
-]

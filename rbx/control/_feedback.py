@@ -19,13 +19,13 @@ shape ``(n,)`` (see :func:`sinusoidal_reference`,
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import jax
 import jax.numpy as jnp
 
-from ..actuation._motors import saturate
+from ..actuation._motors import DCMotor, clip_to_motor_envelope
+from ..core._angles import wrap_angle
 from ..core._dynamics import (
     generalized_force,
     gravity_vector,
@@ -33,22 +33,12 @@ from ..core._dynamics import (
     potential_energy,
     total_energy,
 )
+from ..core._partial import as_tree_partial, tree_partial
 from ..core._system import System
-from ..core._types import Array, PyTree, State
+from ..core._types import Array, Controller, PyTree, Reference, State
 from ._lqr import LQR
 
 Partial = jax.tree_util.Partial
-
-
-@dataclasses.dataclass(frozen=True)
-class _Bind:
-    """``fn`` with static leading arguments (hashable, compares by value)."""
-
-    fn: object
-    static: tuple = ()
-
-    def __call__(self, *args):
-        return self.fn(*self.static, *args)
 
 
 def _gain(K, e: Array) -> Array:
@@ -56,13 +46,32 @@ def _gain(K, e: Array) -> Array:
     return K @ e if K.ndim == 2 else K * e
 
 
-def _as_partial(f):
-    return f if isinstance(f, Partial) else Partial(f)
+def _angle_error(dq: Array, wrap) -> Array:
+    """dq with its angles (``wrap``: True, or a per-coordinate mask) wrapped to [−π, π)."""
+    mask = jnp.broadcast_to(jnp.asarray(wrap, bool), dq.shape)
+    return jnp.where(mask, wrap_angle(dq), dq)
 
 
-def wrap_angle(x: Array) -> Array:
-    """Wrap angles to [−π, π): w(x) = (x + π) mod 2π − π [rad]."""
-    return jnp.mod(x + math.pi, 2 * math.pi) - math.pi
+def _wrap_mask(wrap, where: str, n: int | None = None):
+    """``wrap`` as a bool or a bool array of one entry per coordinate (a pytree leaf)."""
+    if isinstance(wrap, bool):
+        return wrap
+    if isinstance(wrap, jax.Array) and not jnp.issubdtype(wrap.dtype, jnp.bool_):
+        raise ValueError(f"{where}: wrap must be a bool or bools, got dtype {wrap.dtype}")
+    if not isinstance(wrap, jax.Array):
+        try:
+            wrap = tuple(bool(w) for w in wrap)
+        except TypeError:
+            raise ValueError(
+                f"{where}: wrap must be a bool or one bool per coordinate, got {wrap!r}"
+            ) from None
+    mask = jnp.asarray(wrap, bool)
+    if mask.ndim > 1 or (n is not None and mask.ndim == 1 and mask.shape[0] != n):
+        raise ValueError(
+            f"{where}: wrap must be a bool or one bool per coordinate (n = {n}), "
+            f"got shape {mask.shape}"
+        )
+    return mask
 
 
 # ---------------------------------------------------------------- references
@@ -76,7 +85,7 @@ def _constant_ref(q_ref, t):
 
 def constant_reference(q_ref) -> Partial:
     """A set point: t ↦ (q_r, 0, 0); ``q_ref`` shape ``(n,)`` [rad or m]."""
-    return Partial(_constant_ref, jnp.atleast_1d(jnp.asarray(q_ref)))
+    return tree_partial(_constant_ref, jnp.atleast_1d(jnp.asarray(q_ref)))
 
 
 def _sinusoid_ref(offset, amplitude, frequency, phase, t):
@@ -94,7 +103,7 @@ def sinusoidal_reference(*, offset, amplitude, frequency, phase=0.0) -> Partial:
     """
     offset = jnp.atleast_1d(jnp.asarray(offset, dtype=float))
     cast = lambda x: jnp.broadcast_to(jnp.asarray(x, offset.dtype), offset.shape)
-    return Partial(_sinusoid_ref, offset, cast(amplitude), cast(frequency), cast(phase))
+    return tree_partial(_sinusoid_ref, offset, cast(amplitude), cast(frequency), cast(phase))
 
 
 def _derivatives(f, args, t):
@@ -111,7 +120,7 @@ def trajectory_reference(f, *args) -> Partial:
     q̇_r = d f/dt and q̈_r = d² f/dt² are forward-mode derivatives; ``args``
     (pytrees) are traced.
     """
-    return Partial(_Bind(_derivatives, (f,)), args)
+    return tree_partial(_derivatives, args, static=(f,))
 
 
 # ---------------------------------------------------------------- PD family
@@ -128,7 +137,7 @@ def _pd(kp, kd, reference, params, state: State, t):
 def _reference_arg(q_ref, reference):
     if (q_ref is None) == (reference is None):
         raise ValueError("give exactly one of q_ref (a set point) or reference (t -> q, qd, qdd)")
-    return constant_reference(q_ref) if reference is None else _as_partial(reference)
+    return constant_reference(q_ref) if reference is None else as_tree_partial(reference)
 
 
 def pd_controller(*, kp, kd, q_ref=None, reference=None) -> Partial:
@@ -139,7 +148,7 @@ def pd_controller(*, kp, kd, q_ref=None, reference=None) -> Partial:
         q_ref: set point ``(n,)``; or
         reference: callable t ↦ (q_r, q̇_r, q̈_r).
     """
-    return Partial(_pd, kp, kd, _reference_arg(q_ref, reference))
+    return tree_partial(_pd, kp, kd, _reference_arg(q_ref, reference))
 
 
 def _pd_gravity(system, kp, kd, reference, model_params, params, state: State, t):
@@ -162,8 +171,8 @@ def pd_gravity_controller(
         kp, kd, q_ref, reference: as in :func:`pd_controller`.
         model_params: params for G (default: the simulated params).
     """
-    return Partial(
-        _Bind(_pd_gravity, (system,)), kp, kd, _reference_arg(q_ref, reference), model_params
+    return tree_partial(
+        _pd_gravity, kp, kd, _reference_arg(q_ref, reference), model_params, static=(system,)
     )
 
 
@@ -174,7 +183,9 @@ def _computed_torque(system, kp, kd, reference, model_params, params, state: Sta
     return inverse_dynamics(system, p, state.q, state.qd, v)
 
 
-def computed_torque_controller(system: System, reference, *, kp, kd, model_params=None) -> Partial:
+def computed_torque_controller(
+    system: System, reference: Reference, *, kp, kd, model_params=None
+) -> Partial:
     """Computed torque (inverse dynamics) tracking control.
 
         τ = M(q) (q̈_r + K_d ė + K_p e) + C(q, q̇) q̇ + G(q) − Q_nc(q, q̇),   e = q_r − q
@@ -187,7 +198,9 @@ def computed_torque_controller(system: System, reference, *, kp, kd, model_param
         kp, kd: gains (scalar, ``(n,)`` or ``(n, n)``) [1/s², 1/s].
         model_params: params of the model (default: the simulated params).
     """
-    return Partial(_Bind(_computed_torque, (system,)), kp, kd, _as_partial(reference), model_params)
+    return tree_partial(
+        _computed_torque, kp, kd, as_tree_partial(reference), model_params, static=(system,)
+    )
 
 
 # ---------------------------------------------------------------- swing-up
@@ -244,109 +257,136 @@ def energy_shaping_controller(
     Args:
         system: the model (any system whose energy reaches E* at the target).
         gain: k [N·m/(J·rad/s)] = [s/rad].
-        torque_limit: u_max [N·m] (a symmetric clip; use :func:`saturated` for a motor).
+        torque_limit: u_max [N·m] (a symmetric clip; use :func:`motor_limited` for a motor).
         q_target: target configuration, shape ``(n,)``.
         kick_velocity: floor on |q̇| in the pumping law [rad/s].
         compensate_friction: subtract the model's Q_nc (static flag).
         model_params: params of the model (default: the simulated params).
     """
-    return Partial(
-        _Bind(_energy_shaping, (system, (bool(compensate_friction),))),
+    return tree_partial(
+        _energy_shaping,
         gain,
         torque_limit,
         jnp.atleast_1d(jnp.asarray(q_target, dtype=float)),
         kick_velocity,
         model_params,
+        static=(system, (bool(compensate_friction),)),
     )
 
 
-def _lqr(flags, K, q_eq, tau_eq, params, state: State, t):
+def _lqr(K, q_eq, tau_eq, wrap, params, state: State, t):
     del params, t
-    (wrap,) = flags
-    dq = state.q - jnp.asarray(q_eq, state.q.dtype)
-    dq = wrap_angle(dq) if wrap else dq
+    dq = _angle_error(state.q - jnp.asarray(q_eq, state.q.dtype), wrap)
     x = jnp.concatenate([dq, state.qd])
     return jnp.asarray(tau_eq, state.qd.dtype) - jnp.asarray(K, state.qd.dtype) @ x
 
 
-def lqr_controller(design: LQR, *, wrap: bool = True) -> Partial:
+def lqr_controller(design: LQR, *, wrap=True) -> Partial:
     """Linear state feedback τ = τ_eq − K (w(q − q_eq), q̇) from an :class:`LQR` design.
 
-    ``wrap`` (static) wraps the angle error to [−π, π) (revolute joints).
+    ``wrap`` says which coordinates are angles: their error is wrapped to
+    [−π, π) (:func:`rbx.core.wrap_angle`), the others (prismatic, in m) are
+    used as they are. ``True`` (default: every coordinate is an angle, as in
+    the shipped pendulum and 2R arm), ``False`` (none), or one bool per
+    coordinate, e.g. ``(False, True)`` for a cart-pole (x, θ).
     """
-    return Partial(_Bind(_lqr, ((bool(wrap),),)), design.K, design.q_eq, design.tau_eq)
+    return tree_partial(
+        _lqr,
+        design.K,
+        design.q_eq,
+        design.tau_eq,
+        _wrap_mask(wrap, "lqr_controller", design.K.shape[0]),
+    )
 
 
 def lqr_region_level(design: LQR, torque_limit) -> Array:
-    """Largest ρ with |K x̃|_i ≤ u_max on the ellipsoid x̃ᵀ P x̃ ≤ ρ.
+    """Largest ρ with |τ_eq − K x̃|_i ≤ u_max on the ellipsoid x̃ᵀ P x̃ ≤ ρ.
 
-        ρ = min_i u_max,i² / (K_i P⁻¹ K_iᵀ)
+    On the ellipsoid max |K_i x̃| = √(ρ K_i P⁻¹ K_iᵀ), so the LQR output stays
+    within ± u_max,i while √(ρ d_i) ≤ u_max,i − |τ_eq,i|:
+
+        ρ = min_i (u_max,i − |τ_eq,i|)² / (K_i P⁻¹ K_iᵀ)   (0 if some |τ_eq,i| ≥ u_max,i)
 
     On that sublevel set the LQR does not saturate, so it is a (linearised)
     region-of-attraction estimate for the switch of :func:`switching_controller`.
+    The holding torque τ_eq counts against the limit (it is zero only where
+    G(q_eq) = 0, e.g. the upright pendulum).
     """
     Pinv_Kt = jnp.linalg.solve(design.P, design.K.T)
     d = jnp.einsum("ij,ji->i", design.K, Pinv_Kt)
     u = jnp.broadcast_to(jnp.asarray(torque_limit, d.dtype), d.shape)
-    return jnp.min(u**2 / d)
+    margin = jnp.maximum(u - jnp.abs(jnp.asarray(design.tau_eq, d.dtype)), 0.0)
+    return jnp.min(margin**2 / d)
 
 
-def region_value(P, q_target, state: State) -> Array:
-    """x̃ᵀ P x̃ with x̃ = (w(q − q*), q̇) (wrapped angle error)."""
-    dq = wrap_angle(state.q - jnp.asarray(q_target, state.q.dtype))
+def region_value(P, q_target, state: State, *, wrap=True) -> Array:
+    """x̃ᵀ P x̃ with x̃ = (w(q − q*), q̇); ``wrap`` as in :func:`lqr_controller`.
+
+    Angles (``wrap`` True, or True in a per-coordinate mask) are wrapped to
+    [−π, π); prismatic coordinates are not.
+    """
+    dq = state.q - jnp.asarray(q_target, state.q.dtype)
+    dq = _angle_error(dq, _wrap_mask(wrap, "region_value"))
     x = jnp.concatenate([dq, state.qd])
     return x @ jnp.asarray(P, x.dtype) @ x
 
 
-def _switch(far, near, P, q_target, level, params, state: State, t):
-    inside = region_value(P, q_target, state) < level
+def _switch(far, near, P, q_target, level, wrap, params, state: State, t):
+    inside = region_value(P, q_target, state, wrap=wrap) < level
     return jnp.where(inside, near(params, state, t), far(params, state, t))
 
 
-def switching_controller(far, near, *, P, q_target, level) -> Partial:
+def switching_controller(
+    far: Controller, near: Controller, *, P, q_target, level, wrap=True
+) -> Partial:
     """Use ``near`` inside the ellipsoid x̃ᵀ P x̃ < ρ about the target, ``far`` outside.
 
         τ = near(x) if (w(q − q*), q̇)ᵀ P (w(q − q*), q̇) < ρ else far(x)
 
     Typically ``far`` = energy shaping, ``near`` = LQR, P its Riccati matrix
-    and ρ from :func:`lqr_region_level`. Memoryless (no hysteresis).
+    and ρ from :func:`lqr_region_level`. ``wrap`` marks the angular
+    coordinates as in :func:`lqr_controller`. Memoryless (no hysteresis).
     """
-    return Partial(
+    return tree_partial(
         _switch,
-        _as_partial(far),
-        _as_partial(near),
+        as_tree_partial(far),
+        as_tree_partial(near),
         P,
         jnp.atleast_1d(jnp.asarray(q_target, dtype=float)),
         level,
+        _wrap_mask(wrap, "switching_controller"),
     )
 
 
 # ---------------------------------------------------------------- actuator limits
 
 
-def _saturated(controller, motor, params, state: State, t):
-    return saturate(motor, controller(params, state, t), state.qd)
+def _motor_limited(controller, motor, params, state: State, t):
+    return clip_to_motor_envelope(motor, controller(params, state, t), state.qd)
 
 
-def saturated(controller, motor) -> Partial:
+def motor_limited(controller: Controller, motor: DCMotor) -> Partial:
     """The controller with its torque clipped to a motor's torque-speed envelope.
 
         τ = clip(c(x, t), τ_min(q̇), τ_max(q̇))   (see :func:`rbx.actuation.torque_limits`)
 
     ``motor`` is a :class:`~rbx.actuation.DCMotor` (per-joint fields broadcast; traced).
     """
-    return Partial(_saturated, _as_partial(controller), motor)
+    return tree_partial(_motor_limited, as_tree_partial(controller), motor)
 
 
-def _clipped(controller, limit, params, state: State, t):
+def _torque_clipped(controller, limit, params, state: State, t):
     tau = controller(params, state, t)
     lim = jnp.asarray(limit, tau.dtype)
     return jnp.clip(tau, -lim, lim)
 
 
-def clipped(controller, torque_limit) -> Partial:
-    """The controller with a constant symmetric torque limit, τ = clip(c(x, t), −u_max, u_max)."""
-    return Partial(_clipped, _as_partial(controller), torque_limit)
+def torque_clipped(controller: Controller, torque_limit) -> Partial:
+    """The controller with a constant symmetric torque limit, τ = clip(c(x, t), −u_max, u_max).
+
+    ``torque_limit``: u_max [N·m], scalar or per joint ``(n,)`` (traced).
+    """
+    return tree_partial(_torque_clipped, as_tree_partial(controller), torque_limit)
 
 
 def swing_up_controller(
@@ -360,13 +400,15 @@ def swing_up_controller(
     q_target,
     level=None,
     kick_velocity=0.05,
+    wrap=True,
 ) -> tuple[Partial, LQR]:
     """Energy shaping far from the target, LQR near it (the switch of :func:`switching_controller`).
 
     The LQR is designed by :func:`rbx.control.lqr_design` at ``params``; the switch
     level defaults to :func:`lqr_region_level` for ``torque_limit``. The
-    output is clipped to ± ``torque_limit`` (wrap it in :func:`saturated`
-    for a motor envelope). Returns (controller, design).
+    output is clipped to ± ``torque_limit`` (wrap it in :func:`motor_limited`
+    for a motor envelope). ``wrap`` marks the angular coordinates (as in
+    :func:`lqr_controller`). Returns (controller, design).
     """
     from ._lqr import lqr_design
 
@@ -380,6 +422,6 @@ def swing_up_controller(
         q_target=q_target,
         kick_velocity=kick_velocity,
     )
-    near = lqr_controller(design)
-    ctrl = switching_controller(far, near, P=design.P, q_target=design.q_eq, level=level)
-    return clipped(ctrl, torque_limit), design
+    near = lqr_controller(design, wrap=wrap)
+    ctrl = switching_controller(far, near, P=design.P, q_target=design.q_eq, level=level, wrap=wrap)
+    return torque_clipped(ctrl, torque_limit), design

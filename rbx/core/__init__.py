@@ -1,11 +1,17 @@
 """Building blocks under the engine: the shared type aliases and callable
-contracts, small linear algebra and vectorisable trigonometry.
+contracts, callables as pytrees, extended-system params, angle wrapping,
+small linear algebra and vectorisable trigonometry.
 
 The engine itself (``System``, ``mass_matrix``, ``forward_dynamics``, …) is
 re-exported at the top level, ``rbx.<name>``.
 """
 
+from ._angles import wrap_angle as wrap_angle
+from ._extend import base_params as base_params
+from ._extend import on_base as on_base
 from ._linalg import cholesky_solve as cholesky_solve
+from ._partial import as_tree_partial as as_tree_partial
+from ._partial import tree_partial as tree_partial
 from ._trig import cos as cos
 from ._trig import sin as sin
 from ._trig import sincos as sincos

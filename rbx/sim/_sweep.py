@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import functools
 import math
+import numbers
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -33,17 +34,12 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
+from ..core._partial import as_tree_partial
 from ..core._system import System
-from ..core._types import PyTree, State
-from ._integrators import (
-    Trajectory,
-    _as_pytree_controller,
-    _as_pytree_fn,
-    _check_method,
-    _rollout,
-    rollout_final,
-)
+from ..core._types import Controller, PyTree, Reduction, State
+from ._checks import check_initial_states, check_reduce, check_rollout, check_save_every
 from ._progress import Progress
+from ._rollout import Trajectory, rollout_final, rollout_trajectory
 
 
 def _bounds(bounds, n: int, name: str) -> np.ndarray:
@@ -148,7 +144,10 @@ def _batched_params(params, params_batch):
         raise ValueError(
             f"params_batch: every entry needs the same leading axis P, got lengths {sizes}"
         )
-    return tree, lengths.pop()
+    n_params = lengths.pop()
+    if n_params == 0:
+        raise ValueError(f"params_batch holds no parameter value (P = 0, lengths {sizes})")
+    return tree, n_params
 
 
 def _select_params(params, tree, index):
@@ -208,7 +207,7 @@ def _chunk_fn(system, steps, method, save_every, sharding, constant):
         )
         traj = None
         if save_every is not None:
-            traj = _rollout(
+            traj = rollout_trajectory(
                 system,
                 p,
                 q0,
@@ -248,9 +247,9 @@ def sweep(
     dt: float,
     steps: int,
     method: str = "rk4",
-    controller=None,
+    controller: Controller | None = None,
     params_batch=None,
-    reduce=None,
+    reduce: Reduction | None = None,
     init=None,
     save_every: int | None = None,
     chunk_size: int = 65536,
@@ -269,9 +268,10 @@ def sweep(
     Args:
         system: the :class:`~rbx.System`.
         params: its params pytree (the base values).
-        q0s, qd0s: initial states, shape ``(B, n)`` (e.g. from
-            :func:`grid_states`); their dtype is the sweep's dtype.
-        dt: step h [s]; steps: number of steps N.
+        q0s, qd0s: initial states, shape ``(B, n)`` with B ≥ 1 (e.g. from
+            :func:`grid_states`), finite; their dtype is the sweep's dtype
+            (integer arrays are cast to JAX's default float).
+        dt: step h [s], finite and > 0; steps: number of steps N ≥ 1.
         method: integrator name (see :data:`rbx.sim.INTEGRATORS`).
         controller: ``controller(params, state, t) -> tau`` or ``None``.
         params_batch: ``None``, or P parameter values crossed with the B
@@ -295,27 +295,12 @@ def sweep(
     Returns:
         :class:`SweepResult` with leading axes ``(B,)`` or ``(P, B)``.
     """
-    _check_method(method)
-    if not isinstance(steps, int) or isinstance(steps, bool) or steps < 1:
-        raise ValueError(f"steps must be a positive int, got {steps!r}")
-    if save_every is not None and (save_every < 1 or steps % save_every):
-        raise ValueError(f"save_every must be a positive divisor of steps={steps}")
-    if not float(dt) > 0:
-        raise ValueError(f"dt must be > 0, got {dt!r}")
-    if reduce is not None and init is None:
-        raise ValueError("sweep: reduce needs an init carry")
-    q0s = np.asarray(q0s)
-    if not np.issubdtype(q0s.dtype, np.floating):
-        q0s = q0s.astype(jnp.result_type(float))
-    qd0s = np.asarray(qd0s, dtype=q0s.dtype)
-    n = system.n_q
-    if q0s.ndim == 1 and n == 1:
-        q0s, qd0s = q0s[:, None], qd0s.reshape(-1, 1)
-    if q0s.ndim != 2 or q0s.shape[1] != n or qd0s.shape != q0s.shape:
-        raise ValueError(
-            f"q0s and qd0s must have shape (B, {n}) for {system.name}, "
-            f"got {q0s.shape} and {qd0s.shape}"
-        )
+    _, steps = check_rollout(method=method, steps=steps, dt=dt, t0=t0)
+    save_every = check_save_every(save_every, steps, optional=True)
+    init = check_reduce(reduce, init, "sweep")
+    q0s, qd0s = check_initial_states(system, q0s, qd0s)
+    if not isinstance(chunk_size, numbers.Integral) or chunk_size < 1:
+        raise ValueError(f"chunk_size must be an int >= 1, got {chunk_size!r}")
     B = q0s.shape[0]
     tree, n_params = _batched_params(params, params_batch)
     total = B * n_params
@@ -333,7 +318,7 @@ def sweep(
     put = lambda x: jax.device_put(x, replicated)
     params_d = None if constant is not None else put(params)
     tree_d, init_d = put(tree), put(init)
-    ctrl, red = _as_pytree_controller(controller), _as_pytree_fn(reduce)
+    ctrl, red = as_tree_partial(controller), as_tree_partial(reduce)
     dtype = q0s.dtype
     dt_d, t0_d = np.asarray(dt, dtype), np.asarray(t0, dtype)
 

@@ -34,15 +34,22 @@ def envelope_reference(m, qd):
         hi = 0.0
     if wm <= -m.speed_limit:
         lo = 0.0
-    k = m.gear_ratio * m.efficiency
-    return k * lo, k * hi
+    return gear_reference(m, lo, qd), gear_reference(m, hi, qd)
+
+
+def gear_reference(m, tm, qd):
+    """Joint torque of motor torque tm: N η tm when driving (tm q̇ ≥ 0), N tm / η when braking."""
+    N, eta = m.gear_ratio, m.efficiency
+    return N * eta * tm if tm * qd >= 0 else N * tm / eta
 
 
 def test_torque_speed_line_and_gearbox_identities():
     qd = np.linspace(-50, 50, 11)
     line = np.asarray(rbx.actuation.torque_speed_line(MOTOR, qd))
-    N, eta = MOTOR.gear_ratio, MOTOR.efficiency
-    np.testing.assert_allclose(line, N * eta * 0.8 * (1 - N * qd / 500.0), rtol=1e-14)
+    N = MOTOR.gear_ratio
+    tm = 0.8 * (1 - N * qd / 500.0)
+    ref = [gear_reference(MOTOR, a, v) for a, v in zip(tm, qd, strict=True)]
+    np.testing.assert_allclose(line, ref, rtol=1e-14)
     # at the output: stall torque × N·η, no-load speed ÷ N (ERRATA Ex 9.2)
     assert float(rbx.actuation.output_stall_torque(MOTOR)) == pytest.approx(
         0.8 * 12 * 0.85, rel=1e-15
@@ -81,12 +88,79 @@ def test_operating_point_power_balance():
     tau, qd = rng.normal(size=50) * 3, rng.normal(size=50) * 20
     op = rbx.actuation.operating_point(MOTOR, tau, qd)
     R = MOTOR.torque_constant**2 * MOTOR.no_load_speed / MOTOR.stall_torque
-    i = tau / (12 * 0.85) / 0.05
+    driving = tau * qd >= 0
+    assert 10 < driving.sum() < 40  # both directions of power flow are sampled
+    tm = np.where(driving, tau / (12 * 0.85), 0.85 * tau / 12)
+    i = tm / 0.05
+    np.testing.assert_allclose(op.motor_torque, tm, rtol=1e-13)
     np.testing.assert_allclose(op.current, i, rtol=1e-13)
     np.testing.assert_allclose(op.motor_speed, 12 * qd, rtol=1e-15)
-    losses = R * i**2 + (1 - 0.85) * np.asarray(op.motor_torque) * np.asarray(op.motor_speed)
+    np.testing.assert_allclose(op.motor_power, tm * 12 * qd, rtol=1e-13)
+    gear_loss = (1 - 0.85) * np.abs(np.where(driving, tm * 12 * qd, tau * qd))
+    losses = R * i**2 + gear_loss
     np.testing.assert_allclose(op.electrical_power - op.mechanical_power, losses, rtol=1e-10)
     np.testing.assert_allclose(op.mechanical_power, tau * qd, rtol=1e-15)
+    # output_torque inverts motor_torque
+    back = rbx.actuation.output_torque(MOTOR, op.motor_torque, qd)
+    np.testing.assert_allclose(back, tau, rtol=1e-14)
+
+
+@pytest.mark.parametrize("motor", [MOTOR, MOTOR.replace(efficiency=0.6, gear_ratio=40.0)])
+def test_gearbox_creates_no_energy_in_any_quadrant(motor):
+    """On a grid over all four quadrants of (τ, q̇): the gearbox only loses power.
+
+    Driving (τ q̇ > 0): load power τ q̇ ≤ motor-shaft power τ_m ω_m ≤ electrical V i.
+    Braking (τ q̇ < 0): power reaching the motor −τ_m ω_m ≤ power the load gives −τ q̇.
+    In both cases the gear loss is exactly (1 − η) × the power entering the gearbox.
+    """
+    T, W = np.meshgrid(np.linspace(-20, 20, 81), np.linspace(-40, 40, 81), indexing="ij")
+    op = rbx.actuation.operating_point(motor, T.ravel(), W.ravel())
+    p_load = np.asarray(op.mechanical_power)
+    p_motor = np.asarray(op.motor_power)
+    p_elec = np.asarray(op.electrical_power)
+    eta = motor.efficiency
+    tol = 1e-12 * (1 + np.abs(p_load))
+    driving, braking = p_load > 0, p_load < 0
+    assert driving.sum() > 2000 and braking.sum() > 2000
+    assert np.all(p_load[driving] <= p_motor[driving] + tol[driving])
+    assert np.all(p_motor[driving] <= p_elec[driving] + tol[driving])
+    assert np.all(-p_motor[braking] <= -p_load[braking] + tol[braking])
+    np.testing.assert_allclose(p_load[driving], eta * p_motor[driving], rtol=1e-12)
+    np.testing.assert_allclose(p_motor[braking], eta * p_load[braking], rtol=1e-12)
+    # the braking example: τ = −2 N·m at q̇ = 10 rad/s gives the motor η · 20 W, not 20/η W
+    op = rbx.actuation.operating_point(motor, -2.0, 10.0)
+    assert float(op.motor_power) == pytest.approx(-eta * 20.0, rel=1e-13)
+
+
+@pytest.mark.parametrize(
+    "motor", [MOTOR, rbx.actuation.ak80_6(), rbx.actuation.ak80_6(gear_ratio=32.0)]
+)
+def test_envelope_is_what_the_motor_can_do(motor):
+    """Every non-zero bound of torque_limits needs |i| ≤ i_max and |V| ≤ V at the motor, and
+    is tight: the current or the voltage limit is reached there. (Zero torque, coasting with
+    the amplifier off, is always allowed.) Checked for |ω_m| ≤ ω_0, where the model holds."""
+    vmax = float(rbx.actuation.output_no_load_speed(motor))
+    qd = np.linspace(-vmax, vmax, 241)
+    lo, hi = (np.asarray(x) for x in rbx.actuation.torque_limits(motor, qd))
+    i_max = float(motor.torque_limit / motor.torque_constant)
+    v_max = float(rbx.actuation._motors.voltage(motor))
+    for bound in (lo, hi):
+        op = rbx.actuation.operating_point(motor, bound, qd)
+        i, v = np.abs(np.asarray(op.current)), np.abs(np.asarray(op.voltage))
+        nonzero = np.abs(bound) > 1e-12
+        assert nonzero.sum() > 100
+        assert np.all(i <= i_max * (1 + 1e-12))
+        assert np.all(v[nonzero] <= v_max * (1 + 1e-12))
+        at_limit = np.isclose(i, i_max, rtol=1e-12) | np.isclose(v, v_max, rtol=1e-12)
+        assert np.all(at_limit[nonzero])
+    # 5 % beyond a non-zero bound is infeasible
+    for bound in (lo, hi):
+        nonzero = np.abs(bound) > 1e-9
+        op = rbx.actuation.operating_point(motor, 1.05 * bound[nonzero], qd[nonzero])
+        over = (np.abs(np.asarray(op.current)) > i_max * (1 + 1e-9)) | (
+            np.abs(np.asarray(op.voltage)) > v_max * (1 + 1e-9)
+        )
+        assert np.all(over)
 
 
 @pytest.mark.parametrize(
@@ -106,7 +180,7 @@ def test_envelope_matches_case_by_case_reference(motor):
     # saturation is the clip to the envelope
     tau = np.linspace(-20, 20, qd.size)
     np.testing.assert_allclose(
-        rbx.actuation.saturate(motor, tau, qd),
+        rbx.actuation.clip_to_motor_envelope(motor, tau, qd),
         np.clip(tau, ref[:, 0], ref[:, 1]),
         rtol=1e-13,
         atol=1e-13,
@@ -119,9 +193,23 @@ def test_envelope_braking_quadrant_value():
     m = MOTOR.replace(speed_limit=math.inf)
     qd = 30.0  # ω_m = 360 rad/s
     lo, hi = rbx.actuation.torque_limits(m, qd)
-    k = 12 * 0.85
-    assert float(hi) == pytest.approx(k * 0.8 * (1 - 360 / 500))
-    assert float(lo) == pytest.approx(-k * 0.5)
+    assert float(hi) == pytest.approx(12 * 0.85 * 0.8 * (1 - 360 / 500))  # driving: × N η
+    assert float(lo) == pytest.approx(-12 / 0.85 * 0.5)  # braking: × N / η
+
+
+def test_ak80_6_consistent_with_its_data_sheet():
+    """The model's implied constants are the published ones (k_t, R, ω_0, peaks, limits)."""
+    m = rbx.actuation.ak80_6()
+    assert float(rbx.actuation._motors.resistance(m)) == pytest.approx(0.170, rel=1e-12)
+    assert float(m.torque_constant) == 0.091
+    assert float(m.no_load_speed) == pytest.approx(2400 * 2 * math.pi / 60, rel=1e-3)
+    assert float(m.torque_limit / m.torque_constant) == pytest.approx(24.0)  # peak current [A]
+    # the output speed limit is 365 rpm after the gearbox
+    assert float(rbx.actuation.output_speed_limit(m)) == pytest.approx(
+        365 * 2 * math.pi / 60, rel=1e-3
+    )
+    # stall torque inferred from the line through the published k_t, R and ω_0
+    assert float(m.stall_torque) == pytest.approx(0.091**2 * 251.2 / 0.170, rel=1e-12)
 
 
 def test_ak80_6_published_figures():
@@ -138,16 +226,18 @@ def test_ak80_6_published_figures():
     assert float(rbx.actuation.output_no_load_speed(m9)) == pytest.approx(251.2 / 9)
 
 
-def test_saturate_keeps_dtype_and_is_differentiable():
+def test_clip_to_motor_envelope_keeps_dtype_and_is_differentiable():
     tau = jnp.array([5.0, -5.0, 0.1], jnp.float32)
     qd = jnp.array([1.0, 2.0, -3.0], jnp.float32)
-    out = rbx.actuation.saturate(MOTOR, tau, qd)
+    out = rbx.actuation.clip_to_motor_envelope(MOTOR, tau, qd)
     assert out.dtype == jnp.float32
     lo, hi = rbx.actuation.torque_limits(MOTOR, qd)
     assert lo.dtype == jnp.float32 and hi.dtype == jnp.float32
-    g = jax.grad(lambda m: jnp.sum(rbx.actuation.saturate(m, tau.astype(float), qd.astype(float))))(
-        MOTOR
-    )
+    g = jax.grad(
+        lambda m: jnp.sum(
+            rbx.actuation.clip_to_motor_envelope(m, tau.astype(float), qd.astype(float))
+        )
+    )(MOTOR)
     assert all(np.isfinite(x) for x in jax.tree.leaves(g))
 
 
@@ -175,12 +265,12 @@ def test_pendulum_mass_grows_by_IN2():
         motor = rbx.actuation.DCMotor(rotor_inertia=Im, gear_ratio=N)
         q = jnp.array([rng.uniform(-3, 3)])
         M0 = rbx.mass_matrix(pendulum.system, base, q)
-        M1 = rbx.mass_matrix(SYS_P, (base, motor), q)
+        M1 = rbx.mass_matrix(SYS_P, rbx.actuation.WithRotor(base, motor), q)
         np.testing.assert_allclose(M1 - M0, [[Im * N**2]], rtol=1e-12)
         np.testing.assert_allclose(M1, [[m * l**2 + Im * N**2]], rtol=1e-12)
         # forward dynamics vs the closed form θ̈ = (τ − bθ̇ − mgl sin θ)/(ml² + I N²)
         qd, tau = jnp.array([0.7]), jnp.array([0.3])
-        qdd = rbx.forward_dynamics(SYS_P, (base, motor), q, qd, tau)
+        qdd = rbx.forward_dynamics(SYS_P, rbx.actuation.WithRotor(base, motor), q, qd, tau)
         ref = (0.3 - 0.1 * 0.7 - m * 9.81 * l * np.sin(q[0])) / (m * l**2 + Im * N**2)
         np.testing.assert_allclose(qdd, [ref], rtol=1e-12)
 
@@ -190,7 +280,7 @@ def test_planar_2r_diagonal_grows_and_C_G_unchanged():
     motors = rbx.actuation.DCMotor(
         rotor_inertia=jnp.array([2e-4, 5e-5]), gear_ratio=jnp.array([50.0, 20.0])
     )
-    params = (base, motors)
+    params = rbx.actuation.WithRotor(base, motors)
     rng = np.random.default_rng(2)
     qs = jnp.asarray(rng.uniform(-3, 3, (16, 2)))
     qds = jnp.asarray(rng.normal(size=(16, 2)))
@@ -225,7 +315,7 @@ def test_rotor_energy_conserved_without_damping():
     motors = rbx.actuation.DCMotor(
         rotor_inertia=jnp.array([2e-4, 5e-5]), gear_ratio=jnp.array([30.0, 20.0])
     )
-    params = (base, motors)
+    params = rbx.actuation.WithRotor(base, motors)
     tr = rbx.simulate(
         SYS_2R,
         params,
@@ -247,6 +337,6 @@ def test_rotor_inertia_float32():
     base = pendulum.Params(mass=0.5, length=0.5)
     motor = rbx.actuation.ak80_6()
     q = jnp.array([0.3], jnp.float32)
-    M = rbx.mass_matrix(SYS_P, (base, motor), q)
+    M = rbx.mass_matrix(SYS_P, rbx.actuation.WithRotor(base, motor), q)
     assert M.dtype == jnp.float32
     np.testing.assert_allclose(M, [[0.125 + 6.0719e-5 * 36]], rtol=1e-6)

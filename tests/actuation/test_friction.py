@@ -119,7 +119,7 @@ def test_with_friction_adds_to_generalized_force_per_joint():
         viscous=jnp.array([0.1, 0.3]), coulomb=jnp.array([0.2, 0.0]), velocity_scale=0.01
     )
     q, qd = jnp.array([0.1, 0.2]), jnp.array([0.4, -1.5])
-    Q = rbx.generalized_force(sys_f, (base, fp), q, qd)
+    Q = rbx.generalized_force(sys_f, rbx.actuation.WithFriction(base, fp), q, qd)
     ref = (
         -np.array([0.05, 0.0]) * qd
         - np.array([0.1, 0.3]) * qd
@@ -128,10 +128,12 @@ def test_with_friction_adds_to_generalized_force_per_joint():
     np.testing.assert_allclose(Q, ref, rtol=1e-13)
     # M, G unchanged
     np.testing.assert_allclose(
-        rbx.mass_matrix(sys_f, (base, fp), q), rbx.mass_matrix(planar_2r.system, base, q)
+        rbx.mass_matrix(sys_f, rbx.actuation.WithFriction(base, fp), q),
+        rbx.mass_matrix(planar_2r.system, base, q),
     )
     np.testing.assert_allclose(
-        rbx.gravity_vector(sys_f, (base, fp), q), rbx.gravity_vector(planar_2r.system, base, q)
+        rbx.gravity_vector(sys_f, rbx.actuation.WithFriction(base, fp), q),
+        rbx.gravity_vector(planar_2r.system, base, q),
     )
     # a different law per joint: atan on joint 1, Stribeck on joint 2
     law = lambda fp_, v: jnp.stack(
@@ -141,7 +143,9 @@ def test_with_friction_adds_to_generalized_force_per_joint():
         ]
     )
     sys_g = rbx.actuation.with_friction(planar_2r.system, law)
-    Qg = rbx.generalized_force(sys_g, (planar_2r.Params(), (0.18, 0.3)), q, qd)
+    Qg = rbx.generalized_force(
+        sys_g, rbx.actuation.WithFriction(planar_2r.Params(), (0.18, 0.3)), q, qd
+    )
     np.testing.assert_allclose(
         Qg, [-0.18 * np.arctan(40.0), -(0.1 + 0.2 * np.exp(-((1.5 / 0.2) ** 2))) * -1]
     )
@@ -153,7 +157,7 @@ def test_friction_dissipates_energy_and_matches_closed_form_fd():
     assert sys_f == rbx.actuation.with_friction(pendulum.system, law)
     base = pendulum.Params(mass=0.6, length=0.45)
     fp = rbx.actuation.FrictionParams(viscous=0.05, coulomb=0.1, velocity_scale=0.01)
-    params = (base, fp)
+    params = rbx.actuation.WithFriction(base, fp)
     q, qd = jnp.array([0.4]), jnp.array([0.9])
     qdd = rbx.forward_dynamics(sys_f, params, q, qd, jnp.array([0.0]))
     J = 0.6 * 0.45**2

@@ -23,19 +23,21 @@ UP = jnp.array([math.pi])
 
 
 def test_linearize_matches_closed_form_upright():
-    A, B = rbx.control.linearize(SYS_P, (PEND, MOTOR), UP)
+    A, B = rbx.control.linearize(SYS_P, rbx.actuation.WithRotor(PEND, MOTOR), UP)
     J = 0.546 * 0.25 + 6.0719e-5 * 36
     np.testing.assert_allclose(A, [[0, 1], [MGL / J, -0.05 / J]], rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(B, [[0], [1 / J]], rtol=1e-12)
     # hanging: stable spring
-    A0, _ = rbx.control.linearize(SYS_P, (PEND, MOTOR), jnp.array([0.0]))
+    A0, _ = rbx.control.linearize(SYS_P, rbx.actuation.WithRotor(PEND, MOTOR), jnp.array([0.0]))
     assert float(A0[1, 0]) == pytest.approx(-MGL / J)
 
 
 @pytest.mark.parametrize("which", ["pendulum", "planar_2r"])
 def test_lqr_matches_scipy(which):
     if which == "pendulum":
-        design = rbx.control.lqr_design(SYS_P, (PEND, MOTOR), q_eq=UP, Q=[10.0, 1.0], R=[0.5])
+        design = rbx.control.lqr_design(
+            SYS_P, rbx.actuation.WithRotor(PEND, MOTOR), q_eq=UP, Q=[10.0, 1.0], R=[0.5]
+        )
     else:
         p = planar_2r.Params(damping=(0.1, 0.1))
         Q = np.diag([10.0, 5.0, 1.0, 1.0]) + 0.1
@@ -73,7 +75,9 @@ def test_care_random_systems_vs_scipy_and_float32():
 
 
 def test_region_level_keeps_lqr_unsaturated():
-    design = rbx.control.lqr_design(SYS_P, (PEND, MOTOR), q_eq=UP, Q=[10.0, 1.0], R=[1.0])
+    design = rbx.control.lqr_design(
+        SYS_P, rbx.actuation.WithRotor(PEND, MOTOR), q_eq=UP, Q=[10.0, 1.0], R=[1.0]
+    )
     umax = 0.8
     rho = float(rbx.control.lqr_region_level(design, umax))
     # boundary of the ellipsoid x̃ᵀ P x̃ = ρ: max |K x̃| is exactly u_max
@@ -187,7 +191,7 @@ def test_computed_torque_error_dynamics_closed_form():
     fp = rbx.actuation.FrictionParams(
         viscous=jnp.array([0.1, 0.2]), coulomb=jnp.array([0.1, 0.05]), velocity_scale=0.05
     )
-    params = ((planar_2r.Params(), motors), fp)
+    params = rbx.actuation.WithFriction(rbx.actuation.WithRotor(planar_2r.Params(), motors), fp)
     ref = rbx.control.sinusoidal_reference(
         offset=[0.3, 0.5], amplitude=[0.5, 0.8], frequency=[0.5, 0.8], phase=[0.0, 1.0]
     )
@@ -233,7 +237,7 @@ def test_gains_are_traced_and_outputs_keep_float32():
     )
     st32 = rbx.State(st.q.astype(jnp.float32), st.qd.astype(jnp.float32))
     assert ctrl(ARM, st32, 0.0).dtype == jnp.float32
-    sat = rbx.control.saturated(
+    sat = rbx.control.motor_limited(
         ctrl, rbx.actuation.DCMotor(stall_torque=0.5, no_load_speed=100.0, gear_ratio=10.0)
     )
     assert sat(ARM, st32, 0.0).dtype == jnp.float32
@@ -243,16 +247,16 @@ def test_gains_are_traced_and_outputs_keep_float32():
 
 
 def _swing_up_metrics(umax, damping, *, motor=MOTOR, t_final=10.0, dt=5e-3):
-    params = (PEND.replace(damping=damping), motor)
+    params = rbx.actuation.WithRotor(PEND.replace(damping=damping), motor)
     ctrl, _ = rbx.control.swing_up_controller(
         SYS_P, params, torque_limit=umax, gain=1.0, Q=[10.0, 1.0], R=[1.0], q_target=UP
     )
-    ctrl = rbx.control.saturated(ctrl, motor)
+    ctrl = rbx.control.motor_limited(ctrl, motor)
     steps = int(round(t_final / dt))
     tr = rbx.simulate(
         SYS_P, params, jnp.array([0.0]), jnp.array([0.0]), dt=dt, steps=steps, controller=ctrl
     )
-    err = jnp.abs(rbx.control.wrap_angle(tr.q[:, 0] - math.pi))
+    err = jnp.abs(rbx.core.wrap_angle(tr.q[:, 0] - math.pi))
     near = (err < 0.05) & (jnp.abs(tr.qd[:, 0]) < 0.2)
     # swing-up time: first time after which the state stays near the upright
     last_out = jnp.max(jnp.where(~near, jnp.arange(near.size), -1))
@@ -285,7 +289,7 @@ def test_swing_up_needs_pumping_and_succeeds_within_10s():
 
 
 def test_energy_shaping_alone_pumps_energy_monotonically():
-    params = (PEND.replace(damping=0.05), MOTOR)
+    params = rbx.actuation.WithRotor(PEND.replace(damping=0.05), MOTOR)
     ctrl = rbx.control.energy_shaping_controller(SYS_P, gain=1.0, torque_limit=1.0, q_target=UP)
     tr = rbx.simulate(
         SYS_P,

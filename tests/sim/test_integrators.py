@@ -87,7 +87,7 @@ def _reference(name):
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
-@pytest.mark.parametrize("method", sorted(rbx.sim.ORDERS))
+@pytest.mark.parametrize("method", sorted(rbx.sim.INTEGRATORS))
 def test_convergence_order(name, method):
     system, params, _, q0, qd0 = CASES[name]
     ns = np.asarray(NS[method])
@@ -105,7 +105,7 @@ def test_convergence_order(name, method):
     )
     err = np.max(np.abs(xs - _reference(name)), axis=1)
     slope = np.polyfit(np.log(dts), np.log(err), 1)[0]
-    assert abs(slope - rbx.sim.ORDERS[method]) <= 0.3, (method, name, slope, err)
+    assert abs(slope - rbx.sim.INTEGRATORS[method].order) <= 0.3, (method, name, slope, err)
     assert err[-1] < err[0]
 
 
