@@ -100,7 +100,7 @@ def _check_finite(x, name: str):
     if np.any(bad):
         idx = tuple(int(i) for i in np.argwhere(bad)[0])
         raise ValueError(
-            f"{name} must be finite, got {np.asarray(x)[idx]!r} at index {idx}; "
+            f"{name} must be finite, got {float(np.asarray(x)[idx])} at index {idx}; "
             "initial states must be finite numbers"
         )
 

@@ -8,8 +8,9 @@ A controller (:class:`~rbx.core.Controller`) is a pure function
 ``controller(params, state, t) -> tau`` (``params`` are the system's params),
 evaluated inside the vector field at every stage (continuous-time feedback).
 Pass gains as a ``jax.tree_util.Partial`` so they are traced rather than baked
-in. Time is t_k = t₀ + k h (not accumulated step by step), so a float32
-rollout of 10⁵ steps of 1 ms ends at 100 s to the last bit.
+in. Time is t_k = t₀ + k h, formed from the step count k and rounded once
+(not accumulated step by step), so a float32 rollout of 10⁵ steps of 1 ms
+ends at 100 s to the last bit.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ..core._dynamics import forward_dynamics
 from ..core._partial import as_tree_partial
@@ -78,15 +80,56 @@ def make_accel(system: System, params: PyTree, controller: Controller | None = N
     return accel
 
 
+def split_step(dt, dtype):
+    """h as a pair (h_hi, h_lo) of ``dtype`` numbers with h_hi + h_lo ≈ h to twice the precision.
+
+    Computed on the host from a concrete ``dt`` (a Python or NumPy float, kept in
+    float64 there); a traced ``dt`` gives (dt, 0).
+    """
+    if isinstance(dt, jax.core.Tracer):
+        return jnp.asarray(dt, dtype), jnp.zeros((), dtype)
+    h = np.float64(dt)
+    hi = np.asarray(h, dtype)
+    return hi, np.asarray(h - np.float64(hi), dtype)
+
+
+def _veltkamp(a, dtype):
+    c = jnp.asarray(_SPLITTER[jnp.dtype(dtype).itemsize], dtype) * a
+    hi = c - (c - a)
+    return hi, a - hi
+
+
+_SPLITTER = {2: 2.0**6 + 1, 4: 2.0**12 + 1, 8: 2.0**27 + 1}
+
+
 def _clock(t0, dt, dtype):
-    """t(k) = t₀ + k h in ``dtype`` (k an int32 step count): no accumulated round-off."""
+    """(h, t₀, t(k)) with t(k) = t₀ + k h for an int32 step count k, rounded once.
+
+    k·h_hi is formed exactly (Dekker's two-product: its rounding error e is
+    recovered with a Veltkamp split), then t(k) = t₀ + (k h_hi + (e + k h_lo)):
+    no error accumulates over steps, and a float32 rollout of 10⁵ steps of
+    1 ms ends at 100 s exactly.
+    """
+    hi, lo = dt if isinstance(dt, tuple) else (dt, 0.0)
+    hi, lo = jnp.asarray(hi, dtype), jnp.asarray(lo, dtype)
     t0 = jnp.asarray(t0, dtype)
-    dt = jnp.asarray(dt, dtype)
-    return dt, t0, lambda k: t0 + k.astype(dtype) * dt
+    hi1, hi2 = _veltkamp(hi, dtype)
+
+    def clock(k):
+        kf = k.astype(dtype)
+        p = kf * hi
+        k1, k2 = _veltkamp(kf, dtype)
+        e = ((k1 * hi1 - p) + k1 * hi2 + k2 * hi1) + k2 * hi2
+        return t0 + (p + (e + kf * lo))
+
+    return hi + lo, t0, clock
 
 
 def rollout_trajectory(system, params, q0, qd0, dt, t0, controller, *, steps, method, save_every):
-    """Traceable core of :func:`simulate` (no checks; use inside jit/vmap)."""
+    """Traceable core of :func:`simulate` (no checks; use inside jit/vmap).
+
+    ``dt`` is h or the pair (h_hi, h_lo) of :func:`split_step`.
+    """
     step = INTEGRATORS[method].step
     ctrl = _zero_controller if controller is None else controller
     accel = make_accel(system, params, ctrl)
@@ -116,7 +159,10 @@ _rollout_trajectory = jax.jit(
 
 
 def rollout_final(system, params, q0, qd0, dt, t0, controller, reduce, init, *, steps, method):
-    """Traceable core of :func:`simulate_final` (no checks; use inside jit/vmap)."""
+    """Traceable core of :func:`simulate_final` (no checks; use inside jit/vmap).
+
+    ``dt`` is h or the pair (h_hi, h_lo) of :func:`split_step`.
+    """
     step = INTEGRATORS[method].step
     ctrl = _zero_controller if controller is None else controller
     accel = make_accel(system, params, ctrl)
@@ -184,7 +230,7 @@ def simulate(
         params,
         q0,
         qd0,
-        dt,
+        split_step(dt, q0.dtype),
         t0,
         as_tree_partial(controller),
         steps=steps,
@@ -237,7 +283,7 @@ def simulate_final(
         params,
         q0,
         qd0,
-        dt,
+        split_step(dt, q0.dtype),
         t0,
         as_tree_partial(controller),
         as_tree_partial(reduce),

@@ -39,7 +39,7 @@ from ..core._system import System
 from ..core._types import Controller, PyTree, Reduction, State
 from ._checks import check_initial_states, check_reduce, check_rollout, check_save_every
 from ._progress import Progress
-from ._rollout import Trajectory, rollout_final, rollout_trajectory
+from ._rollout import Trajectory, rollout_final, rollout_trajectory, split_step
 
 
 def _bounds(bounds, n: int, name: str) -> np.ndarray:
@@ -320,7 +320,7 @@ def sweep(
     tree_d, init_d = put(tree), put(init)
     ctrl, red = as_tree_partial(controller), as_tree_partial(reduce)
     dtype = q0s.dtype
-    dt_d, t0_d = np.asarray(dt, dtype), np.asarray(t0, dtype)
+    dt_d, t0_d = split_step(dt, dtype), np.asarray(t0, dtype)
 
     def shard(host):
         return jax.make_array_from_callback(host.shape, sharding, lambda idx: host[idx])

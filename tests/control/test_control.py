@@ -97,6 +97,101 @@ def test_region_level_keeps_lqr_unsaturated():
     )
 
 
+def test_region_level_counts_the_holding_torque():
+    """Off the upright the LQR holds τ_eq = G(q_eq) ≠ 0: on the level set of
+    lqr_region_level the full output τ_eq − K x̃ stays within ± u_max, and touches it."""
+    arm = planar_2r.Params(damping=(0.1, 0.1))
+    q_eq = jnp.array([0.3, 0.4])
+    design = rbx.control.lqr_design(planar_2r.system, arm, q_eq=q_eq, Q=[10.0] * 4, R=[1.0, 1.0])
+    tau_eq = np.asarray(design.tau_eq)
+    G = np.asarray(rbx.gravity_vector(planar_2r.system, arm, q_eq))
+    np.testing.assert_allclose(tau_eq, G, rtol=1e-12)
+    umax = 1.5 * np.max(np.abs(tau_eq))
+    rho = float(rbx.control.lqr_region_level(design, umax))
+    P, K = np.asarray(design.P), np.asarray(design.K)
+    # samples on the boundary x̃ᵀ P x̃ = ρ, plus each row's maximiser ±P⁻¹Kᵢᵀ √(ρ/dᵢ)
+    rng = np.random.default_rng(0)
+    z = rng.normal(size=(4, 4000))
+    L = np.linalg.cholesky(np.linalg.inv(P))
+    x = L @ (z / np.linalg.norm(z, axis=0)) * np.sqrt(rho)
+    Pinv_Kt = np.linalg.solve(P, K.T)
+    d = np.einsum("ij,ji->i", K, Pinv_Kt)
+    x = np.concatenate([x, Pinv_Kt * np.sqrt(rho / d), -Pinv_Kt * np.sqrt(rho / d)], axis=1)
+    tau = tau_eq[:, None] - K @ x
+    assert np.max(np.abs(tau)) == pytest.approx(umax, rel=1e-9)
+    # ignoring τ_eq (ρ = min u²/d) would saturate on its own level set
+    rho_zero = np.min(umax**2 / d)
+    assert rho_zero > rho
+    assert np.max(np.abs(tau_eq[:, None] - K @ (x * np.sqrt(rho_zero / rho)))) > 1.1 * umax
+    # a torque limit below the holding torque leaves no unsaturated region
+    assert float(rbx.control.lqr_region_level(design, 0.5 * np.max(np.abs(tau_eq)))) == 0.0
+
+
+@rbx.params_dataclass
+class CartPoleParams:
+    mc: float = 1.0
+    mp: float = 0.3
+    l: float = 0.5  # noqa: E741
+    g: float = 9.81
+
+
+def _cart_pole_T(p, q, qd):
+    vx = qd[0] + p.l * jnp.cos(q[1]) * qd[1]
+    vy = p.l * jnp.sin(q[1]) * qd[1]
+    return 0.5 * p.mc * qd[0] ** 2 + 0.5 * p.mp * (vx**2 + vy**2)
+
+
+CART_POLE = rbx.System(
+    _cart_pole_T,
+    lambda p, q: -p.mp * p.g * p.l * jnp.cos(q[1]),
+    n_q=2,
+    coordinate_names=("x", "theta"),
+    name="cart_pole",
+)
+
+
+def test_prismatic_coordinates_are_not_wrapped():
+    """Cart-pole (x [m], θ [rad]) about the upright: with wrap=(False, True) the cart
+    error is used as it is and only the angle error is wrapped (numpy reference)."""
+    cp = CartPoleParams()
+    design = rbx.control.lqr_design(
+        CART_POLE, cp, q_eq=jnp.array([0.0, math.pi]), Q=[1.0, 10.0, 1.0, 1.0], R=[0.1]
+    )
+    # cart 2π + 0.1 m away (a wrap would make it 0.1 m), pole at −π + 0.05 ≡ π + 0.05
+    q, qd = np.array([2 * math.pi + 0.1, -math.pi + 0.05]), np.array([0.2, -0.3])
+    x_ref = np.array([2 * math.pi + 0.1, 0.05, 0.2, -0.3])
+    P, K = np.asarray(design.P), np.asarray(design.K)
+    state = rbx.State(jnp.asarray(q), jnp.asarray(qd))
+    mask = (False, True)
+    np.testing.assert_allclose(
+        rbx.control.region_value(design.P, design.q_eq, state, wrap=mask),
+        x_ref @ P @ x_ref,
+        rtol=1e-12,
+    )
+    ctrl = rbx.control.lqr_controller(design, wrap=mask)
+    np.testing.assert_allclose(
+        ctrl(cp, state, 0.0), np.asarray(design.tau_eq) - K @ x_ref, rtol=1e-12, atol=1e-12
+    )
+    # the switch uses the same mask
+    far = rbx.control.pd_controller(kp=0.0, kd=0.0, q_ref=jnp.zeros(2))
+    level = float(x_ref @ P @ x_ref)
+    inside = rbx.control.switching_controller(
+        far, ctrl, P=design.P, q_target=design.q_eq, level=1.01 * level, wrap=mask
+    )
+    outside = rbx.control.switching_controller(
+        far, ctrl, P=design.P, q_target=design.q_eq, level=0.99 * level, wrap=mask
+    )
+    np.testing.assert_allclose(inside(cp, state, 0.0), ctrl(cp, state, 0.0), rtol=1e-12)
+    np.testing.assert_allclose(outside(cp, state, 0.0), 0.0, atol=1e-12)
+    # wrap=True wraps every coordinate (the cart error becomes 0.1 m)
+    x_all = np.array([0.1, 0.05, 0.2, -0.3])
+    np.testing.assert_allclose(
+        rbx.control.region_value(design.P, design.q_eq, state), x_all @ P @ x_all, rtol=1e-9
+    )
+    with pytest.raises(ValueError, match="one bool per coordinate"):
+        rbx.control.lqr_controller(design, wrap=(True, True, False))
+
+
 # ---------------------------------------------------------------- Lyapunov over a sweep
 
 ARM = planar_2r.Params(damping=(0.05, 0.02))
