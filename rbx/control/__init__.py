@@ -1,5 +1,17 @@
 """Control: feedback laws, references, swing-up, LQR design."""
 
+from ._boxqp import BoxQPResult as BoxQPResult
+from ._boxqp import box_qp as box_qp
+from ._costs import effort_cost as effort_cost
+from ._costs import quadratic_cost as quadratic_cost
+from ._costs import scale_cost as scale_cost
+from ._costs import sum_costs as sum_costs
+from ._costs import terminal_energy_cost as terminal_energy_cost
+from ._costs import terminal_quadratic_cost as terminal_quadratic_cost
+from ._costs import terminal_upright_cost as terminal_upright_cost
+from ._discrete import open_loop_rollout as open_loop_rollout
+from ._discrete import rk4_dynamics as rk4_dynamics
+from ._discrete import trajectory_cost as trajectory_cost
 from ._feedback import computed_torque_controller as computed_torque_controller
 from ._feedback import constant_reference as constant_reference
 from ._feedback import energy_shaping_controller as energy_shaping_controller
@@ -14,6 +26,11 @@ from ._feedback import swing_up_controller as swing_up_controller
 from ._feedback import switching_controller as switching_controller
 from ._feedback import torque_clipped as torque_clipped
 from ._feedback import trajectory_reference as trajectory_reference
+from ._ilqr import Solution as Solution
+from ._ilqr import control_gradient as control_gradient
+from ._ilqr import ddp as ddp
+from ._ilqr import ilqr as ilqr
+from ._ilqr import kkt_residual as kkt_residual
 from ._lqr import LQR as LQR
 from ._lqr import linearize as linearize
 from ._lqr import lqr_design as lqr_design
