@@ -36,3 +36,6 @@ from ._lqr import linearize as linearize
 from ._lqr import lqr_design as lqr_design
 from ._lqr import lqr_gain as lqr_gain
 from ._lqr import solve_continuous_are as solve_continuous_are
+from ._tvlqr import TVLQR as TVLQR
+from ._tvlqr import tvlqr as tvlqr
+from ._tvlqr import tvlqr_input as tvlqr_input

@@ -1,0 +1,76 @@
+"""Time-varying LQR along a trajectory: the discrete Riccati recursion of the linearised map.
+
+Along a nominal (x̄_k, ū_k), k = 0…N, of x_{k+1} = F(x_k, u_k) (e.g.
+:func:`rbx.control.rk4_dynamics`, the zero-order-hold RK4 map of rbx's
+forward dynamics) the deviations δx, δu obey δx_{k+1} ≈ A_k δx_k + B_k δu_k
+with A_k = ∂F/∂x, B_k = ∂F/∂u by ``jax.jacfwd``. The cost
+Σ δx_kᵀ Q δx_k + δu_kᵀ R δu_k + δx_Nᵀ Q_f δx_N is minimised by
+δu_k = −K_k δx_k with, backwards from P_N = Q_f,
+
+    K_k = (R + B_kᵀ P_{k+1} B_k)⁻¹ B_kᵀ P_{k+1} A_k
+    P_k = Q + A_kᵀ P_{k+1} (A_k − B_k K_k).
+
+This is the exact optimum of the sampled-data (zero-order-hold) problem the
+controller solves at its update period h, not an approximation of the
+continuous Riccati ODE (which it approaches as h → 0).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ..core._types import Array
+
+
+class TVLQR(NamedTuple):
+    """A time-varying LQR design along a nominal trajectory.
+
+    Attributes:
+        K: gains, shape ``(N, m, 2n)``: u_k = ū_k − K_k (x − x̄_k).
+        P: cost-to-go matrices, shape ``(N+1, 2n, 2n)`` (P_N = Q_f).
+        X: nominal states, shape ``(N+1, 2n)``.
+        U: nominal inputs, shape ``(N, m)``.
+    """
+
+    K: Array
+    P: Array
+    X: Array
+    U: Array
+
+
+def _weights(W, size, dtype):
+    W = jnp.asarray(W, dtype)
+    return jnp.diag(jnp.broadcast_to(W, (size,))) if W.ndim < 2 else W
+
+
+@jax.jit
+def tvlqr(dynamics, X: Array, U: Array, Q, R, Qf) -> TVLQR:
+    """Discrete TVLQR along (X, U) of ``dynamics`` (see the module docstring).
+
+    Args:
+        dynamics: ``F(x, u) -> x⁺`` (a :class:`~jax.tree_util.Partial`).
+        X: nominal states, shape ``(N+1, 2n)``; U: nominal inputs ``(N, m)``.
+        Q, Qf: state weights ``(2n, 2n)`` or ``(2n,)``; R: input weight ``(m, m)`` or ``(m,)``.
+    """
+    nx, m = X.shape[1], U.shape[1]
+    Q, Qf, R = _weights(Q, nx, X.dtype), _weights(Qf, nx, X.dtype), _weights(R, m, X.dtype)
+    A, B = jax.vmap(jax.jacfwd(dynamics, argnums=(0, 1)))(X[:-1], U)
+
+    def step(P, AB):
+        A_k, B_k = AB
+        K = jnp.linalg.solve(R + B_k.T @ P @ B_k, B_k.T @ P @ A_k)
+        P_new = Q + A_k.T @ P @ (A_k - B_k @ K)
+        return 0.5 * (P_new + P_new.T), (K, P_new)
+
+    _, (K, P) = jax.lax.scan(step, Qf, (A, B), reverse=True)
+    return TVLQR(K, jnp.concatenate([P, Qf[None]], axis=0), X, U)
+
+
+def tvlqr_input(design: TVLQR, k, x: Array, *, lower=-jnp.inf, upper=jnp.inf) -> Array:
+    """u = clip(ū_k − K_k (x − x̄_k), lo, hi) at step k (an int or traced index; k ≥ N holds N−1)."""
+    k = jnp.clip(k, 0, design.U.shape[0] - 1)
+    u = design.U[k] - design.K[k] @ (x - design.X[k])
+    return jnp.clip(u, lower, upper)

@@ -1,0 +1,67 @@
+"""TVLQR against a numpy Riccati recursion on Jacobians of scipy's integration of the pendulum."""
+
+import jax.numpy as jnp
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from rbx.control import open_loop_rollout, rk4_dynamics, tvlqr, tvlqr_input
+from rbx.systems import pendulum
+
+J, ML, B_VISC, G = 0.19, 0.383, 0.03, 9.81
+H, N = 0.02, 60
+Q, R, QF = np.diag([10.0, 1.0]), np.array([[0.5]]), np.diag([50.0, 5.0])
+
+
+def _flow(x, u):
+    """Exact one-step flow of J θ̈ + b θ̇ + m l g sin θ = u (hand-written), scipy at rtol 1e-12."""
+    f = lambda t, y: [y[1], (u - B_VISC * y[1] - ML * G * np.sin(y[0])) / J]
+    return solve_ivp(f, (0, H), x, rtol=1e-12, atol=1e-13, method="DOP853").y[:, -1]
+
+
+def _jacobians(x, u, eps=1e-5):
+    A = np.zeros((2, 2))
+    for i in range(2):
+        d = np.zeros(2)
+        d[i] = eps
+        A[:, i] = (_flow(x + d, u) - _flow(x - d, u)) / (2 * eps)
+    Bm = ((_flow(x, u + eps) - _flow(x, u - eps)) / (2 * eps))[:, None]
+    return A, Bm
+
+
+def _riccati(As, Bs):
+    P, Ks, Ps = QF, [], [QF]
+    for A, Bm in zip(As[::-1], Bs[::-1], strict=True):
+        K = np.linalg.solve(R + Bm.T @ P @ Bm, Bm.T @ P @ A)
+        P = Q + A.T @ P @ (A - Bm @ K)
+        Ks.append(K)
+        Ps.append(P)
+    return np.array(Ks[::-1]), np.array(Ps[::-1])
+
+
+def test_tvlqr_matches_riccati_on_scipy_flow_jacobians():
+    p = pendulum.Params(mass=ML / 0.5, length=0.5, inertia=J, damping=B_VISC)
+    F = rk4_dynamics(pendulum.system, p, dt=H, substeps=4)
+    t = H * np.arange(N)
+    U = jnp.asarray(1.2 * np.sin(2.0 * t) + 0.3)[:, None]
+    X = open_loop_rollout(F, jnp.array([0.2, 0.0]), U)
+    design = tvlqr(F, X, U, Q, R, QF)
+    X_np, U_np = np.asarray(X), np.asarray(U)
+    As, Bs = zip(*(_jacobians(X_np[k], U_np[k, 0]) for k in range(N)), strict=True)
+    K_ref, P_ref = _riccati(As, Bs)
+    # 4 RK4 substeps of h/4 vs the exact flow: ~1e-9 per step; central differences ~1e-10
+    np.testing.assert_allclose(design.P, P_ref, rtol=2e-6)
+    np.testing.assert_allclose(design.K, K_ref, rtol=2e-6, atol=1e-8)
+    # the nominal passes through the law unchanged; a deviation is fed back
+    np.testing.assert_allclose(tvlqr_input(design, 3, X[3]), U[3], atol=1e-14)
+    dx = jnp.array([0.01, -0.02])
+    np.testing.assert_allclose(tvlqr_input(design, 3, X[3] + dx), U[3] - K_ref[3] @ dx, rtol=1e-5)
+
+
+def test_tvlqr_upright_is_finite():
+    p = pendulum.Params(mass=ML / 0.5, length=0.5, inertia=J)
+    F = rk4_dynamics(pendulum.system, p, dt=H)
+    X = jnp.tile(jnp.array([np.pi, 0.0]), (N + 1, 1))
+    design = tvlqr(F, X, jnp.zeros((N, 1)), Q, R, QF)
+    assert np.all(np.isfinite(design.K)) and np.all(np.isfinite(design.P))
+    # at the fixed upright, far from the horizon's end, K approaches the infinite-horizon gain
+    assert np.allclose(design.K[0], design.K[1], rtol=1e-3)
