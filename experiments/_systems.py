@@ -1,4 +1,10 @@
-"""The ``[system]`` table shared by experiments: which system, which params."""
+"""The ``[system]`` table shared by experiments: which system, which params.
+
+``[system.params]`` is read straight into the system's own ``Params``
+dataclass: its fields' :func:`rbx.core.param` metadata (bounds, finiteness,
+units) is the only declaration of what a parameter may be, so an error names
+``system.params.<field>`` with the bound the system itself states.
+"""
 
 from __future__ import annotations
 
@@ -8,51 +14,30 @@ from rbx.run import ConfigError, from_dict, option
 from rbx.systems import pendulum, planar_2r
 
 
-@dataclasses.dataclass(frozen=True)
-class PendulumParams:
-    mass: float = option(1.0, gt=0, doc="m [kg]")
-    length: float = option(1.0, gt=0, doc="pivot to centre of mass l [m]")
-    damping: float = option(0.0, ge=0, doc="viscous b [N·m·s/rad]")
-    coulomb_friction: float = option(0.0, ge=0, doc="Coulomb F_c [N·m]")
-    gravity: float = option(9.81, ge=0, doc="g [m/s²]")
-    inertia: float | None = option(None, gt=0, doc="J about the pivot [kg·m²]; none: m l²")
-    coulomb_velocity_scale: float = option(0.0, ge=0, doc="0: exact sign; >0: tanh scale [rad/s]")
-    torque_offset: float = option(0.0, doc="constant torque offset τ_0 [N·m] (Q_nc gets −τ_0)")
-
-    def build(self):
-        return pendulum.Params(**dataclasses.asdict(self))
-
-
-@dataclasses.dataclass(frozen=True)
-class Planar2RParams:
-    l1: float = option(1.0, gt=0, doc="link 1 length [m]")
-    l2: float = option(1.0, gt=0, doc="link 2 length [m] (kinematics)")
-    m2: float = option(1.0, gt=0, doc="mass of body 2 [kg]")
-    mx1: float = option(0.5, doc="first moment of body 1 [kg·m]")
-    mx2: float = option(0.5, doc="first moment of body 2 [kg·m]")
-    zz1: float = option(1.0 / 3.0, gt=0, doc="inertia of body 1 about joint 1 [kg·m²]")
-    zz2: float = option(1.0 / 3.0, gt=0, doc="inertia of body 2 about joint 2 [kg·m²]")
-    gravity: float = option(9.81, ge=0, doc="g [m/s²]")
-    damping: tuple[float, float] = option((0.0, 0.0), ge=0, doc="per-joint viscous b")
-    coulomb_friction: tuple[float, float] = option((0.0, 0.0), ge=0, doc="per-joint Coulomb F_c")
-    coulomb_velocity_scale: float = option(0.0, ge=0, doc="0: exact sign; >0: tanh scale")
-
-    def __post_init__(self):
-        if self.zz2 * (self.zz1 + self.m2 * self.l1**2) <= (self.mx2 * self.l1) ** 2:
-            raise ConfigError(
-                "system.params: zz2 (zz1 + m2 l1²) must exceed (mx2 l1)² for a positive "
-                "definite mass matrix"
-            )
-
-    def build(self):
-        d = dataclasses.asdict(self)
-        return planar_2r.Params(**d)
+def _check_planar_2r(p: planar_2r.Params):
+    """M(q) is positive definite for every q iff zz2 (zz1 + m2 l1²) > (mx2 l1)²."""
+    if p.zz2 * (p.zz1 + p.m2 * p.l1**2) <= (p.mx2 * p.l1) ** 2:
+        raise ConfigError(
+            "system.params: zz2 (zz1 + m2 l1²) must exceed (mx2 l1)² for a positive "
+            f"definite mass matrix (zz1 = {p.zz1}, zz2 = {p.zz2}, m2 = {p.m2}, "
+            f"mx2 = {p.mx2}, l1 = {p.l1})"
+        )
 
 
 SYSTEMS = {
-    "pendulum": (pendulum, PendulumParams),
-    "planar_2r": (planar_2r, Planar2RParams),
+    "pendulum": (pendulum, None),
+    "planar_2r": (planar_2r, _check_planar_2r),
 }
+"""kind → (system module with ``system`` and ``Params``, cross-field check or None)."""
+
+
+def read_params(kind: str, table: dict):
+    """``Params`` of system ``kind`` from a ``[system.params]`` table, validated."""
+    module, check = SYSTEMS[kind]
+    params = from_dict(module.Params, table, prefix="system.params.")
+    if check is not None:
+        check(params)
+    return params
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,12 +45,12 @@ class SystemConfig:
     """``[system]``: ``kind`` and a ``[system.params]`` table for that kind."""
 
     kind: str = option("pendulum", choices=tuple(SYSTEMS), doc="which system")
-    params: dict = option({}, doc="parameters of that system (see its Params)")
+    params: dict = option({}, doc="parameters of that system (fields of its Params)")
 
     def __post_init__(self):
-        _, cls = SYSTEMS[self.kind]
-        parsed = from_dict(cls, self.params, prefix="system.params.")
-        object.__setattr__(self, "params", dataclasses.asdict(parsed))
+        parsed = read_params(self.kind, self.params)
+        resolved = {f.name: getattr(parsed, f.name) for f in dataclasses.fields(parsed)}
+        object.__setattr__(self, "params", resolved)
 
     @property
     def module(self):
@@ -76,5 +61,4 @@ class SystemConfig:
         return self.module.system
 
     def build_params(self):
-        _, cls = SYSTEMS[self.kind]
-        return cls(**self.params).build()
+        return read_params(self.kind, self.params)

@@ -3,20 +3,18 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import matplotlib
 import numpy as np
 
 import rbx
 from rbx.run import option
 
-from ._control_common import MotorConfig, require_kind, stack_motors
+from ._control_common import MotorConfig, require_kind, stack_motors, unlimited
+from ._plotting import plt
 from ._systems import SystemConfig
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
 
 _MOTOR = MotorConfig(
     kind="electrical",
@@ -55,31 +53,38 @@ class Config:
         return n - n % self.save_every
 
 
+CASES = ("no limits", "torque-speed limits")
+STYLES = {"no limits": "-", "torque-speed limits": "--"}
+COLORS = {"computed torque": "tab:blue", "PD + gravity": "tab:red"}
+
+
+class TrackingResult(NamedTuple):
+    """What :func:`compute` returns.
+
+    Attributes:
+        t: sample times (S,); q_ref, qd_ref: the reference (S, 2).
+        trajectories: (controller, case) → Trajectory (numpy), case in ``CASES``.
+        motor: one joint's DCMotor; motors: both joints' (fields of shape (2,)).
+        motor_name: its label.
+    """
+
+    t: np.ndarray
+    q_ref: np.ndarray
+    qd_ref: np.ndarray
+    trajectories: dict
+    motor: rbx.actuation.DCMotor
+    motors: rbx.actuation.DCMotor
+    motor_name: str
+
+
 def _system():
     from rbx.systems import planar_2r
 
     return rbx.actuation.with_rotor_inertia(planar_2r.system)
 
 
-def run(cfg: Config, run: rbx.run.Run) -> dict:
-    dtype = run.dtype
-    system = _system()
-    base = cfg.system.build_params()
-    one = cfg.motor.build()
-    motor = jax.tree.map(lambda x: jnp.full((2,), x, dtype), one)
-    unlimited = motor.replace(
-        stall_torque=jnp.full((2,), jnp.inf, dtype),
-        no_load_speed=jnp.full((2,), jnp.inf, dtype),
-        torque_limit=jnp.full((2,), jnp.inf, dtype),
-        speed_limit=jnp.full((2,), jnp.inf, dtype),
-    )
-    params = rbx.actuation.WithRotor(base, motor)  # the rotor inertia is the same in both cases
-    ref = rbx.control.sinusoidal_reference(
-        offset=jnp.asarray(cfg.offset, dtype),
-        amplitude=jnp.asarray(cfg.amplitude, dtype),
-        frequency=jnp.asarray(cfg.frequency, dtype),
-    )
-    controllers = {
+def _controllers(cfg: Config, system, ref, dtype) -> dict:
+    return {
         "computed torque": rbx.control.computed_torque_controller(
             system, ref, kp=cfg.ct_kp, kd=cfg.ct_kd
         ),
@@ -90,14 +95,25 @@ def run(cfg: Config, run: rbx.run.Run) -> dict:
             reference=ref,
         ),
     }
-    q_r0 = np.asarray(ref(0.0)[0])
-    q0 = jnp.asarray(q_r0 + np.asarray(cfg.initial_error), dtype)
+
+
+def compute(cfg: Config, *, dtype="float64", progress=None, log=None) -> TrackingResult:
+    """Both controllers, with ideal actuators and with the motors' envelopes (vmapped)."""
+    del log
+    system, base, one = _system(), cfg.system.build_params(), cfg.motor.build()
+    motor = jax.tree.map(lambda x: jnp.full((2,), x, dtype), one)
+    params = rbx.actuation.WithRotor(base, motor)  # the rotor inertia is the same in both cases
+    ref = rbx.control.sinusoidal_reference(
+        offset=jnp.asarray(cfg.offset, dtype),
+        amplitude=jnp.asarray(cfg.amplitude, dtype),
+        frequency=jnp.asarray(cfg.frequency, dtype),
+    )
+    q0 = jnp.asarray(np.asarray(ref(0.0)[0]) + np.asarray(cfg.initial_error), dtype)
     qd0 = jnp.asarray(ref(0.0)[1], dtype)
-    limits = stack_motors([unlimited, motor])
-    limits = jax.tree.map(lambda x: x.astype(dtype), limits)
+    limits = jax.tree.map(lambda x: x.astype(dtype), stack_motors([unlimited(motor), motor]))
     results = {}
-    bar = run.progress(4, desc="arm tracking", unit="rollouts")
-    for name, ctrl in controllers.items():
+    bar = progress(4, desc="arm tracking", unit="rollouts") if progress else None
+    for name, ctrl in _controllers(cfg, system, ref, dtype).items():
 
         def sim(m, ctrl=ctrl):
             return rbx.simulate(
@@ -112,91 +128,100 @@ def run(cfg: Config, run: rbx.run.Run) -> dict:
             )
 
         tr = jax.jit(jax.vmap(sim))(limits)
-        for k, label in enumerate(("no limits", "torque-speed limits")):
-            results[(name, label)] = jax.tree.map(lambda x, k=k: np.asarray(x[k]), tr)
-        bar.update(2)
-    bar.close()
-
+        for k, case in enumerate(CASES):
+            results[(name, case)] = jax.tree.map(lambda x, k=k: np.asarray(x[k]), tr)
+        if bar:
+            bar.update(2)
+    if bar:
+        bar.close()
     t = results[next(iter(results))].t
     q_ref, qd_ref, _ = (np.asarray(x) for x in jax.vmap(ref)(jnp.asarray(t)))
-    styles = {"no limits": "-", "torque-speed limits": "--"}
-    colors = {"computed torque": "tab:blue", "PD + gravity": "tab:red"}
+    return TrackingResult(t, q_ref, qd_ref, results, one, motor, cfg.motor.name)
 
-    # ---- figure 1: tracking and errors
+
+def summarize(r: TrackingResult) -> dict:
+    """RMS and max tracking error after the transient, peak torques, time at the limit."""
+    metrics = {}
+    settle = r.t >= min(1.0, r.t[-1] / 2)
+    for (name, case), tr in r.trajectories.items():
+        e = r.q_ref - tr.q
+        lo, hi = (np.asarray(x) for x in rbx.actuation.torque_limits(r.motors, jnp.asarray(tr.qd)))
+        at_limit = (np.abs(tr.tau - lo) < 1e-9) | (np.abs(tr.tau - hi) < 1e-9)
+        metrics[f"{name} / {case}"] = {
+            "rms_error_rad": float(np.sqrt(np.mean(e[settle] ** 2))),
+            "max_error_after_1s_rad": float(np.abs(e[settle]).max()),
+            "peak_torque": [float(x) for x in np.abs(tr.tau).max(axis=0)],
+            "fraction_at_limit": float(at_limit.any(axis=1).mean()) if case != "no limits" else 0.0,
+        }
+    return metrics
+
+
+def _tracking_figure(r: TrackingResult):
+    t = r.t
+    lim = float(rbx.actuation.output_torque_limit(r.motor))
     fig, ax = plt.subplots(3, 2, figsize=(12, 9), sharex=True)
     for j in range(2):
-        ax[0, j].plot(t, q_ref[:, j], "k", lw=2.5, alpha=0.35, label="reference")
-        for (name, label), tr in results.items():
-            e = q_ref[:, j] - tr.q[:, j]
-            kw = dict(color=colors[name], ls=styles[label], lw=1.2, label=f"{name}, {label}")
+        ax[0, j].plot(t, r.q_ref[:, j], "k", lw=2.5, alpha=0.35, label="reference")
+        for (name, case), tr in r.trajectories.items():
+            e = r.q_ref[:, j] - tr.q[:, j]
+            kw = dict(color=COLORS[name], ls=STYLES[case], lw=1.2, label=f"{name}, {case}")
             ax[0, j].plot(t, tr.q[:, j], **kw)
             ax[1, j].semilogy(t, np.maximum(np.abs(e), 1e-12), **kw)
             ax[2, j].plot(t, tr.tau[:, j], **kw)
         ax[0, j].set_ylabel(f"q{j + 1} [rad]")
         ax[1, j].set_ylabel(f"|e{j + 1}| [rad]")
         ax[2, j].set_ylabel(f"τ{j + 1} [N·m]")
-        lim = float(rbx.actuation.output_torque_limit(one))
         for s in (1, -1):
             ax[2, j].axhline(s * lim, color="k", ls=":", lw=1)
         ax[2, j].set_xlabel("t [s]")
         ax[0, j].set_title(f"joint {j + 1}")
     ax[0, 0].legend(fontsize=7, loc="lower left")
+    w0 = float(rbx.actuation.output_no_load_speed(r.motor))
     fig.suptitle(
-        f"2R arm tracking a sinusoid; motors: {cfg.motor.name} "
-        f"(peak {lim:.1f} N·m, no-load {float(rbx.actuation.output_no_load_speed(one)):.1f} rad/s)"
+        f"2R arm tracking a sinusoid; motors: {r.motor_name} "
+        f"(peak {lim:.1f} N·m, no-load {w0:.1f} rad/s)"
     )
-    run.save_figure(fig, "tracking.png")
+    return fig
 
-    # ---- figure 2: torque-speed operating points vs the envelope
+
+def _torque_speed_figure(r: TrackingResult):
+    """Torque-speed operating points against the envelope (four quadrants)."""
+    w0 = float(rbx.actuation.output_no_load_speed(r.motor))
+    v = np.linspace(-1.2 * w0, 1.2 * w0, 400)
+    lo, hi = (np.asarray(x) for x in rbx.actuation.torque_limits(r.motor, jnp.asarray(v)))
     fig, ax = plt.subplots(1, 2, figsize=(12, 4.5))
-    v = np.linspace(
-        -1.2 * float(rbx.actuation.output_no_load_speed(one)),
-        1.2 * float(rbx.actuation.output_no_load_speed(one)),
-        400,
-    )
-    lo, hi = (np.asarray(x) for x in rbx.actuation.torque_limits(one, jnp.asarray(v, dtype)))
     for j in range(2):
         ax[j].fill_between(v, lo, hi, color="0.9", label="motor envelope")
         ax[j].plot(v, hi, "k", lw=1)
         ax[j].plot(v, lo, "k", lw=1)
-        for (name, label), tr in results.items():
-            ax[j].plot(
-                tr.qd[:, j],
-                tr.tau[:, j],
-                color=colors[name],
-                ls=styles[label],
-                lw=1,
-                label=f"{name}, {label}",
-            )
+        for (name, case), tr in r.trajectories.items():
+            kw = dict(color=COLORS[name], ls=STYLES[case], lw=1, label=f"{name}, {case}")
+            ax[j].plot(tr.qd[:, j], tr.tau[:, j], **kw)
         ax[j].set_xlabel(f"q̇{j + 1} [rad/s]")
         ax[j].set_ylabel(f"τ{j + 1} [N·m]")
         ax[j].set_title(f"joint {j + 1}: operating points (four quadrants)")
     ax[0].legend(fontsize=7)
-    run.save_figure(fig, "torque_speed.png")
+    return fig
 
-    metrics = {}
-    settle = t >= min(1.0, t[-1] / 2)
-    for (name, label), tr in results.items():
-        e = q_ref - tr.q
-        lo_t, hi_t = (np.asarray(x) for x in rbx.actuation.torque_limits(motor, jnp.asarray(tr.qd)))
-        at_limit = (np.abs(tr.tau - lo_t) < 1e-9) | (np.abs(tr.tau - hi_t) < 1e-9)
-        metrics[f"{name} / {label}"] = {
-            "rms_error_rad": float(np.sqrt(np.mean(e[settle] ** 2))),
-            "max_error_after_1s_rad": float(np.abs(e[settle]).max()),
-            "peak_torque": [float(x) for x in np.abs(tr.tau).max(axis=0)],
-            "fraction_at_limit": float(at_limit.any(axis=1).mean())
-            if label != "no limits"
-            else 0.0,
-        }
+
+def figures(r: TrackingResult, run: rbx.run.Run):
+    """tracking.png and torque_speed.png."""
+    run.save_figure(_tracking_figure(r), "tracking.png")
+    run.save_figure(_torque_speed_figure(r), "torque_speed.png")
+
+
+def run(cfg: Config, run: rbx.run.Run) -> dict:
+    r = compute(cfg, dtype=run.dtype, progress=run.progress)
+    figures(r, run)
     run.save_arrays(
         "tracking.npz",
-        t=t,
-        q_ref=q_ref,
-        qd_ref=qd_ref,
+        t=r.t,
+        q_ref=r.q_ref,
+        qd_ref=r.qd_ref,
         **{
-            f"{n}|{lab}|{k}".replace(" ", "_"): getattr(tr, k)
-            for (n, lab), tr in results.items()
+            f"{n}|{case}|{k}".replace(" ", "_"): getattr(tr, k)
+            for (n, case), tr in r.trajectories.items()
             for k in ("q", "qd", "tau")
         },
     )
-    return metrics
+    return summarize(r)

@@ -1,26 +1,34 @@
-"""Phase portraits with basins of attraction (pendulum, or one joint of the 2R arm)."""
+"""Phase portraits with basins of attraction (pendulum, or one joint of the 2R arm).
+
+A start is assigned to the basin of the hanging equilibrium q* + 2πk (k
+counted on the drawn joint) when its energy T + V at the horizon is below the
+energy barrier (the lowest "some links up" equilibrium): energy never
+increases along the damped flow, so it can no longer leave that well. Starts
+still above the barrier at the horizon are "unsettled". Viscous damping and
+Coulomb friction both keep the energy non-increasing; a constant torque
+offset does not (its work is unbounded), so it is rejected.
+"""
 
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import math
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import matplotlib
 import numpy as np
+from matplotlib.colors import BoundaryNorm, ListedColormap
 
 import rbx
-from rbx.run import option
+from rbx.run import ConfigError, option
 
+from ._plotting import PI, break_wraps, pi_ticks, plt, trajectory_color
 from ._systems import SystemConfig
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-from matplotlib.colors import BoundaryNorm, ListedColormap  # noqa: E402
-
-PI = math.pi
+UNSETTLED = np.iinfo(np.int32).min
+"""Basin label of a start whose energy is still above the barrier at the horizon."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,7 +48,7 @@ class Config:
         (-3.0, 3.0), doc="range of the drawn angle, in units of π, relative to hanging"
     )
     qd_range: tuple[float, float] = option((-8.0, 8.0), doc="range of the drawn velocity [rad/s]")
-    wrap: bool = option(False, doc="wrap angles to (−π, π] around hanging (range forced to ±π)")
+    wrap: bool = option(False, doc="wrap angles to [−π, π) around hanging (range forced to ±π)")
     basin_grid: tuple[int, int] = option((241, 161), ge=2, doc="basin grid (angle, velocity)")
     trajectory_grid: tuple[int, int] = option((7, 4), ge=1, doc="trajectory starts (angle, vel.)")
     field_grid: tuple[int, int] = option((60, 40), ge=4, doc="vector-field grid (angle, velocity)")
@@ -56,363 +64,385 @@ class Config:
 
     def __post_init__(self):
         if self.q_range_pi[1] <= self.q_range_pi[0]:
-            raise rbx.run.ConfigError("q_range_pi: hi must exceed lo")
+            raise ConfigError("q_range_pi: hi must exceed lo")
         if self.qd_range[1] <= self.qd_range[0]:
-            raise rbx.run.ConfigError("qd_range: hi must exceed lo")
+            raise ConfigError("qd_range: hi must exceed lo")
         if not self.damping:
-            raise rbx.run.ConfigError("damping: give at least one value")
+            raise ConfigError("damping: give at least one value")
+        n = self.system.system.n_q
+        if self.joint > n:
+            raise ConfigError(f"joint = {self.joint}: {self.system.kind} has {n} joint(s)")
+        for key in ("other_q", "other_qd"):
+            v = getattr(self, key)
+            if v is not None and len(v) != n - 1:
+                raise ConfigError(
+                    f"{key} = {list(v)}: need {n - 1} value(s) for {self.system.kind}"
+                )
+        if self.system.params.get("torque_offset", 0.0) != 0.0:
+            raise ConfigError(
+                f"system.params.torque_offset = {self.system.params['torque_offset']}: "
+                "phase_portrait classifies basins by the energy barrier, which needs a "
+                "non-increasing energy; a torque offset does work without bound (use 0)"
+            )
 
     @property
     def steps(self) -> int:
         return max(1, round(self.duration / self.dt))
 
 
-# ------------------------------------------------------------------ helpers
+class Plane(NamedTuple):
+    """The drawn plane (q_j, q̇_j), the other joints held at (oq, oqd)."""
+
+    n: int
+    j: int
+    others: tuple[int, ...]
+    oq: np.ndarray
+    oqd: np.ndarray
+    centre: float
+    q_lo: float
+    q_hi: float
+    v_lo: float
+    v_hi: float
+
+    def states(self, nq: int, nv: int, dtype, *, centres: bool = False):
+        """(qs, vs, q0, qd0) of an nq × nv grid; ``centres``: cell centres, not edges."""
+        if centres:  # trajectory starts off the grid lines (which hold the equilibria)
+            qs = self.q_lo + (np.arange(nq) + 0.5) * (self.q_hi - self.q_lo) / nq
+            vs = self.v_lo + (np.arange(nv) + 0.5) * (self.v_hi - self.v_lo) / nv
+        else:
+            qs, vs = np.linspace(self.q_lo, self.q_hi, nq), np.linspace(self.v_lo, self.v_hi, nv)
+        Q, Vd = np.meshgrid(qs, vs, indexing="ij")
+        q0, qd0 = np.empty((Q.size, self.n), dtype), np.empty((Q.size, self.n), dtype)
+        q0[:, self.j], qd0[:, self.j] = Q.ravel(), Vd.ravel()
+        q0[:, list(self.others)], qd0[:, list(self.others)] = self.oq, self.oqd
+        return qs, vs, q0, qd0
 
 
-def stable_equilibrium(system, params, *, grid: int = 24) -> np.ndarray:
-    """A minimum of the potential V(q): grid search over [−π, π)ⁿ, then Newton on ∇V = 0."""
-    n = system.n_q
-    axes = [np.linspace(-PI, PI, grid, endpoint=False)] * n
-    pts = jnp.asarray(np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, n))
-    V = jax.vmap(lambda q: system.potential_energy(params, q))(pts)
-    q = pts[jnp.argmin(V)]
-    grad = jax.grad(lambda q_: system.potential_energy(params, q_))
-    hess = jax.hessian(lambda q_: system.potential_energy(params, q_))
-    for _ in range(30):
-        q = q - jnp.linalg.solve(hess(q) + 1e-12 * jnp.eye(n, dtype=q.dtype), grad(q))
-    return np.asarray(q)
+class PortraitResult(NamedTuple):
+    """What :func:`compute` returns (P damping values; arrays in the run's dtype).
 
-
-def energy_barrier(system, params, q_min) -> float:
-    """Lowest potential among the other equilibria q_min + π·c, c ∈ {0,1}ⁿ∖{0} [J].
-
-    For planar chains these are the "some links up" equilibria (the pendulum's
-    upright, the 2R arm's saddles); below this energy a damped trajectory can
-    no longer leave the well of its minimum.
+    Attributes:
+        kind, name: system kind and name; plane: the drawn plane.
+        damping: (P,) [N·m·s/rad]; steps: steps per rollout; method, dt.
+        q_min: stable equilibrium (n,); e_min = V(q_min); barrier: absolute
+            barrier energy [J] (see :func:`rbx.analysis.energy_barrier`).
+        qs, vs: basin grid axes; basin: (P, nq, nv) k, or ``UNSETTLED``.
+        q_final, qd_final: (P, nq·nv, n); e_final: (P, nq·nv) [J].
+        traj: damped sample trajectories (P, B_t, S, n); traj0: undamped ones
+            (1, B_e, S, n); e_idx: which samples; E_und, E_dmp: their energies.
+        field_q, field_v, field: vector field q̈_j on the plane, (P, nf_q, nf_v).
+        separatrix_rate: √(mgl/J) of the pendulum (None for other systems).
     """
-    n = system.n_q
-    combos = [c for c in itertools.product((0.0, 1.0), repeat=n) if any(c)]
-    return float(
-        min(
-            system.potential_energy(params, jnp.asarray(q_min + PI * np.asarray(c))) for c in combos
-        )
-    )
+
+    kind: str
+    name: str
+    plane: Plane
+    damping: np.ndarray
+    steps: int
+    method: str
+    dt: float
+    q_min: np.ndarray
+    e_min: float
+    barrier: float
+    qs: np.ndarray
+    vs: np.ndarray
+    basin: np.ndarray
+    q_final: np.ndarray
+    qd_final: np.ndarray
+    e_final: np.ndarray
+    traj: rbx.sim.Trajectory
+    traj0: rbx.sim.Trajectory
+    e_idx: np.ndarray
+    E_und: np.ndarray
+    E_dmp: np.ndarray
+    field_q: np.ndarray
+    field_v: np.ndarray
+    field: np.ndarray
+    separatrix_rate: float | None
+    trajectory_samples: int
 
 
-def pi_ticks(ax, lo: float, hi: float, *, axis: str = "x"):
-    """Ticks at multiples of π (or π/2 on short ranges) labelled symbolically."""
-    step = PI if hi - lo > 3 * PI else PI / 2
-    ticks = np.arange(math.ceil(lo / step - 1e-9), math.floor(hi / step + 1e-9) + 1) * step
-
-    def label(v):
-        k = round(2 * v / PI)
-        if k == 0:
-            return "0"
-        if k % 2 == 0:
-            m = k // 2
-            return {1: "π", -1: "−π"}.get(m, f"{m}π".replace("-", "−"))
-        return {1: "π/2", -1: "−π/2"}.get(k, f"{k}π/2".replace("-", "−"))
-
-    (ax.set_xticks if axis == "x" else ax.set_yticks)(ticks, [label(v) for v in ticks])
+# ------------------------------------------------------------------ compute
 
 
-def wrap_angle(x, centre=0.0):
-    """Wrap to (centre − π, centre + π]."""
-    return centre - (np.mod(centre - x + PI, 2 * PI) - PI)
+def damping_batch(kind: str, values, n: int) -> dict:
+    """``params_batch`` for :func:`rbx.sweep`: damping b on every joint, one row per value."""
+    b = np.asarray(values, dtype=float)
+    return {"damping": b if kind == "pendulum" else np.repeat(b[:, None], n, axis=1)}
 
 
-def _break_wraps(x, y):
-    """Insert NaN where a wrapped angle jumps by more than π (so lines do not streak)."""
-    jumps = np.nonzero(np.abs(np.diff(x)) > PI)[0]
-    return np.insert(x, jumps + 1, np.nan), np.insert(y, jumps + 1, np.nan)
-
-
-def with_damping(kind: str, params, b):
-    """params with viscous damping b on every joint."""
+def _with_damping(kind: str, params, b):
     if kind == "pendulum":
         return params.replace(damping=b)
     return params.replace(damping=tuple([b] * len(np.atleast_1d(params.damping))))
 
 
-def damping_batch(kind: str, params, values, n: int) -> dict:
-    b = np.asarray(values, dtype=float)
-    return {"damping": b if kind == "pendulum" else np.repeat(b[:, None], n, axis=1)}
-
-
-# ------------------------------------------------------------------ experiment
-
-
-def run(cfg: Config, run: rbx.run.Run) -> dict:
-    kind = cfg.system.kind
-    system = cfg.system.system
-    base = cfg.system.build_params()
-    n = system.n_q
+def _plane(cfg: Config, n: int, q_min: np.ndarray) -> Plane:
     j = cfg.joint - 1
-    if j >= n:
-        raise rbx.run.ConfigError(f"joint = {cfg.joint}: {system.name} has {n} joint(s)")
-    dtype = run.dtype
-    q_min = stable_equilibrium(system, base)
-    barrier = energy_barrier(system, base, q_min)
-    e_min = float(system.potential_energy(base, jnp.asarray(q_min)))
-    others = [i for i in range(n) if i != j]
-    oq = np.asarray(cfg.other_q if cfg.other_q is not None else q_min[others], float)
+    others = tuple(i for i in range(n) if i != j)
+    oq = np.asarray(cfg.other_q if cfg.other_q is not None else q_min[list(others)], float)
     oqd = np.asarray(cfg.other_qd if cfg.other_qd is not None else np.zeros(n - 1), float)
-    if oq.shape != (n - 1,) or oqd.shape != (n - 1,):
-        raise rbx.run.ConfigError(f"other_q/other_qd: need {n - 1} value(s) for {system.name}")
     centre = float(q_min[j])
     lo_pi, hi_pi = (-1.0, 1.0) if cfg.wrap else cfg.q_range_pi
-    q_lo, q_hi = centre + lo_pi * PI, centre + hi_pi * PI
     v_lo, v_hi = cfg.qd_range
-
-    def states(nq, nv, *, centres=False):
-        if centres:  # cell centres: trajectory starts avoid the equilibria on the grid lines
-            qs = q_lo + (np.arange(nq) + 0.5) * (q_hi - q_lo) / nq
-            vs = v_lo + (np.arange(nv) + 0.5) * (v_hi - v_lo) / nv
-        else:
-            qs, vs = np.linspace(q_lo, q_hi, nq), np.linspace(v_lo, v_hi, nv)
-        Q, Vd = np.meshgrid(qs, vs, indexing="ij")
-        q0 = np.empty((Q.size, n), dtype)
-        qd0 = np.empty((Q.size, n), dtype)
-        q0[:, j], qd0[:, j] = Q.ravel(), Vd.ravel()
-        q0[:, others], qd0[:, others] = oq, oqd
-        return qs, vs, q0, qd0
-
-    batch = damping_batch(kind, base, cfg.damping, n)
-    P = len(cfg.damping)
-
-    # Basins: final states of a dense grid, for every damping value.
-    qs, vs, q0, qd0 = states(*cfg.basin_grid)
-    total = P * q0.shape[0]
-    run.log(f"basins: {total} rollouts × {cfg.steps} steps ({cfg.method}, dt={cfg.dt})")
-    bar = run.progress(total, desc="basins", unit="traj")
-    res = rbx.sweep(
-        system,
-        base,
-        q0,
-        qd0,
-        dt=cfg.dt,
-        steps=cfg.steps,
-        method=cfg.method,
-        params_batch=batch,
-        chunk_size=cfg.chunk_size,
-        progress=bar,
+    return Plane(
+        n, j, others, oq, oqd, centre, centre + lo_pi * PI, centre + hi_pi * PI, v_lo, v_hi
     )
-    bar.close()
-    energy = jax.jit(
-        jax.vmap(jax.vmap(lambda q, qd: rbx.total_energy(system, base, q, qd)))
-    )  # damping does not enter E
-    e_final = np.asarray(energy(jnp.asarray(res.q), jnp.asarray(res.qd)))
-    settled = e_final < barrier
-    k = np.rint((res.q[..., j] - centre) / (2 * PI)).astype(int)
-    basin = np.where(settled, k, np.iinfo(np.int32).min).reshape(P, *cfg.basin_grid)
 
-    # Sample trajectories (decimated) for the drawing and the energy figure.
-    tq, tv, tq0, tqd0 = states(*cfg.trajectory_grid, centres=True)
-    traj = rbx.sweep(
-        system,
-        base,
-        tq0,
-        tqd0,
-        dt=cfg.dt,
-        steps=cfg.steps,
-        method=cfg.method,
-        params_batch=batch,
-        save_every=cfg.save_every,
-    ).trajectory
-    undamped_batch = damping_batch(kind, base, [0.0], n)
+
+def _energies(system, params, q, qd):
+    """T + V over leading batch axes (damping does not enter E)."""
+    f = jax.vmap(jax.vmap(lambda a, b: rbx.total_energy(system, params, a, b)))
+    return np.asarray(jax.jit(f)(jnp.asarray(q), jnp.asarray(qd)))
+
+
+def _vector_field(cfg, system, base, plane, dtype):
+    fq, fv, fq0, fqd0 = plane.states(*cfg.field_grid, dtype)
+    out = []
+    for b in cfg.damping:
+        p = _with_damping(cfg.system.kind, base, b)
+        acc = jax.vmap(
+            lambda q, qd, p=p: rbx.forward_dynamics(system, p, q, qd, jnp.zeros_like(qd))
+        )
+        out.append(np.asarray(acc(jnp.asarray(fq0), jnp.asarray(fqd0)))[:, plane.j])
+    return fq, fv, np.stack(out).reshape(len(cfg.damping), *cfg.field_grid)
+
+
+def compute(cfg: Config, *, dtype="float64", progress=None, log=None) -> PortraitResult:
+    """Basins, sample trajectories, energies and the vector field of ``cfg``.
+
+    ``progress(total, desc=, unit=)`` and ``log(message)`` are optional
+    reporters (the runner passes :meth:`rbx.run.Run.progress` and ``.log``).
+    """
+    dtype = np.dtype(dtype)
+    system, base, kind = cfg.system.system, cfg.system.build_params(), cfg.system.kind
+    n = system.n_q
+    q_min = rbx.analysis.stable_equilibrium(system, base)
+    barrier = rbx.analysis.energy_barrier(system, base, q_min)
+    plane = _plane(cfg, n, q_min)
+    batch = damping_batch(kind, cfg.damping, n)
+    sweep = dict(dt=cfg.dt, steps=cfg.steps, method=cfg.method, params_batch=batch)
+
+    qs, vs, q0, qd0 = plane.states(*cfg.basin_grid, dtype)
+    total = len(cfg.damping) * q0.shape[0]
+    if log:
+        log(f"basins: {total} rollouts × {cfg.steps} steps ({cfg.method}, dt={cfg.dt})")
+    bar = progress(total, desc="basins", unit="traj") if progress else None
+    res = rbx.sweep(system, base, q0, qd0, chunk_size=cfg.chunk_size, progress=bar, **sweep)
+    if bar:
+        bar.close()
+    e_final = _energies(system, base, res.q, res.qd)
+    k = np.rint((res.q[..., plane.j] - plane.centre) / (2 * PI)).astype(np.int64)
+    basin = np.where(e_final < barrier, k, UNSETTLED).reshape(len(cfg.damping), *cfg.basin_grid)
+
+    _, _, tq0, tqd0 = plane.states(*cfg.trajectory_grid, dtype, centres=True)
+    traj = rbx.sweep(system, base, tq0, tqd0, save_every=cfg.save_every, **sweep).trajectory
     e_idx = np.linspace(0, tq0.shape[0] - 1, cfg.energy_samples).round().astype(int)
+    sweep0 = {**sweep, "params_batch": damping_batch(kind, [0.0], n)}
     traj0 = rbx.sweep(
-        system,
-        base,
-        tq0[e_idx],
-        tqd0[e_idx],
-        dt=cfg.dt,
+        system, base, tq0[e_idx], tqd0[e_idx], save_every=cfg.save_every, **sweep0
+    ).trajectory
+    fq, fv, field = _vector_field(cfg, system, base, plane, dtype)
+    rate = None
+    if kind == "pendulum":
+        J = float(rbx.mass_matrix(system, base, jnp.zeros(1))[0, 0])
+        rate = math.sqrt(base.mass * base.gravity * base.length / J)
+    n_draw = traj.q.shape[2]
+    if cfg.trajectory_duration is not None:
+        n_draw = min(n_draw, 1 + round(cfg.trajectory_duration / (cfg.dt * cfg.save_every)))
+    return PortraitResult(
+        kind=kind,
+        name=system.name,
+        plane=plane,
+        damping=np.asarray(cfg.damping, float),
         steps=cfg.steps,
         method=cfg.method,
-        params_batch=undamped_batch,
-        save_every=cfg.save_every,
-    ).trajectory
+        dt=cfg.dt,
+        q_min=q_min,
+        e_min=float(system.potential_energy(base, jnp.asarray(q_min))),
+        barrier=barrier,
+        qs=qs,
+        vs=vs,
+        basin=basin,
+        q_final=np.asarray(res.q),
+        qd_final=np.asarray(res.qd),
+        e_final=e_final,
+        traj=traj,
+        traj0=traj0,
+        e_idx=e_idx,
+        E_und=_energies(system, base, traj0.q[0], traj0.qd[0]),
+        E_dmp=_energies(system, base, traj.q[-1][e_idx], traj.qd[-1][e_idx]),
+        field_q=fq,
+        field_v=fv,
+        field=field,
+        separatrix_rate=rate,
+        trajectory_samples=n_draw,
+    )
 
-    # Vector field on the plane (other joints held at their initial state).
-    fq, fv, fq0, fqd0 = states(*cfg.field_grid)
 
-    def field(b):
-        p = with_damping(kind, base, b)
-        acc = jax.vmap(lambda q, qd: rbx.forward_dynamics(system, p, q, qd, jnp.zeros_like(qd)))
-        return np.asarray(acc(jnp.asarray(fq0), jnp.asarray(fqd0)))[:, j].reshape(cfg.field_grid)
+# ------------------------------------------------------------------ metrics
 
-    # --------------------------------------------------------------- figure
-    unset = np.iinfo(np.int32).min
-    ks = np.unique(basin[basin > unset])
+
+def summarize(r: PortraitResult) -> dict:
+    """Basin fractions per damping value (they and the unsettled fraction sum to 1)."""
+    ks = np.unique(r.basin[r.basin > UNSETTLED])
+    basins = {}
+    for p_i, b in enumerate(r.damping):
+        basins[f"b={b:g}"] = {
+            "fraction_per_k": {str(int(v)): float(np.mean(r.basin[p_i] == v)) for v in ks},
+            "unsettled_fraction": float(np.mean(r.basin[p_i] == UNSETTLED)),
+        }
+    return {
+        "basins": basins,
+        "rollouts": int(r.basin.size),
+        "steps": r.steps,
+        "stable_equilibrium": r.q_min.tolist(),
+        "energy_barrier_J": r.barrier - r.e_min,
+        "undamped_energy_drift_max_J": float(np.max(np.abs(r.E_und - r.E_und[:, :1]))),
+    }
+
+
+# ------------------------------------------------------------------ figures
+
+
+def _basin_colours(basin):
+    """(cmap, norm, kmax): distinct hues, neighbouring k far apart (golden-ratio order)."""
+    ks = np.unique(basin[basin > UNSETTLED])
     kmax = max(1, int(np.max(np.abs(ks))) if ks.size else 1)
-    levels = np.arange(-kmax, kmax + 1)
-    # Distinct hues, neighbouring k far apart on the colour wheel (golden-ratio order).
     hsv = plt.get_cmap("hsv")
     colors = ["#d0d0d0"] + [
         matplotlib.colors.to_hex(0.55 * np.asarray(hsv((0.58 + 0.618034 * v) % 1.0)[:3]) + 0.45)
-        for v in levels
+        for v in range(-kmax, kmax + 1)
     ]
     cmap = ListedColormap(colors)
-    norm = BoundaryNorm(np.arange(-kmax - 1.5, kmax + 1.5), cmap.N)
-    panels = P
+    return cmap, BoundaryNorm(np.arange(-kmax - 1.5, kmax + 1.5), cmap.N), kmax
+
+
+def _equilibrium_marks(ax, r: PortraitResult):
+    pl = r.plane
+    kk = np.arange(
+        math.floor((pl.q_lo - pl.centre) / (2 * PI)) - 1,
+        math.ceil((pl.q_hi - pl.centre) / (2 * PI)) + 2,
+    )
+    st, sd = pl.centre + 2 * PI * kk, pl.centre + PI + 2 * PI * kk
+    st, sd = st[(st >= pl.q_lo) & (st <= pl.q_hi)], sd[(sd >= pl.q_lo) & (sd <= pl.q_hi)]
+    ax.plot(st, 0 * st, "o", ms=7, mfc="k", mec="w", mew=1.0, zorder=5, label="stable (hanging)")
+    up = "saddle (upright)" if pl.n == 1 else "unstable (upright)"
+    ax.plot(sd, 0 * sd, "X", ms=8, mfc="w", mec="k", mew=1.0, zorder=5, label=up)
+
+
+def _panel(ax, r: PortraitResult, p_i: int, cmap, norm, kmax, wrap: bool):
+    pl = r.plane
+    lab = np.where(r.basin[p_i] == UNSETTLED, -kmax - 1, r.basin[p_i])
+    mesh = ax.pcolormesh(
+        r.qs, r.vs, lab.T, cmap=cmap, norm=norm, shading="nearest", rasterized=True
+    )
+    F = r.field[p_i]
+    v_grid = np.broadcast_to(r.field_v[None, :], F.shape).T
+    ax.streamplot(
+        r.field_q, r.field_v, v_grid, F.T, density=1.1, color="0.45", linewidth=0.5, arrowsize=0.7
+    )
+    n_draw = r.trajectory_samples
+    for i in range(r.traj.q.shape[1]):
+        x, y = r.traj.q[p_i, i, :n_draw, pl.j], r.traj.qd[p_i, i, :n_draw, pl.j]
+        if wrap:
+            x, y = break_wraps(np.asarray(rbx.core.wrap_angle(x, centre=pl.centre)), y)
+        ax.plot(x, y, color=trajectory_color, lw=0.8, alpha=0.9)
+        ax.plot(x[0], y[0], "o", color=trajectory_color, ms=3)
+    if r.separatrix_rate is not None:
+        th = np.linspace(pl.q_lo, pl.q_hi, 800)
+        sep = 2 * r.separatrix_rate * np.abs(np.cos(th / 2))
+        ax.plot(th, sep, "--", color="k", lw=1.1, label="separatrix, b = 0")
+        ax.plot(th, -sep, "--", color="k", lw=1.1)
+    at_rest = np.allclose(pl.oq, r.q_min[list(pl.others)]) and not pl.oqd.any()
+    if r.kind == "pendulum" or at_rest:
+        _equilibrium_marks(ax, r)
+    ax.set_xlim(pl.q_lo, pl.q_hi)
+    ax.set_ylim(pl.v_lo, pl.v_hi)
+    pi_ticks(ax, pl.q_lo, pl.q_hi)
+    ax.set_title(f"b = {r.damping[p_i]:g} N·m·s/rad")
+    return mesh
+
+
+def _portrait_figure(r: PortraitResult, wrap: bool):
+    P, pl = len(r.damping), r.plane
+    cmap, norm, kmax = _basin_colours(r.basin)
     fig, axes = plt.subplots(
-        1,
-        panels,
-        figsize=(4.6 * panels + 1.0, 4.4),
-        sharey=True,
-        squeeze=False,
-        layout="constrained",
+        1, P, figsize=(4.6 * P + 1.0, 4.4), sharey=True, squeeze=False, layout="constrained"
     )
-    sym = "θ" if kind == "pendulum" else f"q{cfg.joint}"
-    metrics: dict = {"basins": {}}
-    if kind == "pendulum":
-        mgl = base.mass * base.gravity * base.length
-        J = float(rbx.mass_matrix(system, base, jnp.zeros(1))[0, 0])
-    for p_i, b in enumerate(cfg.damping):
-        ax = axes[0, p_i]
-        lab = np.where(basin[p_i] == unset, -kmax - 1, basin[p_i])
-        mesh = ax.pcolormesh(
-            qs, vs, lab.T, cmap=cmap, norm=norm, shading="nearest", rasterized=True
-        )
-        F = field(b)
-        ax.streamplot(
-            fq,
-            fv,
-            np.broadcast_to(fv[None, :], F.shape).T,
-            F.T,
-            density=1.1,
-            color="0.45",
-            linewidth=0.5,
-            arrowsize=0.7,
-        )
-        n_draw = (
-            traj.q.shape[2]
-            if cfg.trajectory_duration is None
-            else min(
-                traj.q.shape[2], 1 + round(cfg.trajectory_duration / (cfg.dt * cfg.save_every))
-            )
-        )
-        for i in range(traj.q.shape[1]):
-            x, y = traj.q[p_i, i, :n_draw, j], traj.qd[p_i, i, :n_draw, j]
-            if cfg.wrap:
-                x, y = _break_wraps(wrap_angle(x, centre), y)
-            ax.plot(x, y, color="#1f3b73", lw=0.8, alpha=0.9)
-            ax.plot(x[0], y[0], "o", color="#1f3b73", ms=3)
-        if kind == "pendulum":
-            th = np.linspace(q_lo, q_hi, 800)
-            sep = 2 * np.sqrt(mgl / J) * np.abs(np.cos(th / 2))
-            for sgn in (1, -1):
-                ax.plot(
-                    th,
-                    sgn * sep,
-                    "--",
-                    color="k",
-                    lw=1.1,
-                    label="separatrix, b = 0" if sgn == 1 else None,
-                )
-        stable_at_slice = kind == "pendulum" or (np.allclose(oq, q_min[others]) and not oqd.any())
-        if stable_at_slice:
-            kk = np.arange(
-                math.floor((q_lo - centre) / (2 * PI)) - 1,
-                math.ceil((q_hi - centre) / (2 * PI)) + 2,
-            )
-            st = centre + 2 * PI * kk
-            sd = centre + PI + 2 * PI * kk
-            st, sd = st[(st >= q_lo) & (st <= q_hi)], sd[(sd >= q_lo) & (sd <= q_hi)]
-            ax.plot(
-                st, 0 * st, "o", ms=7, mfc="k", mec="w", mew=1.0, zorder=5, label="stable (hanging)"
-            )
-            ax.plot(
-                sd,
-                0 * sd,
-                "X",
-                ms=8,
-                mfc="w",
-                mec="k",
-                mew=1.0,
-                zorder=5,
-                label="saddle (upright)" if n == 1 else "unstable (upright)",
-            )
-        ax.set_xlim(q_lo, q_hi)
-        ax.set_ylim(v_lo, v_hi)
-        pi_ticks(ax, q_lo, q_hi)
-        ax.set_xlabel(f"{sym} [rad]")
-        ax.set_title(f"b = {b:g} N·m·s/rad")
-        unresolved = float(np.mean(basin[p_i] == unset))
-        fractions = {int(v): float(np.mean(basin[p_i] == v)) for v in ks}
-        metrics["basins"][f"b={b:g}"] = {
-            "fraction_per_k": {str(v): f for v, f in fractions.items()},
-            "unsettled_fraction": unresolved,
-        }
-    axes[0, 0].set_ylabel(f"{sym}̇ [rad/s]" if kind == "pendulum" else f"q̇{cfg.joint} [rad/s]")
-    cb = fig.colorbar(
-        mesh, ax=axes[0, :].tolist(), ticks=np.arange(-kmax - 1, kmax + 1), fraction=0.03, pad=0.01
-    )
+    sym = "θ" if r.kind == "pendulum" else f"q{pl.j + 1}"
+    for p_i in range(P):
+        mesh = _panel(axes[0, p_i], r, p_i, cmap, norm, kmax, wrap)
+        axes[0, p_i].set_xlabel(f"{sym} [rad]")
+    axes[0, 0].set_ylabel(f"{sym}̇ [rad/s]" if r.kind == "pendulum" else f"q̇{pl.j + 1} [rad/s]")
+    levels = np.arange(-kmax, kmax + 1)
+    cb = fig.colorbar(mesh, ax=axes[0, :].tolist(), fraction=0.03, pad=0.01)
     step = max(1, round(kmax / 5))
     cb.set_ticks([-kmax - 1, *levels[::step]])
     cb.set_ticklabels(["unsettled"] + [f"{v:d}" for v in levels[::step]])
-    cb.set_label(
-        f"basin index k (settles at {sym} = {'' if centre == 0 else f'{centre:.2f} + '}2πk)"
-    )
+    at = "" if pl.centre == 0 else f"{pl.centre:.2f} + "
+    cb.set_label(f"basin index k (settles at {sym} = {at}2πk)")
     handles, names = axes[0, -1].get_legend_handles_labels()
     handles += [
-        plt.Line2D([], [], color="#1f3b73", lw=0.9, marker="o", ms=3),
+        plt.Line2D([], [], color=trajectory_color, lw=0.9, marker="o", ms=3),
         plt.Line2D([], [], color="0.45", lw=0.5),
     ]
     names += ["trajectories (dot: start)", "vector field (streamlines)"]
     fig.legend(
         handles, names, loc="outside lower center", ncol=len(names), frameon=False, fontsize=8.5
     )
-    what = "Damped pendulum" if kind == "pendulum" else f"2R arm, joint {cfg.joint} plane"
-    sub = (
-        ""
-        if kind == "pendulum"
-        else f" (other joint starts at q={oq.round(3).tolist()}, q̇={oqd.tolist()})"
-    )
+    if r.kind == "pendulum":
+        what, sub = "Damped pendulum", ""
+    else:
+        what = f"2R arm, joint {pl.j + 1} plane"
+        sub = f" (other joint starts at q={pl.oq.round(3).tolist()}, q̇={pl.oqd.tolist()})"
     fig.suptitle(f"{what}: phase portrait and basins of attraction{sub}")
-    run.save_figure(fig, "phase_portrait.png")
+    return fig
 
-    # Energy along sample trajectories: undamped (conserved) and damped (decaying).
+
+def _energy_figure(r: PortraitResult):
+    """Energy along sample trajectories: undamped (conserved) and damped (decaying)."""
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
-    e0 = jax.jit(jax.vmap(jax.vmap(lambda q, qd: rbx.total_energy(system, base, q, qd))))
-    E_und = np.asarray(e0(jnp.asarray(traj0.q[0]), jnp.asarray(traj0.qd[0])))
-    E_dmp = np.asarray(e0(jnp.asarray(traj.q[-1][e_idx]), jnp.asarray(traj.qd[-1][e_idx])))
-    tt = traj0.t[0, 0]
-    for i in range(len(e_idx)):
-        ax[0].plot(tt, E_und[i] - E_und[i, 0], lw=1)
-        ax[1].plot(tt, E_dmp[i], lw=1)
-    ax[1].axhline(barrier, color="k", ls="--", lw=0.8, label="lowest saddle energy")
+    tt = r.traj0.t[0, 0]
+    for i in range(len(r.e_idx)):
+        ax[0].plot(tt, r.E_und[i] - r.E_und[i, 0], lw=1)
+        ax[1].plot(tt, r.E_dmp[i], lw=1)
+    ax[1].axhline(r.barrier, color="k", ls="--", lw=0.8, label="lowest saddle energy")
     ax[0].set_title("undamped (b = 0): energy error E(t) − E(0)")
-    ax[1].set_title(f"damped (b = {cfg.damping[-1]:g}): energy E(t)")
+    ax[1].set_title(f"damped (b = {r.damping[-1]:g}): energy E(t)")
     for a in ax:
         a.set_xlabel("t [s]")
     ax[0].set_ylabel("E − E₀ [J]")
     ax[1].set_ylabel("E [J]")
     ax[1].legend(frameon=False)
     fig.suptitle(
-        f"{system.name}: mechanical energy along sample trajectories "
-        f"({cfg.method}, dt={cfg.dt:g} s)"
+        f"{r.name}: mechanical energy along sample trajectories ({r.method}, dt={r.dt:g} s)"
     )
     fig.tight_layout()
-    run.save_figure(fig, "energy.png")
+    return fig
 
+
+def figures(r: PortraitResult, run: rbx.run.Run, *, wrap: bool = False):
+    """phase_portrait.png (basins, field, trajectories) and energy.png."""
+    run.save_figure(_portrait_figure(r, wrap), "phase_portrait.png")
+    run.save_figure(_energy_figure(r), "energy.png")
+
+
+# ------------------------------------------------------------------ experiment
+
+
+def run(cfg: Config, run: rbx.run.Run) -> dict:
+    r = compute(cfg, dtype=run.dtype, progress=run.progress, log=run.log)
+    figures(r, run, wrap=cfg.wrap)
     run.save_arrays(
         "basins.npz",
-        q=qs,
-        qd=vs,
-        damping=np.asarray(cfg.damping),
-        basin=basin,
-        q_final=res.q,
-        qd_final=res.qd,
-        energy_final=e_final,
+        q=r.qs,
+        qd=r.vs,
+        damping=r.damping,
+        basin=r.basin,
+        q_final=r.q_final,
+        qd_final=r.qd_final,
+        energy_final=r.e_final,
     )
-    run.save_arrays("trajectories.npz", t=traj.t[0, 0], q=traj.q, qd=traj.qd)
-    metrics.update(
-        rollouts=int(total),
-        steps=cfg.steps,
-        stable_equilibrium=q_min.tolist(),
-        energy_barrier_J=barrier - e_min,
-        undamped_energy_drift_max_J=float(np.max(np.abs(E_und - E_und[:, :1]))),
-    )
-    return metrics
+    run.save_arrays("trajectories.npz", t=r.traj.t[0, 0], q=r.traj.q, qd=r.traj.qd)
+    return summarize(r)

@@ -5,19 +5,17 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import matplotlib
 import numpy as np
 
 import rbx
 from rbx.run import ConfigError, option
 
+from ._plotting import plt
 from ._systems import SystemConfig
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,6 +54,33 @@ class Config:
         return int(round(self.duration / self.dt))
 
 
+class SimulateResult(NamedTuple):
+    """What :func:`compute` returns.
+
+    Attributes:
+        name: system name; coordinate_names; method, dt, steps.
+        params: the system's params; has_fk: whether the system has ``fk``.
+        sim_time_s: wall time of the (first, compiling) damped rollout [s].
+        arrays: t, q, qd, energy, kinetic/potential energy, the undamped
+            rollout (q_undamped, qd_undamped, energy_undamped) and, with
+            forward kinematics, end_effector (S, 2) [m].
+        drift: max |E(t) − E(0)| of the undamped rollout [J]; scale: the
+            energy exchanged, max T + ptp V [J].
+    """
+
+    name: str
+    coordinate_names: tuple
+    method: str
+    dt: float
+    steps: int
+    params: object
+    has_fk: bool
+    sim_time_s: float
+    arrays: dict
+    drift: float
+    scale: float
+
+
 def _energies(system, params, tr):
     f = jax.vmap(
         lambda q, qd: (
@@ -67,16 +92,16 @@ def _energies(system, params, tr):
     return np.asarray(T), np.asarray(V)
 
 
-def run(cfg: Config, run: rbx.run.Run) -> dict:
+def compute(cfg: Config, *, dtype="float64", log=None, progress=None) -> SimulateResult:
+    """Damped and undamped rollouts from (q0, q̇0), their energies and the drift."""
+    del progress
     system, module = cfg.system.system, cfg.system.module
     params = cfg.system.build_params()
-    dtype = run.dtype
-    q0 = jnp.asarray(cfg.q0, dtype)
-    qd0 = jnp.asarray(cfg.qd0, dtype)
+    q0, qd0 = jnp.asarray(cfg.q0, dtype), jnp.asarray(cfg.qd0, dtype)
     conservative = system.replace(generalized_force=None, name=f"{system.name} (undamped)")
     kw = dict(dt=cfg.dt, steps=cfg.steps, method=cfg.method, save_every=cfg.save_every)
-
-    run.log(f"{system.name}: {cfg.steps} {cfg.method} steps of dt = {cfg.dt} s")
+    if log:
+        log(f"{system.name}: {cfg.steps} {cfg.method} steps of dt = {cfg.dt} s")
     t0 = time.perf_counter()
     tr = jax.block_until_ready(rbx.simulate(system, params, q0, qd0, **kw))
     sim_time = time.perf_counter() - t0
@@ -86,93 +111,125 @@ def run(cfg: Config, run: rbx.run.Run) -> dict:
             raise FloatingPointError(f"the {name} rollout diverged; reduce dt")
     T, V = _energies(system, params, tr)
     T0, V0 = _energies(system, params, tr0)
-    E, E0 = T + V, T0 + V0
-    # scale for the relative drift: the energy exchanged between T and V
-    scale = float(np.max(T0) + np.ptp(V0)) or 1.0
-    drift = float(np.max(np.abs(E0 - E0[0])))
-
-    t = np.asarray(tr.t)
-    names = system.coordinate_names
+    E0 = T0 + V0
     arrays = dict(
-        t=t,
+        t=np.asarray(tr.t),
         q=np.asarray(tr.q),
         qd=np.asarray(tr.qd),
-        energy=E,
+        energy=T + V,
         kinetic_energy=T,
         potential_energy=V,
         q_undamped=np.asarray(tr0.q),
         qd_undamped=np.asarray(tr0.qd),
         energy_undamped=E0,
     )
+    has_fk = hasattr(module, "fk")
+    if has_fk:
+        arrays["end_effector"] = np.asarray(jax.vmap(lambda q: module.fk(params, q))(tr.q))
+    return SimulateResult(
+        name=system.name,
+        coordinate_names=system.coordinate_names,
+        method=cfg.method,
+        dt=cfg.dt,
+        steps=cfg.steps,
+        params=params,
+        has_fk=has_fk,
+        sim_time_s=sim_time,
+        arrays=arrays,
+        drift=float(np.max(np.abs(E0 - E0[0]))),
+        scale=float(np.max(T0) + np.ptp(V0)) or 1.0,
+    )
 
-    # -- joint trajectory
+
+def summarize(r: SimulateResult) -> dict:
+    """Final state, energy dissipated and the undamped energy drift (absolute and relative)."""
+    a = r.arrays
+    metrics = {
+        "system": r.name,
+        "steps": r.steps,
+        "simulate_wall_time_s": r.sim_time_s,
+        "final_q": a["q"][-1].tolist(),
+        "final_qd": a["qd"][-1].tolist(),
+        "energy_initial_J": float(a["energy"][0]),
+        "energy_final_J": float(a["energy"][-1]),
+        "energy_dissipated_J": float(a["energy"][0] - a["energy"][-1]),
+        "energy_drift_undamped_abs_J": r.drift,
+        "energy_scale_J": r.scale,
+        "energy_drift_undamped_relative": r.drift / r.scale,
+    }
+    if r.has_fk:
+        metrics["end_effector_final_m"] = a["end_effector"][-1].tolist()
+    return metrics
+
+
+def _trajectory_figure(r: SimulateResult):
+    a = r.arrays
     fig, axes = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
-    for i, nm in enumerate(names):
-        axes[0].plot(t, arrays["q"][:, i], label=nm)
-        axes[1].plot(t, arrays["qd"][:, i], label=nm)
+    for i, nm in enumerate(r.coordinate_names):
+        axes[0].plot(a["t"], a["q"][:, i], label=nm)
+        axes[1].plot(a["t"], a["qd"][:, i], label=nm)
     axes[0].set_ylabel("angle [rad]")
     axes[1].set_ylabel("angular velocity [rad/s]")
     axes[1].set_xlabel("time [s]")
     axes[0].legend(loc="upper right")
-    axes[0].set_title(f"{system.name}: joint trajectory ({cfg.method}, dt = {cfg.dt:g} s)")
+    axes[0].set_title(f"{r.name}: joint trajectory ({r.method}, dt = {r.dt:g} s)")
     for ax in axes:
         ax.grid(alpha=0.3)
-    run.save_figure(fig, "trajectory.png")
+    return fig
 
-    # -- energy
+
+def _energy_figure(r: SimulateResult):
+    a, t = r.arrays, r.arrays["t"]
+    E0 = a["energy_undamped"]
     fig, axes = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
-    axes[0].plot(t, E, label="with damping/friction")
+    axes[0].plot(t, a["energy"], label="with damping/friction")
     axes[0].plot(t, E0, "--", label="without (conservative)")
     axes[0].set_ylabel("total energy E = T + V [J]")
     axes[0].legend()
-    axes[0].set_title(f"{system.name}: energy over time")
+    axes[0].set_title(f"{r.name}: energy over time")
     axes[1].plot(t, E0 - E0[0], color="C1")
     axes[1].set_ylabel("E(t) − E(0), undamped [J]")
     axes[1].set_xlabel("time [s]")
-    axes[1].set_title(f"integrator drift: max |ΔE| / scale = {drift / scale:.2e}", fontsize=10)
+    rel = r.drift / r.scale
+    axes[1].set_title(f"integrator drift: max |ΔE| / scale = {rel:.2e}", fontsize=10)
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 4), useOffset=False)
-    run.save_figure(fig, "energy.png")
+    return fig
 
-    metrics = {
-        "system": system.name,
-        "steps": cfg.steps,
-        "simulate_wall_time_s": sim_time,
-        "final_q": arrays["q"][-1].tolist(),
-        "final_qd": arrays["qd"][-1].tolist(),
-        "energy_initial_J": float(E[0]),
-        "energy_final_J": float(E[-1]),
-        "energy_dissipated_J": float(E[0] - E[-1]),
-        "energy_drift_undamped_abs_J": drift,
-        "energy_scale_J": scale,
-        "energy_drift_undamped_relative": drift / scale,
-    }
 
-    # -- end-effector path (systems with forward kinematics)
-    if hasattr(module, "fk"):
-        x = np.asarray(jax.vmap(lambda q: module.fk(params, q))(tr.q))
-        arrays["end_effector"] = x
-        fig, ax = plt.subplots(figsize=(6, 6))
-        sc = ax.scatter(x[:, 0], x[:, 1], c=t, s=2, cmap="viridis")
-        fig.colorbar(sc, ax=ax, label="time [s]")
-        for k, (style, lab) in ((0, ("k-o", "start")), (-1, ("r-o", "end"))):
-            q = arrays["q"][k]
-            p1 = (params.l1 * np.cos(q[0]), params.l1 * np.sin(q[0]))
-            ax.plot(
-                [0, p1[0], x[k, 0]], [0, p1[1], x[k, 1]], style, lw=2, ms=4, label=f"arm at {lab}"
-            )
-        reach = params.l1 + params.l2
-        ax.set_xlim(-1.1 * reach, 1.1 * reach)
-        ax.set_ylim(-1.1 * reach, 1.1 * reach)
-        ax.set_aspect("equal")
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m] (gravity along −y)")
-        ax.set_title(f"{system.name}: end-effector path")
-        ax.legend(loc="upper right")
-        ax.grid(alpha=0.3)
-        run.save_figure(fig, "end_effector_path.png")
-        metrics["end_effector_final_m"] = x[-1].tolist()
+def _end_effector_figure(r: SimulateResult):
+    a, p = r.arrays, r.params
+    x = a["end_effector"]
+    fig, ax = plt.subplots(figsize=(6, 6))
+    sc = ax.scatter(x[:, 0], x[:, 1], c=a["t"], s=2, cmap="viridis")
+    fig.colorbar(sc, ax=ax, label="time [s]")
+    for k, (style, lab) in ((0, ("k-o", "start")), (-1, ("r-o", "end"))):
+        q = a["q"][k]
+        p1 = (p.l1 * np.cos(q[0]), p.l1 * np.sin(q[0]))
+        ax.plot([0, p1[0], x[k, 0]], [0, p1[1], x[k, 1]], style, lw=2, ms=4, label=f"arm at {lab}")
+    reach = p.l1 + p.l2
+    ax.set_xlim(-1.1 * reach, 1.1 * reach)
+    ax.set_ylim(-1.1 * reach, 1.1 * reach)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m] (gravity along −y)")
+    ax.set_title(f"{r.name}: end-effector path")
+    ax.legend(loc="upper right")
+    ax.grid(alpha=0.3)
+    return fig
 
-    run.save_arrays("trajectory.npz", **arrays)
-    return metrics
+
+def figures(r: SimulateResult, run: rbx.run.Run):
+    """trajectory.png, energy.png and (with forward kinematics) end_effector_path.png."""
+    run.save_figure(_trajectory_figure(r), "trajectory.png")
+    run.save_figure(_energy_figure(r), "energy.png")
+    if r.has_fk:
+        run.save_figure(_end_effector_figure(r), "end_effector_path.png")
+
+
+def run(cfg: Config, run: rbx.run.Run) -> dict:
+    r = compute(cfg, dtype=run.dtype, log=run.log)
+    figures(r, run)
+    run.save_arrays("trajectory.npz", **r.arrays)
+    return summarize(r)

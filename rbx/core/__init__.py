@@ -12,6 +12,7 @@ from ._extend import on_base as on_base
 from ._linalg import cholesky_solve as cholesky_solve
 from ._partial import as_tree_partial as as_tree_partial
 from ._partial import tree_partial as tree_partial
+from ._system import param as param
 from ._trig import cos as cos
 from ._trig import sin as sin
 from ._trig import sincos as sincos

@@ -60,15 +60,50 @@ class System:
         return dataclasses.replace(self, **changes)
 
 
+def param(
+    default,
+    *,
+    ge=None,
+    gt=None,
+    le=None,
+    lt=None,
+    allow_inf: bool = False,
+    doc: str = "",
+):
+    """A field of a params dataclass with its allowed range and meaning.
+
+    The metadata is the single source of truth for a parameter: configs
+    (``[system.params]`` tables read by :mod:`rbx.run`) validate against it,
+    with errors naming the key, the value and the bound; the engine does not
+    check it (values may be traced). Numbers must be finite unless
+    ``allow_inf`` (for limits, where inf means "no limit")::
+
+        @rbx.params_dataclass
+        class Params:
+            mass: float = rbx.core.param(1.0, gt=0, doc="m [kg]")
+
+    Args:
+        default: the default value (a list becomes a tuple).
+        ge, gt, le, lt: numeric bounds, applied elementwise to tuples.
+        allow_inf: accept ±inf.
+        doc: one line with the symbol and units.
+    """
+    if isinstance(default, list):
+        default = tuple(default)
+    meta = dict(ge=ge, gt=gt, le=le, lt=lt, allow_inf=allow_inf, doc=doc)
+    return dataclasses.field(default=default, metadata=meta)
+
+
 def params_dataclass(cls):
     """Make ``cls`` a frozen dataclass registered as a JAX pytree.
 
     Every field is a data field (a leaf or subtree seen by ``jit``, ``vmap``
-    and ``grad``); use it for parameter containers::
+    and ``grad``); use it for parameter containers, with :func:`param` for
+    fields whose range and units configs should know::
 
         @rbx.params_dataclass
         class Params:
-            mass: float = 1.0
+            mass: float = rbx.core.param(1.0, gt=0, doc="m [kg]")
             length: float = 1.0
     """
     cls = dataclasses.dataclass(frozen=True)(cls)

@@ -81,7 +81,7 @@ def run_config(config_path, overrides=(), out="runs"):
     """Run one config; returns the final run directory."""
     import jax
 
-    from ._rundir import Run, provenance
+    from ._rundir import Run, metrics_to_json, provenance
 
     settings, module, cfg = resolve(config_path, overrides)
     jax.config.update("jax_enable_x64", settings.precision == "float64")
@@ -97,7 +97,7 @@ def run_config(config_path, overrides=(), out="runs"):
         metrics = module.run(cfg, run)
         metrics = {} if metrics is None else dict(metrics)
         metrics.setdefault("wall_time_s", time.perf_counter() - t0)
-        run.save_json("metrics.json", metrics)
+        run.save_metrics(metrics)
         prov["wall_time_s"] = time.perf_counter() - t0
         prov["files"] = sorted([*run.files, "provenance.json"])
         run.save_json("provenance.json", prov)
@@ -110,7 +110,10 @@ def run_config(config_path, overrides=(), out="runs"):
         raise
     final = run.finish()
     print(f"rbx: wrote {final}", file=sys.stderr)
-    summary = {k: v for k, v in metrics.items() if isinstance(v, int | float | str)}
+    written = metrics_to_json(metrics)
+    summary = {k: v for k, v in written.items() if not isinstance(v, dict | list)}
+    if "non_finite" in written:
+        summary["non_finite"] = written["non_finite"]
     print(json.dumps(summary, indent=2))
     return final
 

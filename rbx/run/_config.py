@@ -42,18 +42,27 @@ def option(
     lt=None,
     choices=None,
     length=None,
+    allow_inf: bool = False,
     doc: str = "",
 ):
     """A dataclass field with validation metadata.
+
+    The same metadata keys (``ge``, ``gt``, ``le``, ``lt``, ``allow_inf``,
+    ``doc``) are read from the fields of a system's ``Params`` (declared with
+    :func:`rbx.core.param`), so a params dataclass can be read directly.
 
     Args:
         default: default value (tuples for sequences); omit for a required key.
         ge, gt, le, lt: numeric bounds (applied elementwise to tuples).
         choices: allowed values.
         length: required tuple length.
+        allow_inf: accept ±inf (for limits, where inf means "no limit");
+            numbers must be finite otherwise. NaN is never accepted.
         doc: one-line description with units.
     """
-    meta = dict(ge=ge, gt=gt, le=le, lt=lt, choices=choices, length=length, doc=doc)
+    meta = dict(
+        ge=ge, gt=gt, le=le, lt=lt, choices=choices, length=length, allow_inf=allow_inf, doc=doc
+    )
     if default is _MISSING:
         return dataclasses.field(metadata=meta)
     if isinstance(default, list):
@@ -89,15 +98,17 @@ def _convert(value, tp, key: str):
     if tp is dict or origin is dict:
         if not isinstance(value, dict):
             raise ConfigError(f"{key}: expected a table, got {value!r}")
+        _check_finite_table(value, key)
         return dict(value)
     if origin in (typing.Union, types.UnionType):
-        errors = []
-        for arg in typing.get_args(tp):
+        args = [a for a in typing.get_args(tp) if _is_config_type(a)]
+        for arg in args:
             try:
                 return _convert(value, arg, key)
-            except ConfigError as e:
-                errors.append(e)
-        raise ConfigError(f"{key}: expected {_type_name(tp)}, got {value!r}")
+            except ConfigError:
+                pass
+        allowed = " or ".join(_type_name(a) for a in args)
+        raise ConfigError(f"{key}: expected {allowed}, got {value!r}")
     if tp is type(None):
         if value is None or (isinstance(value, str) and value.lower() == "none"):
             return None
@@ -134,7 +145,7 @@ def _convert(value, tp, key: str):
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{key}: expected a number, got {value!r}")
-        if math.isnan(value):  # ±inf is allowed (e.g. "no limit"); ranges still apply
+        if math.isnan(value):  # ±inf is checked against the field's allow_inf in _check_range
             raise ConfigError(f"{key}: expected a number, got nan")
         return float(value)
     if tp is str:
@@ -144,14 +155,41 @@ def _convert(value, tp, key: str):
     raise TypeError(f"unsupported config field type {tp!r} for {key}")
 
 
+def _is_config_type(tp) -> bool:
+    """Whether a TOML value can be converted to ``tp`` (e.g. not ``jax.Array``)."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType, tuple, typing.Literal, dict) or tp is dict:
+        return True
+    return tp in (Any, bool, int, float, str, type(None)) or dataclasses.is_dataclass(tp)
+
+
+def _check_finite_table(value, key: str):
+    """Reject NaN and ±inf anywhere inside a free-form table (naming the dotted key)."""
+    items = value.items() if isinstance(value, dict) else enumerate(value)
+    for k, v in items:
+        sub = f"{key}.{k}" if isinstance(value, dict) else f"{key}[{k}]"
+        if isinstance(v, dict | list | tuple):
+            _check_finite_table(v, sub)
+        elif isinstance(v, float) and not math.isfinite(v):
+            raise ConfigError(f"{sub} = {v}: must be a finite number")
+
+
 def _check_range(value, meta, key: str):
     if value is None:
         return
+    items = value if isinstance(value, tuple) else (value,)
+    for v in items:
+        if isinstance(v, float) and math.isnan(v):
+            raise ConfigError(f"{key}: expected a number, got nan")
+        if isinstance(v, float) and math.isinf(v) and not meta.get("allow_inf", False):
+            raise ConfigError(
+                f"{key} = {value!r}: must be finite (inf is accepted only where it means "
+                "'no limit')"
+            )
     if meta.get("length") is not None and len(value) != meta["length"]:
         raise ConfigError(f"{key}: expected {meta['length']} values, got {len(value)}")
     if meta.get("choices") is not None and value not in meta["choices"]:
         raise ConfigError(f"{key}: {value!r} is not one of {list(meta['choices'])}")
-    items = value if isinstance(value, tuple) else (value,)
     for v in items:
         if not isinstance(v, int | float) or isinstance(v, bool):
             continue

@@ -44,26 +44,62 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     return path
 
 
-def to_jsonable(obj: Any, *, path: str = "metrics") -> Any:
-    """Convert numpy/JAX scalars and arrays to JSON values; raise on NaN/inf."""
+def non_finite_name(x: float) -> str:
+    """``"inf"``, ``"-inf"`` or ``"nan"``: how a non-finite number is named in JSON."""
+    return "nan" if math.isnan(x) else ("inf" if x > 0 else "-inf")
+
+
+def to_jsonable(obj: Any, *, path: str = "", non_finite: dict | None = None) -> Any:
+    """Convert numpy/JAX scalars and arrays to JSON values.
+
+    JSON has no inf or NaN: a non-finite number becomes ``null`` and, when
+    ``non_finite`` is given, is recorded there as ``{dotted.key: "inf" |
+    "-inf" | "nan"}`` (list items as ``key[i]``); without it, a non-finite
+    number is an error naming its key.
+    """
+
+    def sub(k):
+        return f"{path}.{k}" if path else str(k)
+
     if isinstance(obj, dict):
-        return {str(k): to_jsonable(v, path=f"{path}.{k}") for k, v in obj.items()}
+        return {str(k): to_jsonable(v, path=sub(k), non_finite=non_finite) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
-        return [to_jsonable(v, path=f"{path}[{i}]") for i, v in enumerate(obj)]
+        return [
+            to_jsonable(v, path=f"{path}[{i}]", non_finite=non_finite) for i, v in enumerate(obj)
+        ]
     if hasattr(obj, "__array__") and not isinstance(obj, str | bytes):
         arr = np.asarray(obj)
         if arr.ndim == 0:
-            return to_jsonable(arr.item(), path=path)
-        return to_jsonable(arr.tolist(), path=path)
+            return to_jsonable(arr.item(), path=path, non_finite=non_finite)
+        return to_jsonable(arr.tolist(), path=path, non_finite=non_finite)
     if isinstance(obj, float):
-        if not math.isfinite(obj):
-            raise ValueError(f"{path} is {obj}: refusing to write a non-finite metric")
-        return obj
+        if math.isfinite(obj):
+            return obj
+        if non_finite is None:
+            raise ValueError(f"{path or 'value'} is {obj}: refusing to write a non-finite number")
+        non_finite[path] = non_finite_name(obj)
+        return None
     if isinstance(obj, bool | int | str) or obj is None:
         return obj
     if isinstance(obj, np.generic):
-        return to_jsonable(obj.item(), path=path)
+        return to_jsonable(obj.item(), path=path, non_finite=non_finite)
     raise TypeError(f"{path}: cannot write {type(obj).__name__} to JSON")
+
+
+def metrics_to_json(metrics: dict) -> dict:
+    """Metrics as JSON values: non-finite numbers become null, listed under ``non_finite``.
+
+    ``{"t": inf, "a": {"b": nan}}`` is written as
+    ``{"t": null, "a": {"b": null}, "non_finite": {"t": "inf", "a.b": "nan"}}``;
+    ``non_finite`` is present only when some value is not finite.
+    """
+    if "non_finite" in metrics:
+        raise ValueError("metrics: the key 'non_finite' is reserved for non-finite values")
+    found: dict = {}
+    out = to_jsonable(dict(metrics), non_finite=found)
+    if found:
+        out["non_finite"] = found
+    return out
 
 
 def _git_commit() -> dict:
@@ -149,6 +185,11 @@ class Run:
     def save_json(self, name: str, obj) -> Path:
         """Write ``obj`` as indented JSON (non-finite numbers are an error)."""
         text = json.dumps(to_jsonable(obj, path=name.removesuffix(".json")), indent=2)
+        return atomic_write_bytes(self.file(name), (text + "\n").encode())
+
+    def save_metrics(self, metrics: dict, name: str = "metrics.json") -> Path:
+        """Write metrics as JSON; non-finite values are kept (see :func:`metrics_to_json`)."""
+        text = json.dumps(metrics_to_json(metrics), indent=2, allow_nan=False)
         return atomic_write_bytes(self.file(name), (text + "\n").encode())
 
     def save_text(self, name: str, text: str) -> Path:

@@ -1,6 +1,7 @@
 """The `rbx` command in-process: config errors exit 2 naming the key; run directories."""
 
 import json
+import sys
 import tomllib
 from pathlib import Path
 
@@ -189,3 +190,152 @@ def test_resolved_config_round_trips(tmp_path, config):
     settings2, _, cfg2 = cli.resolve(written)
     assert settings2 == settings
     assert rbx.run.to_dict(cfg2) == rbx.run.to_dict(cfg)
+
+
+# ------------------------------------------------------------ non-finite input
+
+
+@pytest.mark.parametrize(
+    "override,key",
+    [
+        ("system.params.mass=inf", "system.params.mass"),
+        ("system.params.length=inf", "system.params.length"),
+        ("system.params.gravity=inf", "system.params.gravity"),
+        ("system.params.inertia=inf", "system.params.inertia"),
+        ("dt=inf", "dt"),
+        ("duration=inf", "duration"),
+        ("system.params.mass=nan", "system.params.mass"),
+        ("system.params.damping=nan", "system.params.damping"),
+        ("q0=[nan]", "q0[0]"),
+    ],
+)
+def test_non_finite_physical_values_exit_2_naming_the_key(capsys, tmp_path, override, key):
+    """inf means "no limit" only where a field says so; masses, lengths, g, dt must be finite."""
+    code, out, err = _run(capsys, "run", PEND, *FAST, "--set", override, "--out", tmp_path)
+    assert code == 2, err
+    assert key in err and ("finite" in err or "nan" in err)
+    assert "Traceback" not in err + out
+    assert not list(tmp_path.rglob("metrics.json"))
+
+
+def test_nan_inside_a_free_form_table_exits_2(capsys, tmp_path):
+    cfg = ROOT / "configs" / "identify_synthetic_pendulum.toml"
+    code, _, err = _run(capsys, "run", cfg, "--set", "initial.J=nan", "--out", tmp_path)
+    assert code == 2 and "initial.J" in err and "Traceback" not in err
+
+
+def test_inf_is_accepted_where_it_means_no_limit():
+    cfg = ROOT / "configs" / "pendulum_swing_up.toml"
+    _, _, c = cli.resolve(cfg, ["motor.kind=line", "motor.speed_limit=inf"])
+    assert c.motor.speed_limit == float("inf")
+    with pytest.raises(rbx.run.ConfigError, match="motor.gear_ratio"):
+        cli.resolve(cfg, ["motor.gear_ratio=inf"])
+
+
+def test_params_bounds_come_from_the_system_params_fields():
+    """[system.params] is validated by the metadata of the system's own Params fields."""
+    import dataclasses
+
+    from rbx.systems import pendulum
+
+    meta = {f.name: f.metadata for f in dataclasses.fields(pendulum.Params)}
+    assert meta["mass"]["gt"] == 0 and "kg" in meta["mass"]["doc"]
+    with pytest.raises(rbx.run.ConfigError, match=r"system.params.mass = -1.0 .* must be > 0"):
+        cli.resolve(PEND, ["system.params.mass=-1.0"])
+
+
+# ------------------------------------------------------------ run directories
+
+
+def test_same_second_same_name_runs_are_both_kept(tmp_path):
+    """Two runs with the same stamp and name: the second gets a suffix, nothing is overwritten."""
+    from rbx.run._rundir import Run
+
+    a = Run(tmp_path, "simulate", "same")
+    b = Run(tmp_path, "simulate", "same")
+    b._final_stem = a._final_stem  # as if started in the same second
+    a.save_text("who.txt", "a")
+    b.save_text("who.txt", "b")
+    pa, pb = a.finish(), b.finish()
+    assert pa != pb and pa.is_dir() and pb.is_dir()
+    assert pb.name == pa.name + "-2"
+    assert (pa / "who.txt").read_text() == "a" and (pb / "who.txt").read_text() == "b"
+
+
+def test_metrics_json_represents_non_finite_values():
+    from rbx.run._rundir import metrics_to_json
+
+    m = {"t": float("inf"), "a": {"b": float("nan"), "c": [1.0, -np.inf]}, "ok": 2.0}
+    out = metrics_to_json(m)
+    assert out["t"] is None and out["a"]["b"] is None and out["a"]["c"] == [1.0, None]
+    assert out["ok"] == 2.0
+    assert out["non_finite"] == {"t": "inf", "a.b": "nan", "a.c[1]": "-inf"}
+    assert "non_finite" not in metrics_to_json({"x": 1.0})
+    json.dumps(out, allow_nan=False)
+
+
+# ------------------------------------------------------------ a user's own experiment kind
+
+PLUGIN = '''
+"""A user's experiment kind (test plugin)."""
+import dataclasses
+import math
+
+from rbx.run import option
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    x: float = option(1.0, gt=0, doc="a number")
+    limit: float = option(math.inf, gt=0, allow_inf=True, doc="a limit; inf: none")
+    table: dict = option({}, doc="free-form")
+
+
+def run(cfg, run):
+    run.save_text("note.txt", f"x = {cfg.x}")
+    return {"x": cfg.x, "limit": cfg.limit, "ratio": cfg.x / cfg.limit if cfg.limit else 0.0,
+            "nested": {"nan": math.nan, "values": [1.0, -math.inf]}}
+'''
+
+
+@pytest.fixture
+def plugin(tmp_path, monkeypatch):
+    """Install a package that adds the kind ``my_kind`` through the entry-point group."""
+    import importlib
+
+    site = tmp_path / "site"
+    (site / "my_rbx_plugin").mkdir(parents=True)
+    (site / "my_rbx_plugin" / "__init__.py").write_text(PLUGIN)
+    info = site / "my_rbx_plugin-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: my-rbx-plugin\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text("[rbx.experiments]\nmy_kind = my_rbx_plugin\n")
+    monkeypatch.syspath_prepend(str(site))
+    importlib.invalidate_caches()
+    yield _write(tmp_path, 'experiment = "my_kind"\nx = 3.0\n', "mine.toml")
+    sys.modules.pop("my_rbx_plugin", None)
+
+
+def test_a_users_package_adds_an_experiment_kind(capsys, tmp_path, plugin):
+    assert "my_kind" in cli.experiment_names()
+    code, out, _ = _run(capsys, "list")
+    assert code == 0 and "my_kind" in out and "test plugin" in out
+    code, _, err = _run(capsys, "run", plugin, "--set", "x=-1", "--out", tmp_path / "runs")
+    assert code == 2 and "x" in err
+    code, _, err = _run(capsys, "run", plugin, "--set", "table.a=nan", "--out", tmp_path / "runs")
+    assert code == 2 and "table.a" in err
+
+
+def test_a_run_with_non_finite_metrics_is_written(capsys, tmp_path, plugin):
+    """inf / NaN metrics are kept: null in metrics.json plus a non_finite map naming them."""
+    code, out, err = _run(capsys, "run", plugin, "--out", tmp_path / "runs")
+    assert code == 0, err
+    (run_dir,) = (tmp_path / "runs" / "my_kind").iterdir()
+    assert (run_dir / "note.txt").read_text() == "x = 3.0"
+    m = json.loads((run_dir / "metrics.json").read_text())
+    assert m["x"] == 3.0 and m["limit"] is None and m["ratio"] == 0.0
+    assert m["nested"] == {"nan": None, "values": [1.0, None]}
+    assert m["non_finite"] == {"limit": "inf", "nested.nan": "nan", "nested.values[1]": "-inf"}
+    assert json.loads(out)["non_finite"]["limit"] == "inf"
+    cfg = tomllib.loads((run_dir / "config.toml").read_text())
+    assert cfg["limit"] == float("inf")
