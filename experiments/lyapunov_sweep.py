@@ -220,7 +220,7 @@ class LyapunovResult(NamedTuple):
 # ------------------------------------------------------------------ compute
 
 
-def _lasalle_sweep(cfg, system, base, q0, qd0, eps, progress):
+def _lasalle_sweep(cfg, system, base, q0, qd0, eps, progress, store=None):
     """Sweep every start for every damping, reducing V, V̇ and the convergence time."""
     dtype = q0.dtype
 
@@ -253,6 +253,7 @@ def _lasalle_sweep(cfg, system, base, q0, qd0, eps, progress):
         init=init,
         chunk_size=cfg.chunk_size,
         progress=bar,
+        checkpoint=store("lasalle") if store else None,
     )
     if bar:
         bar.close()
@@ -318,8 +319,11 @@ def _candidate_search(cfg, system, base, q_min, rate_tol, dtype, b) -> dict:
     return out
 
 
-def compute(cfg: Config, *, dtype="float64", progress=None, log=None) -> LyapunovResult:
-    """The LaSalle sweep, the upright probe, sample rates and the candidate search."""
+def compute(cfg: Config, *, dtype="float64", progress=None, log=None, store=None) -> LyapunovResult:
+    """The LaSalle sweep, the upright probe, sample rates and the candidate search.
+
+    ``store(label)``: the LaSalle sweep's checkpoint (:meth:`rbx.run.Run.sweep_store`).
+    """
     dtype = np.dtype(dtype)
     system, base = cfg.system.system, cfg.system.build_params()
     J = float(pendulum.inertia(base))
@@ -335,7 +339,7 @@ def compute(cfg: Config, *, dtype="float64", progress=None, log=None) -> Lyapuno
     if log:
         n = len(cfg.damping) * q0.shape[0]
         log(f"LaSalle sweep: {n} rollouts × {cfg.steps} steps ({cfg.method}, dt={cfg.dt})")
-    res = _lasalle_sweep(cfg, system, base, q0, qd0, eps, progress)
+    res = _lasalle_sweep(cfg, system, base, q0, qd0, eps, progress, store)
     c = {k: np.asarray(v) for k, v in res.carry.items()}
     V0 = np.asarray(jax.vmap(lambda q, qd: pendulum_energy(base, q, qd))(q0, qd0))
     reached = c["v_prev"] < eps
@@ -611,7 +615,7 @@ def figures(r: LyapunovResult, run: rbx.run.Run):
 
 
 def run(cfg: Config, run: rbx.run.Run) -> dict:
-    r = compute(cfg, dtype=run.dtype, progress=run.progress, log=run.log)
+    r = compute(cfg, dtype=run.dtype, progress=run.progress, log=run.log, store=run.sweep_store)
     figures(r, run)
     for name, (cex, _) in r.candidates.items():
         run.save_arrays(

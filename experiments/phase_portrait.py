@@ -208,11 +208,13 @@ def _vector_field(cfg, system, base, plane, dtype):
     return fq, fv, np.stack(out).reshape(len(cfg.damping), *cfg.field_grid)
 
 
-def compute(cfg: Config, *, dtype="float64", progress=None, log=None) -> PortraitResult:
+def compute(cfg: Config, *, dtype="float64", progress=None, log=None, store=None) -> PortraitResult:
     """Basins, sample trajectories, energies and the vector field of ``cfg``.
 
     ``progress(total, desc=, unit=)`` and ``log(message)`` are optional
-    reporters (the runner passes :meth:`rbx.run.Run.progress` and ``.log``).
+    reporters (the runner passes :meth:`rbx.run.Run.progress` and ``.log``);
+    ``store(label)`` gives the basin sweep its checkpoint
+    (:meth:`rbx.run.Run.sweep_store`).
     """
     dtype = np.dtype(dtype)
     system, base, kind = cfg.system.system, cfg.system.build_params(), cfg.system.kind
@@ -228,7 +230,10 @@ def compute(cfg: Config, *, dtype="float64", progress=None, log=None) -> Portrai
     if log:
         log(f"basins: {total} rollouts × {cfg.steps} steps ({cfg.method}, dt={cfg.dt})")
     bar = progress(total, desc="basins", unit="traj") if progress else None
-    res = rbx.sweep(system, base, q0, qd0, chunk_size=cfg.chunk_size, progress=bar, **sweep)
+    ckpt = store("basins") if store else None
+    res = rbx.sweep(
+        system, base, q0, qd0, chunk_size=cfg.chunk_size, progress=bar, checkpoint=ckpt, **sweep
+    )
     if bar:
         bar.close()
     e_final = _energies(system, base, res.q, res.qd)
@@ -432,7 +437,7 @@ def figures(r: PortraitResult, run: rbx.run.Run, *, wrap: bool = False):
 
 
 def run(cfg: Config, run: rbx.run.Run) -> dict:
-    r = compute(cfg, dtype=run.dtype, progress=run.progress, log=run.log)
+    r = compute(cfg, dtype=run.dtype, progress=run.progress, log=run.log, store=run.sweep_store)
     figures(r, run, wrap=cfg.wrap)
     run.save_arrays(
         "basins.npz",

@@ -16,6 +16,7 @@ import time
 import traceback
 from pathlib import Path
 
+from . import _longrun
 from ._config import (
     ConfigError,
     RunSettings,
@@ -77,24 +78,29 @@ def resolve(config_path: str | Path, overrides: list[str] = ()):
     return settings, module, cfg
 
 
-def run_config(config_path, overrides=(), out="runs"):
-    """Run one config; returns the final run directory."""
+def run_config(config_path, overrides=(), out="runs", *, resume=None):
+    """Run one config (or continue the unfinished run ``resume``); returns the run directory."""
     import jax
 
     from ._rundir import Run, metrics_to_json, provenance
 
+    if resume is not None:
+        resume = _longrun.check_resumable(resume)
+        config_path = resume / "config.toml" if config_path is None else config_path
     settings, module, cfg = resolve(config_path, overrides)
     jax.config.update("jax_enable_x64", settings.precision == "float64")
-    run = Run(
-        out, settings.experiment, settings.name, seed=settings.seed, precision=settings.precision
-    )
     resolved = {**to_dict(settings), **to_dict(cfg)}
-    run.save_text("config.toml", dumps_toml(resolved))
+    if resume is not None:
+        _longrun.check_same_config(resume, resolved, dumps_toml, read_toml)
+    run = _longrun.open_run(Run, out, settings, resume)
+    if resume is None:
+        run.save_text("config.toml", dumps_toml(resolved))
     prov = provenance(seed=settings.seed, precision=settings.precision)
     run.log(f"output will go to {run._parent / run._final_stem}")
     t0 = time.perf_counter()
     try:
-        metrics = module.run(cfg, run)
+        with _longrun.StopOnInterrupt() as run.interrupt:
+            metrics = module.run(cfg, run)
         metrics = {} if metrics is None else dict(metrics)
         metrics.setdefault("wall_time_s", time.perf_counter() - t0)
         run.save_metrics(metrics)
@@ -102,13 +108,17 @@ def run_config(config_path, overrides=(), out="runs"):
         prov["files"] = sorted([*run.files, "provenance.json"])
         run.save_json("provenance.json", prov)
     except ConfigError:
-        shutil.rmtree(run.path, ignore_errors=True)  # a user error: nothing worth keeping
+        if resume is None:
+            shutil.rmtree(run.path, ignore_errors=True)  # a user error: nothing worth keeping
         raise
-    except BaseException:
-        failed = run.fail()
-        print(f"rbx: run failed; partial output kept in {failed}", file=sys.stderr)
+    except BaseException as e:
+        e.run_dir = failed = run.fail()
+        if not isinstance(e, KeyboardInterrupt):
+            print(f"rbx: run failed; partial output kept in {failed}", file=sys.stderr)
         raise
-    final = run.finish()
+    final = _longrun.close_run(run)
+    if final is None:  # a process other than 0 of a multi-process run
+        return None
     print(f"rbx: wrote {final}", file=sys.stderr)
     written = metrics_to_json(metrics)
     summary = {k: v for k, v in written.items() if not isinstance(v, dict | list)}
@@ -168,12 +178,19 @@ def _use_all_cpu_cores():
         os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
 
 
-def main(argv=None) -> int:
-    """Parse ``argv`` and run a command; returns the exit status."""
+def main(argv=None, *, default_compile_cache: bool = False) -> int:
+    """Parse ``argv`` and run a command; returns the exit status.
+
+    ``default_compile_cache``: switch JAX's persistent compilation cache on
+    unless ``--no-compile-cache`` (the console script does; in-process callers
+    such as tests get it only with ``--compile-cache DIR``).
+    """
     parser = argparse.ArgumentParser(prog="rbx", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p_run = sub.add_parser("run", help="run an experiment from a TOML config")
-    p_run.add_argument("config", help="path to a TOML config (see `rbx list`)")
+    p_run.add_argument(
+        "config", nargs="?", help="path to a TOML config (see `rbx list`); optional with --resume"
+    )
     p_run.add_argument(
         "--set",
         dest="overrides",
@@ -185,22 +202,30 @@ def main(argv=None) -> int:
     p_run.add_argument(
         "--out", default="runs", help="root directory for run outputs (default: runs)"
     )
+    _longrun.add_arguments(p_run)
     sub.add_parser("list", help="list experiments and shipped configs")
     args = parser.parse_args(argv)
     try:
         if args.command == "list":
             list_all()
         else:
-            run_config(args.config, args.overrides, args.out)
+            _longrun.setup(args, parser, default_compile_cache=default_compile_cache)
+            run_config(args.config, args.overrides, args.out, resume=args.resume)
     except ConfigError as e:
         print(f"rbx: error: {e}", file=sys.stderr)
         return 2
     except BrokenPipeError:  # e.g. `rbx list | head`
         sys.stderr.close()
         return 0
-    except KeyboardInterrupt:
-        print("rbx: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as e:
+        print(_longrun.interrupted_message(e, getattr(e, "run_dir", None)), file=sys.stderr)
         return 130
+    except OSError as e:
+        if not _longrun.is_disk_full(e):
+            traceback.print_exc()
+        else:
+            print(f"rbx: error: {e}", file=sys.stderr)
+        return 1
     except Exception:
         traceback.print_exc()
         return 1
@@ -210,7 +235,7 @@ def main(argv=None) -> int:
 def console_main():
     """The ``rbx`` console script: use every CPU core, then :func:`main`."""
     _use_all_cpu_cores()
-    sys.exit(main())
+    sys.exit(main(default_compile_cache=True))
 
 
 if __name__ == "__main__":

@@ -177,3 +177,113 @@ def enable_compile_cache(path: str | Path, *, min_compile_time_s: float = 0.0):
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_time_s))
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+# ------------------------------------------------------ opening a run directory
+
+
+def check_same_config(run_dir: Path, resolved: dict, dumps_toml, read_toml):
+    """Raise :class:`ConfigError` unless ``resolved`` equals the run's stored config."""
+    import tomllib
+
+    stored = read_toml(run_dir / "config.toml")
+    diff = config_difference(stored, tomllib.loads(dumps_toml(resolved)))
+    if diff:
+        raise ConfigError(
+            f"--resume {run_dir}: the config resolves differently from the run's config.toml "
+            f"({'; '.join(diff)}); resume with the same config and --set values, or start a "
+            "new run"
+        )
+
+
+def open_run(run_class, out, settings, resume: Path | None):
+    """The :class:`~rbx.run.Run` of this process: new, or reopened with ``resume``.
+
+    With several processes, process 0 owns the run directory; the others
+    write their (identical) files to a scratch directory that is removed at
+    the end, and their sweep stores to process 0's ``sweeps/``.
+    """
+    import tempfile
+
+    from ..sim import _distributed as dist
+
+    kw = dict(seed=settings.seed, precision=settings.precision)
+    primary = dist.process_index() == 0
+    if primary:
+        run = run_class(out, settings.experiment, settings.name, resume=resume, **kw)
+        if resume is not None:
+            clear_for_resume(run.path)
+            run.files.append("config.toml")
+    shared = dist.broadcast_text(str(Path(run.path).resolve()) if primary else None)
+    if not primary:
+        scratch = tempfile.mkdtemp(prefix=f"rbx-process-{dist.process_index()}-")
+        run = run_class(scratch, settings.experiment, settings.name, **kw)
+        run.scratch = scratch
+        run.store_root = Path(shared) / "sweeps"
+    return run
+
+
+def close_run(run) -> Path | None:
+    """Finish the run (process 0) once every process is done; None on the others."""
+    from ..sim import _distributed as dist
+
+    dist.barrier("rbx-run-finished")
+    if dist.process_index() == 0:
+        return run.finish()
+    shutil.rmtree(run.scratch, ignore_errors=True)
+    return None
+
+
+# ------------------------------------------------------------ command line
+
+
+def add_arguments(parser):
+    """The long-run options of ``rbx run``."""
+    parser.add_argument(
+        "--resume",
+        metavar="RUN_DIR",
+        type=Path,
+        help="continue an unfinished (killed, interrupted or failed) run directory",
+    )
+    cache = parser.add_mutually_exclusive_group()
+    cache.add_argument(
+        "--compile-cache",
+        metavar="DIR",
+        help="JAX's persistent compilation cache directory (default: $RBX_COMPILE_CACHE, "
+        "$XDG_CACHE_HOME/rbx/jax or ~/.cache/rbx/jax)",
+    )
+    cache.add_argument(
+        "--no-compile-cache", action="store_true", help="compile from scratch, store nothing"
+    )
+    dist = parser.add_argument_group("several processes (jax.distributed)")
+    dist.add_argument("--coordinator", metavar="HOST:PORT", help="process 0's address")
+    dist.add_argument("--num-processes", type=int, metavar="N", help="number of processes")
+    dist.add_argument("--process-id", type=int, metavar="I", help="this process, 0 … N-1")
+
+
+def setup(args, parser, *, default_compile_cache: bool):
+    """Join a multi-process run and switch the compile cache on, before any computation."""
+    flags = [args.coordinator, args.num_processes, args.process_id]
+    if any(f is not None for f in flags):
+        if not all(f is not None for f in flags):
+            parser.error("--coordinator, --num-processes and --process-id go together")
+        if args.num_processes < 1 or not 0 <= args.process_id < args.num_processes:
+            parser.error(
+                f"--process-id must lie in [0, --num-processes), got {args.process_id} "
+                f"of {args.num_processes}"
+            )
+        from ..sim._distributed import initialize
+
+        initialize(args.coordinator, num_processes=args.num_processes, process_id=args.process_id)
+    if args.config is None and args.resume is None:
+        parser.error("give a CONFIG, or --resume RUN_DIR")
+    if args.compile_cache:
+        enable_compile_cache(args.compile_cache)
+    elif default_compile_cache and not args.no_compile_cache:
+        enable_compile_cache(default_compile_cache_dir())
+
+
+def is_disk_full(err: OSError) -> bool:
+    import errno
+
+    return err.errno in (errno.ENOSPC, getattr(errno, "EDQUOT", -1), errno.EFBIG)

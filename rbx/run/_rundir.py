@@ -159,19 +159,35 @@ class Run:
     """
 
     def __init__(
-        self, root: str | Path, experiment: str, name: str, *, seed=0, precision="float64"
+        self,
+        root: str | Path,
+        experiment: str,
+        name: str,
+        *,
+        seed=0,
+        precision="float64",
+        resume: str | Path | None = None,
     ):
         self.experiment = experiment
         self.name = name
         self.seed = int(seed)
         self.precision = precision
         self.dtype = np.dtype(precision)
+        self.files: list[str] = []
+        self.interrupt = None  # set by the runner: Ctrl-C handling for checkpointed sweeps
+        self.store_root = None  # sweep stores outside <path>/sweeps (processes other than 0)
+        if resume is not None:  # reopen an unfinished run directory (see rbx.run._longrun)
+            from ._longrun import run_dir_stem
+
+            self.path = Path(resume)
+            self._parent = self.path.parent
+            self._final_stem = run_dir_stem(self.path)
+            return
         stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
         self._parent = Path(root) / experiment
         self._parent.mkdir(parents=True, exist_ok=True)
         self._final_stem = f"{stamp}-{name}"
         self.path = Path(tempfile.mkdtemp(dir=self._parent, prefix=f".{self._final_stem}.partial-"))
-        self.files: list[str] = []
 
     # -- writers ---------------------------------------------------------
     def file(self, name: str) -> Path:
@@ -212,6 +228,16 @@ class Run:
         fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
         plt.close(fig)
         return atomic_write_bytes(self.file(name), buf.getvalue())
+
+    def sweep_store(self, label: str):
+        """A :class:`~rbx.sim.SweepStore` at ``sweeps/<label>`` for ``rbx.sweep(checkpoint=)``.
+
+        Chunks written there survive a crash: ``rbx run --resume`` computes only
+        the missing ones.
+        """
+        from ._longrun import sweep_store
+
+        return sweep_store(self, label, stop=self.interrupt)
 
     def progress(self, total: int, *, desc: str = "", unit: str = "it") -> Progress:
         """A :class:`~rbx.sim.Progress` display on stderr."""

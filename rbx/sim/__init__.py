@@ -4,6 +4,10 @@ chunked, sharded sweeps.
 ``rbx.simulate`` and ``rbx.sweep`` live at the top level.
 """
 
+from ._checkpoint import CheckpointMismatch as CheckpointMismatch
+from ._checkpoint import CorruptChunkWarning as CorruptChunkWarning
+from ._checkpoint import SweepInterrupted as SweepInterrupted
+from ._checkpoint import SweepStore as SweepStore
 from ._integrators import INTEGRATORS as INTEGRATORS
 from ._integrators import Integrator as Integrator
 from ._integrators import euler_step as euler_step

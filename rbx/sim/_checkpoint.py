@@ -331,45 +331,51 @@ class SweepStore:
         )
 
     def assemble(self, meta: dict):
-        """Concatenate the chunk files into ``result/leaf-<i>.npy``, one chunk at a time."""
+        """Concatenate the chunk files into ``result/leaf-<i>.npy``, reading each chunk once."""
         self.result_dir.mkdir(parents=True, exist_ok=True)
         total, size, n = meta["total"], meta["chunk_size"], meta["num_chunks"]
-        hashes = []
-        for i, (row, dtype) in enumerate(meta["leaves"]):
-            path = self._leaf_path(i)
-            header = {"descr": dtype, "fortran_order": False, "shape": (total, *row)}
-            fd, tmp = tempfile.mkstemp(dir=self.result_dir, prefix=f".{path.name}.", suffix=".tmp")
-            h = hashlib.sha256()
-            try:
-                with os.fdopen(fd, "wb") as f:
-                    head = io.BytesIO()
-                    np.lib.format.write_array_header_2_0(head, header)
-                    for block in (head.getvalue(),):
-                        f.write(block)
-                        h.update(block)
-                    for k in range(n):
-                        x = self.read_chunk(k, len(meta["leaves"]))[i]
-                        block = np.ascontiguousarray(x[: min(size, total - k * size)]).tobytes()
-                        f.write(block)
-                        h.update(block)
-                    f.flush()
-                    os.fsync(f.fileno())
+        paths = [self._leaf_path(i) for i in range(len(meta["leaves"]))]
+        tmps, files, hashes = [], [], []
+        try:
+            for path, (row, dtype) in zip(paths, meta["leaves"], strict=True):
+                fd, tmp = tempfile.mkstemp(
+                    dir=self.result_dir, prefix=f".{path.name}.", suffix=".tmp"
+                )
+                tmps.append(tmp)
+                files.append(os.fdopen(fd, "wb"))
+                hashes.append(hashlib.sha256())
+                head = io.BytesIO()
+                header = {"descr": dtype, "fortran_order": False, "shape": (total, *row)}
+                np.lib.format.write_array_header_2_0(head, header)
+                files[-1].write(head.getvalue())
+                hashes[-1].update(head.getvalue())
+            for k in range(n):
+                leaves = self.read_chunk(k, len(paths))
+                for f, h, x in zip(files, hashes, leaves, strict=True):
+                    block = np.ascontiguousarray(x[: min(size, total - k * size)]).tobytes()
+                    f.write(block)
+                    h.update(block)
+            for f in files:
+                f.flush()
+                os.fsync(f.fileno())
+                f.close()
+            for tmp, path in zip(tmps, paths, strict=True):
                 os.replace(tmp, path)
-            except OSError as e:
+        except BaseException as e:
+            for f in files:
+                f.close()
+            for tmp in tmps:
                 if os.path.exists(tmp):
                     os.unlink(tmp)
-                raise _write_failed("the assembled sweep result", path, e) from e
-            except BaseException:
-                if os.path.exists(tmp):
-                    os.unlink(tmp)
-                raise
-            hashes.append(h.hexdigest())
-        text = json.dumps({"meta": meta, "sha256": hashes}, indent=1, sort_keys=True) + "\n"
+            if isinstance(e, OSError) and not isinstance(e, FileNotFoundError):
+                raise _write_failed("the assembled sweep result", self.result_dir, e) from e
+            raise
+        record = {"meta": meta, "sha256": [h.hexdigest() for h in hashes]}
+        text = json.dumps(record, indent=1, sort_keys=True) + "\n"
         try:
             _write_file(self.result_dir / "complete.json", text.encode())
         except OSError as e:
             raise _write_failed("the result record", self.result_dir / "complete.json", e) from e
-        _fsync_dir(self.result_dir)
 
     def remove_chunks(self):
         for paths in self.chunk_files().values():

@@ -257,6 +257,7 @@ def sweep(
     devices: Sequence | None = None,
     constant_params: bool = True,
     t0: float = 0.0,
+    checkpoint=None,
 ) -> SweepResult:
     """Roll out every initial state (crossed with every parameter value) and keep the ends.
 
@@ -291,6 +292,11 @@ def sweep(
             simplify with their values (often 2-3× faster); a sweep with other
             base values compiles again. ``False`` passes them as traced arrays.
         t0: initial time [s].
+        checkpoint: a :class:`~rbx.sim.SweepStore`: every finished chunk is
+            written there as it completes, a rerun computes only the chunks
+            missing there (bit-for-bit the same result), and the result comes
+            back as memory maps of the store's files (host memory bounded by
+            a few chunks).
 
     Returns:
         :class:`SweepResult` with leading axes ``(B,)`` or ``(P, B)``.
@@ -334,9 +340,22 @@ def sweep(
     bar = progress if isinstance(progress, Progress) else None
     if progress is True:
         bar = Progress(total, desc=f"sweep {system.name}", unit="traj")
-    outputs = None
-    pending = [launch(0)]
-    next_start = size
+    outputs, pending, next_start = None, [launch(0)] if checkpoint is None else [], size
+    if checkpoint is not None:
+        from ._checkpoint import checkpointed_outputs
+
+        inputs = dict(system=system.name, params=params, params_batch=tree, q0s=q0s, qd0s=qd0s)
+        inputs.update(dt=float(dt), t0=float(t0), steps=steps, method=method, init=init)
+        inputs.update(save_every=save_every, controller=controller, reduce=reduce)
+        outputs = checkpointed_outputs(
+            checkpoint,
+            launch,
+            total=total,
+            size=size,
+            to_host=_to_host,
+            inputs=inputs,
+            progress=bar,
+        )
     while pending:
         if next_start < total:  # keep one chunk queued while the host copies the last
             pending.append(launch(next_start))
