@@ -5,7 +5,6 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 import rbx
 from rbx.systems import pendulum, planar_2r
@@ -107,50 +106,8 @@ def test_user_systems_mass_matrix_closed_form():
     np.testing.assert_allclose(G[:, 1], cp.mp * cp.g * cp.l * np.sin(q[:, 1]), atol=1e-12)
 
 
-# ------------------------------------------------------------------ properties
-
-
-def _props(system, p, q, qd, qdd):
-    M = rbx.mass_matrix(system, p, q)
-    Mdot = jax.jvp(lambda q_: rbx.mass_matrix(system, p, q_), (q,), (qd,))[1]
-    C = rbx.coriolis_matrix(system, p, q, qd)
-    tau = rbx.inverse_dynamics(system, p, q, qd, qdd)
-    acc = rbx.forward_dynamics(system, p, q, qd, tau)
-    h = rbx.bias_force(system, p, q, qd)
-    G = rbx.gravity_vector(system, p, q)
-    return M, Mdot - 2 * C, acc, h - C @ qd - G
-
-
-_props_batch = jax.jit(jax.vmap(_props, in_axes=(None, None, 0, 0, 0)), static_argnums=0)
-
-
-@pytest.mark.parametrize("name", list(SYSTEMS))
-def test_structural_properties(name):
-    system, p = SYSTEMS[name]
-    q, qd, qdd = _states(system.n_q, seed=1)
-    M, S, acc, resid = _props_batch(system, p, q, qd, qdd)
-    np.testing.assert_allclose(M, np.swapaxes(M, 1, 2), atol=1e-13)  # symmetric
-    assert np.all(np.linalg.eigvalsh(np.asarray(M)) > 0)  # positive definite
-    np.testing.assert_allclose(S, -np.swapaxes(S, 1, 2), atol=1e-12)  # Ṁ − 2C skew
-    np.testing.assert_allclose(acc, qdd, atol=1e-10)  # FD ∘ ID = identity
-    np.testing.assert_allclose(resid, 0.0, atol=1e-12)  # bias = C q̇ + G
-
-
-def test_power_balance_with_viscous_damping():
-    """dE/dt = q̇ᵀ(τ + Q_nc) = q̇ᵀτ − q̇ᵀ B q̇ along the flow (E by jvp)."""
-    q, qd, tau = _states(2, seed=2)
-    B = jnp.diag(jnp.asarray(ARM.damping))
-
-    def dEdt(q, qd, tau):
-        qdd = rbx.forward_dynamics(planar_2r.system, ARM, q, qd, tau)
-        E = lambda q, qd: rbx.total_energy(planar_2r.system, ARM, q, qd)
-        return jax.jvp(E, (q, qd), (qd, qdd))[1]
-
-    got = jax.jit(jax.vmap(dEdt))(q, qd, tau)
-    expected = jnp.sum(qd * tau, -1) - jnp.einsum("ni,ij,nj->n", qd, B, qd)
-    np.testing.assert_allclose(got, expected, atol=1e-11)
-    got0 = jax.jit(jax.vmap(dEdt))(q, qd, jnp.zeros_like(tau))
-    np.testing.assert_allclose(got0, -jnp.einsum("ni,ij,nj->n", qd, B, qd), atol=1e-11)
+# The structural identities (M SPD, Ṁ − 2C skew, FD ∘ ID, h = C q̇ + G, energy balance,
+# vmap/jit/float32) run on every system in tests/systems/test_structure.py.
 
 
 @jax.jit
@@ -236,40 +193,6 @@ def test_vmap_over_states_and_params_equals_loop():
         np.testing.assert_allclose(over_states[n], fd(ARM, q[n], qd[n], tau[n]), atol=1e-13)
 
 
-def test_float32_inputs_keep_float32():
-    s = planar_2r.system
-    q, qd, qdd = (a[0] for a in _states(2, seed=6, n=1, dtype=jnp.float32))
-
-    @jax.jit
-    def everything(p, q, qd, qdd):
-        return {
-            "mass_matrix": rbx.mass_matrix(s, p, q),
-            "coriolis_matrix": rbx.coriolis_matrix(s, p, q, qd),
-            "gravity_vector": rbx.gravity_vector(s, p, q),
-            "bias_force": rbx.bias_force(s, p, q, qd),
-            "forward_dynamics": rbx.forward_dynamics(s, p, q, qd, qdd),
-            "inverse_dynamics": rbx.inverse_dynamics(s, p, q, qd, qdd),
-            "kinetic_energy": rbx.kinetic_energy(s, p, q, qd),
-            "potential_energy": rbx.potential_energy(s, p, q),
-            "total_energy": rbx.total_energy(s, p, q, qd),
-            "generalized_force": rbx.generalized_force(s, p, q, qd),
-        }
-
-    for p in (ARM, jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), ARM)):
-        outs = everything(p, q, qd, qdd)
-        for name, out in outs.items():
-            assert out.dtype == jnp.float32, name
-            assert np.all(np.isfinite(out)), name
-    tr = rbx.simulate(pendulum.system, PEND, jnp.float32(1.0), jnp.float32(0.0), dt=0.01, steps=5)
-    assert tr.q.dtype == tr.qd.dtype == tr.t.dtype == jnp.float32
-    # float32 agrees with float64 to single precision
-    q64, qd64, qdd64 = (jnp.asarray(a, jnp.float64) for a in (q, qd, qdd))
-    out64 = everything(ARM, q64, qd64, qdd64)
-    for name, out in everything(ARM, q, qd, qdd).items():
-        assert out64[name].dtype == jnp.float64, name
-        np.testing.assert_allclose(out, out64[name], rtol=2e-4, atol=2e-4, err_msg=name)
-
-
 def test_jit_with_system_static_or_closed_over():
     q, qd, tau = (a[0] for a in _states(2, seed=7, n=1))
     fd_static = jax.jit(rbx.forward_dynamics, static_argnums=0)
@@ -297,6 +220,73 @@ def test_large_system_uses_generic_path():
     np.testing.assert_allclose(
         rbx.inverse_dynamics(chain, masses, q[0], qd[0], acc), tau[0], atol=1e-12
     )
+
+
+# An 8-link planar chain of point masses m_k at the link ends, absolute angles q_k from
+# straight down, link lengths l_k: x_k = Σ_{i≤k} l_i sin q_i, y_k = −Σ_{i≤k} l_i cos q_i.
+CHAIN_M = np.linspace(1.0, 0.3, 8)
+CHAIN_L = np.linspace(0.5, 0.2, 8)
+
+
+def _chain_T(p, q, qd):
+    xd = jnp.cumsum(p["l"] * jnp.cos(q) * qd)
+    yd = jnp.cumsum(p["l"] * jnp.sin(q) * qd)
+    return 0.5 * jnp.sum(p["m"] * (xd**2 + yd**2))
+
+
+def _chain_V(p, q):
+    return p["g"] * jnp.sum(p["m"] * -jnp.cumsum(p["l"] * jnp.cos(q)))
+
+
+def _chain_reference(q, qd, tau, g=9.81):
+    """Closed form, numpy: with S_ij = Σ_{k ≥ max(i,j)} m_k,
+
+    M_ij = S_ij l_i l_j cos(q_i − q_j),   (C q̇)_i = Σ_j S_ij l_i l_j sin(q_i − q_j) q̇_j²,
+    G_i = g l_i sin q_i Σ_{k ≥ i} m_k,     q̈ = M⁻¹ (τ − C q̇ − G).
+    """
+    n = q.size
+    tail = np.cumsum(CHAIN_M[::-1])[::-1]  # Σ_{k ≥ i} m_k
+    S = tail[np.maximum.outer(np.arange(n), np.arange(n))]
+    ll = np.outer(CHAIN_L, CHAIN_L)
+    d = q[:, None] - q[None, :]
+    M = S * ll * np.cos(d)
+    Cqd = (S * ll * np.sin(d)) @ qd**2
+    G = g * CHAIN_L * np.sin(q) * tail
+    return M, Cqd, G, np.linalg.solve(M, tau - Cqd - G)
+
+
+def test_coupled_chain_on_the_generic_path_matches_closed_form():
+    """n = 8 > 6: jax.hessian for M and LAPACK Cholesky for FD, on a coupled chain (C ≠ 0)."""
+    from rbx.core._linalg import _UNROLL_MAX
+
+    chain = rbx.System(_chain_T, _chain_V, n_q=8, name="planar_chain_8")
+    assert chain.n_q > _UNROLL_MAX
+    p = {"m": jnp.asarray(CHAIN_M), "l": jnp.asarray(CHAIN_L), "g": 9.81}
+    q, qd, tau = _states(8, seed=9, n=5)
+
+    @jax.jit
+    def engine(q, qd, tau):
+        acc = rbx.forward_dynamics(chain, p, q, qd, tau)
+        return (
+            rbx.mass_matrix(chain, p, q),
+            rbx.coriolis_matrix(chain, p, q, qd) @ qd,
+            rbx.gravity_vector(chain, p, q),
+            rbx.bias_force(chain, p, q, qd),
+            acc,
+            rbx.inverse_dynamics(chain, p, q, qd, acc),
+        )
+
+    for i in range(q.shape[0]):
+        qi, vi, ti = (np.asarray(a[i]) for a in (q, qd, tau))
+        M, Cqd, G, qdd = _chain_reference(qi, vi, ti)
+        assert np.max(np.abs(Cqd)) > 0.1  # coupled: velocity terms matter
+        M_e, Cqd_e, G_e, h_e, acc_e, tau_e = (np.asarray(x) for x in engine(qi, vi, ti))
+        np.testing.assert_allclose(M_e, M, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(Cqd_e, Cqd, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(G_e, G, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(h_e, Cqd + G, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(acc_e, qdd, rtol=0, atol=1e-10 * np.linalg.cond(M))
+        np.testing.assert_allclose(tau_e, ti, rtol=0, atol=1e-11)
 
 
 def test_cholesky_solve_nan_when_not_positive_definite():
