@@ -2,6 +2,9 @@
 
 from ._boxqp import BoxQPResult as BoxQPResult
 from ._boxqp import box_qp as box_qp
+from ._collocation import Collocation as Collocation
+from ._collocation import collocate as collocate
+from ._collocation import state_derivative as state_derivative
 from ._costs import effort_cost as effort_cost
 from ._costs import quadratic_cost as quadratic_cost
 from ._costs import scale_cost as scale_cost

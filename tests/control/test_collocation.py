@@ -1,0 +1,107 @@
+"""Direct collocation against a closed-form minimum-time solution and against iLQR's optimum."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.tree_util import Partial
+
+from rbx.control import (
+    collocate,
+    effort_cost,
+    ilqr,
+    quadratic_cost,
+    rk4_dynamics,
+    state_derivative,
+    terminal_quadratic_cost,
+)
+from rbx.systems import pendulum
+
+
+def _double_integrator(x, u):
+    return jnp.array([x[1], u[0]])
+
+
+def _zero_terminal(x):
+    return 0.0 * x[0]
+
+
+@pytest.mark.parametrize(("method", "tol"), [("trapezoidal", 2e-3), ("hermite_simpson", 2e-5)])
+def test_minimum_time_double_integrator(method, tol):
+    """ẍ = u, |u| ≤ 1, rest to rest over distance d: bang-bang, T* = 2 √d (closed form)."""
+    N, d = 40, 1.0
+    x0, xf = jnp.zeros(2), jnp.array([d, 0.0])
+    s = collocate(
+        Partial(_double_integrator),
+        effort_cost(R=jnp.array([0.0])),
+        Partial(_zero_terminal),
+        x0,
+        jnp.linspace(x0, xf, N + 1),
+        jnp.zeros((N + 1, 1)),
+        T=3.0,
+        T_bounds=(0.5, 5.0),
+        x_final=xf,
+        time_weight=1.0,
+        u_bounds=(-1.0, 1.0),
+        method=method,
+    )
+    assert bool(s.converged)
+    assert float(s.defect) < 1e-6 and float(s.bound_violation) < 1e-6
+    assert abs(float(s.T) - 2.0 * np.sqrt(d)) < tol
+    assert float(s.U[0, 0]) == pytest.approx(1.0, abs=1e-4)
+    assert float(s.U[-1, 0]) == pytest.approx(-1.0, abs=1e-4)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("method", "rel"), [("trapezoidal", 0.03), ("hermite_simpson", 0.01)])
+def test_pendulum_swing_up_agrees_with_ilqr(method, rel):
+    p = pendulum.Params(mass=0.766, length=0.5, inertia=0.19, damping=0.006)
+    h, N, umax = 0.02, 150, 1.5
+    xr = jnp.array([np.pi, 0.0])
+    Qr, Rr, Qf = jnp.array([1.0, 0.1]), jnp.array([0.1]), jnp.array([100.0, 10.0])
+    lf = terminal_quadratic_cost(Q=Qf, x_ref=xr)
+    F = rk4_dynamics(pendulum.system, p, dt=h)
+    ref = ilqr(
+        F,
+        quadratic_cost(Q=Qr * h, R=Rr * h, x_ref=xr),
+        lf,
+        jnp.zeros(2),
+        jnp.zeros((N, 1)),
+        lower=-umax,
+        upper=umax,
+        max_iterations=300,
+    )
+    assert bool(ref.converged)
+    # from a straight-line guess, not from the iLQR solution
+    s = collocate(
+        state_derivative(pendulum.system, p),
+        quadratic_cost(Q=Qr, R=Rr, x_ref=xr),
+        lf,
+        jnp.zeros(2),
+        jnp.linspace(jnp.zeros(2), xr, N + 1),
+        jnp.zeros((N + 1, 1)),
+        T=h * N,
+        u_bounds=(-umax, umax),
+        method=method,
+    )
+    # constraint violation reported, and small against the state's scale (π rad)
+    assert float(s.defect) < 1e-4 and float(s.bound_violation) < 1e-5
+    # same optimum: the costs of the two transcriptions differ by their O(h²)
+    # discretisations (zero-order-hold RK4 vs piecewise-linear/quadratic inputs);
+    # measured at h = 0.02 s: see docs/trajectory_optimisation.md
+    assert abs(float(s.cost) - float(ref.cost)) < rel * float(ref.cost)
+    assert float(jnp.max(jnp.abs(s.U))) <= umax + 1e-5
+    np.testing.assert_allclose(s.X[-1], xr, atol=0.05)
+
+
+def test_bad_method_is_named():
+    with pytest.raises(ValueError, match="method"):
+        collocate(
+            Partial(_double_integrator),
+            effort_cost(R=1.0),
+            Partial(_zero_terminal),
+            jnp.zeros(2),
+            jnp.zeros((3, 2)),
+            jnp.zeros((3, 1)),
+            T=1.0,
+            method="euler",
+        )
