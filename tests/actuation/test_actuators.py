@@ -340,3 +340,18 @@ def test_rotor_inertia_float32():
     M = rbx.mass_matrix(SYS_P, rbx.actuation.WithRotor(base, motor), q)
     assert M.dtype == jnp.float32
     np.testing.assert_allclose(M, [[0.125 + 6.0719e-5 * 36]], rtol=1e-6)
+
+
+def test_rotor_kinetic_energy_closed_form():
+    motors = rbx.actuation.DCMotor(
+        rotor_inertia=jnp.array([2e-4, 5e-5]), gear_ratio=jnp.array([30.0, 20.0])
+    )
+    qd = jnp.array([1.5, -2.0])
+    T = rbx.actuation.rotor_kinetic_energy(motors, qd)
+    assert float(T) == pytest.approx(0.5 * (2e-4 * (30 * 1.5) ** 2 + 5e-5 * (20 * 2.0) ** 2))
+    sys_2r = rbx.actuation.with_rotor_inertia(planar_2r.system)
+    base = planar_2r.Params()
+    q = jnp.array([0.2, 0.3])
+    params = rbx.actuation.WithRotor(base, motors)
+    T_sum = rbx.kinetic_energy(planar_2r.system, base, q, qd) + T
+    assert float(rbx.kinetic_energy(sys_2r, params, q, qd)) == pytest.approx(float(T_sum))

@@ -408,3 +408,23 @@ def test_energy_shaping_alone_pumps_energy_monotonically():
     assert 0 < reached < len(E) - 50
     np.testing.assert_allclose(E[reached:], E_top, atol=1e-4)
     assert np.max(np.abs(np.asarray(tr.tau))) <= 1.0 + 1e-12
+
+
+def test_constant_reference_lqr_gain_and_torque_clipped():
+    q_r, qd_r, qdd_r = rbx.control.constant_reference([0.3, -0.2])(jnp.asarray(4.0))
+    np.testing.assert_array_equal(q_r, [0.3, -0.2])
+    np.testing.assert_array_equal(qd_r, 0.0)
+    np.testing.assert_array_equal(qdd_r, 0.0)
+    # lqr_gain on a double integrator against scipy's CARE
+    A, B = np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]])
+    Q, R = np.diag([4.0, 1.0]), np.array([[0.25]])
+    K, X = rbx.control.lqr_gain(A, B, Q, R)
+    X_ref = scipy.linalg.solve_continuous_are(A, B, Q, R)
+    np.testing.assert_allclose(X, X_ref, rtol=1e-12)
+    np.testing.assert_allclose(K, np.linalg.solve(R, B.T @ X_ref), rtol=1e-12)
+    # torque_clipped: τ = clip(c(x), −u, u) per joint (u traced, scalar or per joint)
+    pd = rbx.control.pd_controller(kp=10.0, kd=0.0, q_ref=jnp.zeros(2))
+    state = rbx.State(jnp.array([0.5, -0.05]), jnp.zeros(2))
+    np.testing.assert_allclose(rbx.control.torque_clipped(pd, 1.0)(None, state, 0.0), [-1.0, 0.5])
+    per_joint = rbx.control.torque_clipped(pd, jnp.array([10.0, 0.2]))
+    np.testing.assert_allclose(per_joint(None, state, 0.0), [-5.0, 0.2])
