@@ -1,18 +1,25 @@
-"""Forward-dynamics throughput of the 2R arm: rbx autodiff vs hand-written closed form vs Pinocchio.
+"""Forward-dynamics throughput of the 2R arm: rbx autodiff vs a hand-written closed form.
 
     .venv/bin/python benchmarks/dynamics.py [--states 100000] [--reps 7]
 
 One run, float64, this machine. Reports the median of several repetitions of
 jit+vmap forward dynamics over a batch of random states, the first-call
-(trace + compile) time separately, and Pinocchio's ``aba`` called per state in
-a Python loop (timed on a sample and extrapolated to the batch).
-Targets: autodiff within 1.4× of the closed form; ≥ 5× Pinocchio's rate.
+(trace + compile) time separately. The repetitions of the contenders are
+interleaved (one of each per round) so that load from other processes hits
+them alike; ``os.getloadavg()`` is printed with the figures.
+
+For scale, Pinocchio's ``aba`` is also timed called once per state from a
+Python loop (on a sample, extrapolated to the batch): that is the cost a user
+pays calling Pinocchio per state from Python, dominated by the per-call
+overhead, not the speed of Pinocchio's C++ algorithm, so its ratio is not a
+library-vs-library comparison.
 """
 
 from __future__ import annotations
 
 import argparse
 import functools
+import os
 import platform
 import time
 
@@ -77,16 +84,21 @@ def pinocchio_model(p):
     return model
 
 
-def time_jax(fn, args, reps):
+def first_call(fn, args):
     t0 = time.perf_counter()
     jax.block_until_ready(fn(*args))
-    first = time.perf_counter() - t0
-    ts = []
+    return time.perf_counter() - t0
+
+
+def time_interleaved(fns, args, reps):
+    """Median time of each function, one call of each per round."""
+    ts = {name: [] for name in fns}
     for _ in range(reps):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        ts.append(time.perf_counter() - t0)
-    return first, float(np.median(ts))
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(*args))
+            ts[name].append(time.perf_counter() - t0)
+    return {name: float(np.median(t)) for name, t in ts.items()}
 
 
 def main():
@@ -103,18 +115,19 @@ def main():
     p = jax.tree_util.tree_map(jnp.asarray, PARAMS)  # params are traced arguments
     batch = (p, jnp.asarray(q), jnp.asarray(qd), jnp.asarray(tau))
 
-    rows = {}
     results = {}
     jnp_trig = functools.partial(closed_form_fd, sin=jnp.sin, cos=jnp.cos)
+    fns, firsts = {}, {}
     for name, f in (
         ("rbx autodiff", autodiff_fd),
         ("closed form", closed_form_fd),
         ("closed form, jnp trig", jnp_trig),
     ):
-        fn = jax.jit(jax.vmap(f, in_axes=(None, 0, 0, 0)))
-        first, med = time_jax(fn, batch, args.reps)
-        rows[name] = (first, med)
-        results[name] = np.asarray(fn(*batch))
+        fns[name] = jax.jit(jax.vmap(f, in_axes=(None, 0, 0, 0)))
+        firsts[name] = first_call(fns[name], batch)
+        results[name] = np.asarray(fns[name](*batch))
+    medians = time_interleaved(fns, batch, args.reps)
+    rows = {name: (firsts[name], medians[name]) for name in fns}
     err = np.max(np.abs(results["rbx autodiff"] - results["closed form"]))
 
     import pinocchio as pin
@@ -135,38 +148,42 @@ def main():
         for i in range(100)
     )
 
-    print(f"2R arm forward dynamics, float64, {n} states, median of {args.reps} reps")
+    labels = {
+        "rbx autodiff": "rbx autodiff FD (jit+vmap)",
+        "closed form": "closed-form FD, rbx.sin/cos (jit+vmap)",
+        "closed form, jnp trig": "closed-form FD, jnp.sin/cos (jit+vmap)",
+    }
+    print(f"2R arm forward dynamics, float64, {n} states, median of {args.reps} interleaved reps")
     print(
-        f"machine: {platform.processor() or platform.machine()}, jax {jax.__version__}, "
-        f"devices {[str(d) for d in jax.devices()]}, pinocchio {pin.__version__}"
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
+        f"jax {jax.__version__}, devices {[str(d) for d in jax.devices()]}, "
+        f"pinocchio {pin.__version__}, load average {os.getloadavg()}"
     )
     print(f"max |rbx − closed form| = {err:.1e}, max |rbx − pinocchio| = {pin_err:.1e}")
     print()
-    print(f"| {'method':33s} | {'first call [s]':>14s} | {'batch [ms]':>10s} | {'states/s':>11s} |")
-    print(f"|{'-' * 35}|{'-' * 16}|{'-' * 12}|{'-' * 13}|")
+    w = 46
+    head = ("what is timed", "first call [s]", "batch [ms]", "states/s")
+    print(f"| {head[0]:{w}s} | {head[1]:>14s} | {head[2]:>10s} | {head[3]:>9s} |")
+    print(f"|{'-' * (w + 2)}|{'-' * 16}|{'-' * 12}|{'-' * 11}|")
     rate = {}
     for name, (first, med) in rows.items():
         rate[name] = n / med
-        print(
-            f"| {name + ' (jit+vmap)':33s} | {first:14.3f} | {med * 1e3:10.2f} "
-            f"| {rate[name]:11.3e} |"
-        )
+        print(f"| {labels[name]:{w}s} | {first:14.3f} | {med * 1e3:10.2f} | {rate[name]:9.2e} |")
     rate["pin"] = 1.0 / per_state
-    print(
-        f"| {'pinocchio aba (loop)':33s} | {'-':>14s} | {per_state * n * 1e3:10.1f} | "
-        f"{rate['pin']:11.3e} |"
-    )
+    label = f"Pinocchio aba, Python per-call loop ({k} sampled)"
+    print(f"| {label:{w}s} | {'-':>14s} | {per_state * n * 1e3:10.1f} | {rate['pin']:9.2e} |")
     print()
-    ratio = rate["closed form"] / rate["rbx autodiff"]
-    vs_pin = rate["rbx autodiff"] / rate["pin"]
+    same, jnp_ = (rate[k] / rate["rbx autodiff"] for k in ("closed form", "closed form, jnp trig"))
     print(
-        f"autodiff time / closed-form time = {ratio:.2f}  (target ≤ 1.4: "
-        f"{'met' if ratio <= 1.4 else 'MISSED'})"
+        f"rbx autodiff time / closed-form time (same rbx.sin/cos) = {same:.2f}; "
+        f"/ closed form with jnp.sin/cos = {jnp_:.2f}"
     )
     print(
-        f"autodiff rate / pinocchio rate   = {vs_pin:.1f}  (target ≥ 5: "
-        f"{'met' if vs_pin >= 5 else 'MISSED'})"
+        "rbx autodiff batch rate / Pinocchio aba per-call Python loop rate = "
+        f"{rate['rbx autodiff'] / rate['pin']:.1f} (per-call overhead included; "
+        "not Pinocchio's C++ speed)"
     )
+    print(f"load average after: {os.getloadavg()}")
 
 
 if __name__ == "__main__":

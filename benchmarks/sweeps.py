@@ -13,6 +13,13 @@ Rows (RK4, dt = 0.01 s, 1,000 steps, final state only unless stated):
   (sampled, extrapolated); pendulum 1,000,000 trajectories (time, peak RSS);
   2R arm 100,000 trajectories: rbx vs MuJoCo rollout (both sampled and
   extrapolated linearly in the number of trajectories when stated).
+
+``--ab PATH`` instead times this checkout's rbx against the rbx package found
+in the source tree PATH (e.g. an older commit unpacked with ``git archive``),
+the two alternating run by run (pendulum 10,000 trajectories float64 and
+float32 on 1 CPU device, 2R arm 2,000 trajectories), and prints the medians
+and their ratio: a regression check that stays fair on a loaded machine.
+``os.getloadavg()`` is printed with the figures.
 """
 
 from __future__ import annotations
@@ -213,9 +220,11 @@ def worker(args):
 # ------------------------------------------------------------------------ driver
 
 
-def run_worker(argv, *, devices=1, tmp="/tmp"):
+def run_worker(argv, *, devices=1, tmp="/tmp", source=None):
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
+    if source is not None:  # import rbx from another source tree
+        env["PYTHONPATH"] = os.pathsep.join([str(source), env.get("PYTHONPATH", "")])
     argv = [str(a) for a in argv]
     proc = subprocess.run(
         [sys.executable, __file__, "--worker", *argv], env=env, capture_output=True, text=True
@@ -231,10 +240,15 @@ def main():
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--worker", nargs=argparse.REMAINDER)
     ap.add_argument("--quick", action="store_true", help="smaller samples (smoke test)")
+    ap.add_argument("--ab", metavar="PATH", help="compare with the rbx of another source tree")
     args = ap.parse_args()
     if args.worker:
         return worker(args.worker)
+    if args.ab:
+        return ab_compare(args.ab, args.reps)
     import numpy as np
+
+    print(f"load average before: {os.getloadavg()}", flush=True)
 
     ncpu = os.cpu_count() or 1
     tmp = f"/tmp/rbx_bench_{os.getpid()}"
@@ -352,6 +366,40 @@ def main():
             )
     arm = [r for r in rows if r["traj"] == arm_n]
     print(f"2R arm: rbx {arm[0]['steps_per_s'] / arm[1]['steps_per_s']:.2f}× MuJoCo rollout")
+    print(f"load average after: {os.getloadavg()}")
+
+
+def ab_compare(other: str, rounds: int):
+    """This rbx vs the rbx in ``other``, alternating worker runs; medians and ratios."""
+    import numpy as np
+
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    cases = [
+        ("pendulum 10,000 float64", ["rbx", "pendulum", 10_000, "float64"]),
+        ("pendulum 10,000 float32", ["rbx", "pendulum", 10_000, "float32"]),
+        ("2R arm 2,000 float64", ["rbx", "planar_2r", 2_000, "float64"]),
+    ]
+    times = {(c, t): [] for c, _ in cases for t in ("this", "other")}
+    compiles = {(c, t): [] for c, _ in cases for t in ("this", "other")}
+    print(f"load average before: {os.getloadavg()}", flush=True)
+    for r in range(rounds):
+        for name, argv in cases:
+            order = ("this", "other") if r % 2 == 0 else ("other", "this")
+            for tree in order:
+                src = here if tree == "this" else other
+                res = run_worker([*argv, 3, f"/tmp/rbx_ab_{os.getpid()}.npy"], source=src)
+                times[(name, tree)].append(res["time_s"])
+                compiles[(name, tree)].append(res["compile_s"])
+        print(f"  round {r + 1}/{rounds} done, load {os.getloadavg()}", flush=True)
+    print()
+    print(f"this tree: {here}; other tree: {other}; {rounds} alternating rounds")
+    print("| case | this: time [s] | other: time [s] | this / other | this: compile [s] |")
+    print("|---|---|---|---|---|")
+    for name, _ in cases:
+        a, b = (float(np.median(times[(name, t)])) for t in ("this", "other"))
+        ca = float(np.median(compiles[(name, "this")]))
+        print(f"| {name} | {a:.3f} | {b:.3f} | {a / b:.2f} | {ca:.2f} |")
+    print(f"load average after: {os.getloadavg()}")
 
 
 if __name__ == "__main__":
