@@ -13,6 +13,10 @@ A config file holds the runner's keys (``experiment``, ``name``, ``seed``,
 ``precision``) at the top level; everything else goes to the experiment's
 ``Config``. Unknown keys, wrong types and out-of-range values raise
 :class:`ConfigError` naming the dotted key, the value and what is allowed.
+NaN is never accepted; ±inf only in fields declared with ``allow_inf=True``
+(limits, where inf means "no limit"), never inside free-form tables. A
+params dataclass whose fields use :func:`rbx.core.param` (the same metadata)
+can be read directly with :func:`from_dict`.
 """
 
 from __future__ import annotations
