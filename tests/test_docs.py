@@ -6,7 +6,13 @@ import re
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-PAGES = ["README.md", "docs/coursework.md"]
+PAGES = [
+    "README.md",
+    "docs/coursework.md",
+    "docs/engine.md",
+    "docs/simulation.md",
+    "docs/actuation_and_control.md",
+]
 
 
 def _blocks():
