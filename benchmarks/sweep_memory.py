@@ -11,7 +11,10 @@ peak resident memory (``ru_maxrss``, the whole process: JAX runtime,
 compiled code, chunk buffers), disk use, load average.
 
 Run: ``.venv/bin/python benchmarks/sweep_memory.py --rollouts 1000000``
-(``--rollouts 100000000`` for the full 10⁸ run, about an hour on 2 cores).
+(``--rollouts 100000000`` for the full 10⁸ run, 10–20 minutes on 2 cores).
+``--overhead`` instead times, in one process after one compile, the same sweep
+in memory, through a store, and through a store interrupted after half of its
+chunks and then resumed (and checks that the result is identical).
 """
 
 from __future__ import annotations
@@ -56,6 +59,91 @@ def _settled_count(path: Path, *, block_rows: int = 1 << 20) -> tuple[int, int]:
     return settled, rows
 
 
+class _StopAfter:
+    """Stop flag: on once ``k`` chunk files are in the store (a simulated interruption)."""
+
+    def __init__(self, store_path: Path, k: int):
+        self.dir, self.k = store_path / "chunks", k
+
+    def is_set(self):
+        return self.dir.is_dir() and sum(1 for _ in self.dir.glob("chunk-*.npz")) >= self.k
+
+
+def overhead(args):
+    """Time the same sweep in memory, through a store, and interrupted at half + resumed."""
+    import jax
+
+    jax.config.update("jax_enable_x64", args.dtype == "float64")
+    import jax.numpy as jnp
+    import numpy as np
+
+    import rbx
+    from rbx.systems import pendulum
+
+    side = int(round(args.states**0.5))
+    s = rbx.sim.grid_states([-3.0, 3.0], [-6.0, 6.0], (side, args.states // side), dtype=args.dtype)
+    damping = np.linspace(0.05, 2.0, args.rollouts // args.states)
+    root = Path(tempfile.mkdtemp(prefix="rbx-resume-overhead-"))
+    n_chunks = -(-args.rollouts // args.chunk_size)
+
+    def peak_speed(params, carry, state, t):
+        return jnp.maximum(carry, jnp.abs(state.qd[0]))
+
+    def go(store=None):
+        return rbx.sweep(
+            pendulum.system,
+            pendulum.Params(),
+            s.q,
+            s.qd,
+            dt=0.01,
+            steps=args.steps,
+            params_batch={"damping": damping},
+            reduce=peak_speed,
+            init=jnp.zeros((), args.dtype),
+            chunk_size=args.chunk_size,
+            checkpoint=store,
+        )
+
+    go()  # compile once
+    times = {"in_memory": [], "store": [], "interrupted_half": [], "resume": []}
+    for rep in range(args.reps):
+        t0 = time.perf_counter()
+        ref = go()
+        times["in_memory"].append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        go(rbx.sim.SweepStore(root / f"full-{rep}"))
+        times["store"].append(time.perf_counter() - t0)
+        path = root / f"half-{rep}"
+        t0 = time.perf_counter()
+        try:
+            go(rbx.sim.SweepStore(path, stop=_StopAfter(path, n_chunks // 2)))
+        except rbx.sim.SweepInterrupted:
+            pass
+        times["interrupted_half"].append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        res = go(rbx.sim.SweepStore(path))
+        times["resume"].append(time.perf_counter() - t0)
+        assert np.array_equal(res.q, ref.q) and np.array_equal(res.carry, ref.carry)
+    shutil.rmtree(root, ignore_errors=True)
+    med = {k: round(sorted(v)[len(v) // 2], 3) for k, v in times.items()}
+    print(
+        json.dumps(
+            {
+                "rollouts": args.rollouts,
+                "chunks": n_chunks,
+                "median_s": med,
+                "store_overhead": round(med["store"] / med["in_memory"] - 1, 3),
+                "interrupted_plus_resume_over_store": round(
+                    (med["interrupted_half"] + med["resume"]) / med["store"] - 1, 3
+                ),
+                "identical": True,
+                "devices": len(jax.devices()),
+                "loadavg": os.getloadavg(),
+            }
+        )
+    )
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rollouts", type=int, default=1_000_000)
@@ -65,10 +153,18 @@ def main():
     ap.add_argument("--dtype", choices=("float32", "float64"), default="float64")
     ap.add_argument("--dir", default=None, help="store directory (default: a temporary one)")
     ap.add_argument("--keep", action="store_true", help="keep the store afterwards")
+    ap.add_argument(
+        "--overhead",
+        action="store_true",
+        help="instead: time in-memory vs store vs interrupted-at-half + resume (same process)",
+    )
+    ap.add_argument("--reps", type=int, default=3, help="repetitions for --overhead")
     args = ap.parse_args()
     if args.rollouts % args.states:
         ap.error("--rollouts must be a multiple of --states")
     _use_all_cores()
+    if args.overhead:
+        return overhead(args)
 
     import jax
 

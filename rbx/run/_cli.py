@@ -102,6 +102,7 @@ def run_config(config_path, overrides=(), out="runs", *, resume=None):
         with _longrun.StopOnInterrupt() as run.interrupt:
             metrics = module.run(cfg, run)
         metrics = {} if metrics is None else dict(metrics)
+        metrics = _longrun.float32_caveat(module, settings.precision, metrics, run.log)
         metrics.setdefault("wall_time_s", time.perf_counter() - t0)
         run.save_metrics(metrics)
         prov["wall_time_s"] = time.perf_counter() - t0

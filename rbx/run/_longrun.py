@@ -287,3 +287,20 @@ def is_disk_full(err: OSError) -> bool:
     import errno
 
     return err.errno in (errno.ENOSPC, getattr(errno, "EDQUOT", -1), errno.EFBIG)
+
+
+# ------------------------------------------------------------- precision
+
+
+def float32_caveat(module, precision: str, metrics: dict, log) -> dict:
+    """Warn (run log + ``metrics["float32_warning"]``) when a float32 run is known inaccurate.
+
+    An experiment module declares ``FLOAT32_CAVEAT = "<what is off, measured
+    against float64>"`` when its float32 metrics differ from float64 beyond
+    the tolerance of ``benchmarks/precision.py``.
+    """
+    caveat = getattr(module, "FLOAT32_CAVEAT", None)
+    if precision != "float32" or not caveat:
+        return metrics
+    log(f'warning: float32: {caveat}; run with precision = "float64" for accurate results')
+    return {**metrics, "float32_warning": caveat}

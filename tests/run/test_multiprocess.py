@@ -114,3 +114,72 @@ def test_two_processes_equal_one_and_each_writes_its_share(tmp_path):
     assert names(tmp_path / "store-multi") == names(tmp_path / "store-single")
     for f in (tmp_path / "store-single" / "result").glob("leaf-*.npy"):
         assert f.read_bytes() == (tmp_path / "store-multi" / "result" / f.name).read_bytes()
+
+
+CONFIG = """
+experiment = "phase_portrait"
+name = "mp"
+damping = [0.1, 1.0]
+basin_grid = [30, 20]
+trajectory_grid = [2, 2]
+field_grid = [6, 4]
+dt = 0.02
+duration = 4.0
+chunk_size = 128
+
+[system]
+kind = "pendulum"
+"""
+
+
+def _rbx(cwd, devices, *args):
+    env = {**os.environ, "RBX_CPU_DEVICES": str(devices), "JAX_PLATFORMS": "cpu"}
+    env.pop("XLA_FLAGS", None)
+    code = "from rbx.run import console_main; console_main()"
+    return subprocess.Popen(
+        [sys.executable, "-c", code, "run", *map(str, args)],
+        cwd=cwd,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def _wait(proc, timeout=300):
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        pytest.fail(f"rbx run timed out\n{err[-3000:]}")
+    assert proc.returncode == 0, err[-3000:]
+    return out, err
+
+
+def test_cli_two_processes_write_the_run_directory_of_one(tmp_path):
+    (tmp_path / "mp.toml").write_text(CONFIG)
+    port = _free_port()
+    flags = ["--no-compile-cache", "--coordinator", f"127.0.0.1:{port}", "--num-processes", "2"]
+    multi = [
+        _rbx(tmp_path, 1, "mp.toml", "--out", "multi", *flags, "--process-id", i) for i in range(2)
+    ]
+    single = _rbx(tmp_path, 2, "mp.toml", "--out", "single", "--no-compile-cache")
+    (out0, err0), (out1, err1) = (_wait(p) for p in multi)
+    _wait(single)
+    # Only process 0 prints the summary (gloo itself prints a "[Gloo] … connected" line).
+    assert json.loads(out0[out0.index("{") :])["rollouts"] == 1200 and "{" not in out1
+    runs = [sorted((tmp_path / d / "phase_portrait").iterdir()) for d in ("multi", "single")]
+    assert [len(r) for r in runs] == [1, 1]  # the other process wrote no run directory
+    a, b = runs[0][0], runs[1][0]
+    files = lambda d: sorted(str(p.relative_to(d)) for p in d.rglob("*") if p.is_file())  # noqa: E731
+    assert files(a) == files(b)
+    for name in ("basins.npz", "trajectories.npz"):
+        with np.load(a / name) as x, np.load(b / name) as y:
+            for key in x.files:
+                assert np.array_equal(x[key], y[key]), f"{name}:{key}"
+    ma, mb = (json.loads((d / "metrics.json").read_text()) for d in (a, b))
+    ma.pop("wall_time_s"), mb.pop("wall_time_s")
+    assert ma == mb
+    prov = json.loads((a / "provenance.json").read_text())
+    assert len(prov["devices"]) == 2
