@@ -107,7 +107,10 @@ class StopOnInterrupt:
         self._previous = None
 
     def _handle(self, signum, frame):
-        if self.event.is_set() or not any(s.active for s in self.stores):
+        from ..sim._distributed import process_count
+
+        # Several processes cannot agree on where to stop: stop at once (resume from the chunks).
+        if self.event.is_set() or not any(s.active for s in self.stores) or process_count() > 1:
             raise KeyboardInterrupt
         self.event.set()
         print(

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from rbx.run import _cli as cli
-from rbx.run import _rundir
+from rbx.run import _longrun, _rundir
 from rbx.sim import _checkpoint
 
 CONFIG = """
@@ -221,3 +221,16 @@ def test_two_runs_in_the_same_second_with_the_same_name_are_both_kept(tmp_path):
     assert fa != fb and fa.parent == fb.parent
     assert {(fa / "which.txt").read_text(), (fb / "which.txt").read_text()} == {"a", "b"}
     assert fb.name == fa.name + "-2"
+
+
+def test_float32_caveat_is_logged_and_flagged_only_in_float32():
+    class Module:
+        FLOAT32_CAVEAT = "energy drift 1e-3 J instead of 1e-9 J"
+
+    lines = []
+    got = _longrun.float32_caveat(Module, "float32", {"a": 1.0}, lines.append)
+    assert got == {"a": 1.0, "float32_warning": Module.FLOAT32_CAVEAT}
+    assert lines and "warning: float32" in lines[0] and Module.FLOAT32_CAVEAT in lines[0]
+    assert _longrun.float32_caveat(Module, "float64", {"a": 1.0}, lines.append) == {"a": 1.0}
+    assert _longrun.float32_caveat(object(), "float32", {"a": 1.0}, lines.append) == {"a": 1.0}
+    assert len(lines) == 1
