@@ -1,0 +1,40 @@
+"""The shape of the experiment modules: thin, and none imports another."""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
+KINDS = sorted(p.stem for p in EXPERIMENTS.glob("*.py") if not p.name.startswith("_"))
+THIN = ["arm_tracking", "lyapunov_sweep", "motor_curves", "phase_portrait", "simulate", "swing_up"]
+
+
+def _tree(name):
+    return ast.parse((EXPERIMENTS / f"{name}.py").read_text())
+
+
+@pytest.mark.parametrize("name", KINDS)
+def test_no_experiment_imports_another(name):
+    for node in ast.walk(_tree(name)):
+        if isinstance(node, ast.ImportFrom) and node.level == 1:
+            targets = [node.module] if node.module else [a.name for a in node.names]
+            for t in targets:
+                assert t.split(".")[0].startswith("_"), f"{name} imports experiment {t}"
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            parts = node.module.split(".")
+            if parts[0] == "rbx_experiments" and len(parts) > 1:
+                assert parts[1].startswith("_"), f"{name} imports experiment {node.module}"
+
+
+@pytest.mark.parametrize("name", THIN)
+def test_thin_experiment_contract(name):
+    tree = _tree(name)
+    top = {n.name for n in tree.body if isinstance(n, ast.FunctionDef | ast.ClassDef)}
+    assert {"Config", "compute", "summarize", "figures", "run"} <= top
+    for node in ast.walk(tree):
+        if isinstance(node, ast.FunctionDef):
+            lines = node.end_lineno - node.lineno + 1
+            assert lines <= 80, f"{name}.{node.name} has {lines} lines"
+        if isinstance(node, ast.FunctionDef) and node.name == "run":
+            assert lines <= 30, f"{name}.run has {lines} lines"
