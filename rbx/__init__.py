@@ -13,6 +13,7 @@ one topic namespace each:
     rbx.analysis        Lyapunov analysis
     rbx.identification  recordings, filters, parameter fits, excitation design
     rbx.systems         the shipped systems (pendulum, planar_2r, rrp_leg, slider_crank)
+    rbx.robots          robots from URDF/MJCF: link kinematics, recursive dynamics, pose IK
     rbx.run             configs, run directories, the ``rbx`` command
 """
 
@@ -44,4 +45,5 @@ from . import control as control
 from . import analysis as analysis
 from . import identification as identification
 from . import systems as systems
+from . import robots as robots
 from . import run as run
