@@ -1,0 +1,215 @@
+"""Forward kinematics and Jacobians of every link of a :class:`Robot`.
+
+World poses are built body by body, T_b = T_parent · origin_b · J_b(θ_b), with
+the joint motion
+
+    revolute:   J = [[c 𝟙 + s [a] + (1 − c) a aᵀ, 0], [0, 1]]   (c = cos θ, s = sin θ)
+    prismatic:  J = [[𝟙, a θ], [0, 1]]
+
+and θ_b = multiplier · q_k + offset (a plain joint has multiplier 1, offset 0).
+The space Jacobian of a link stacks, for each coordinate k, the world screw
+axes of the bodies between it and the base that k drives:
+
+    J_s[:, k] = Σ_b multiplier_b S_b,  S_b = (a_w, p_b × a_w) (revolute) or (0, a_w) (prismatic)
+
+with rows (ω, v), v the velocity of the point at the world origin (as
+:func:`rbx.kinematics.jacobian_space`); the body Jacobian is
+J_b = Ad_{T⁻¹} J_s, in the link's own frame.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from . import _scalar as s
+from ._model import PRISMATIC, Robot, RobotParams
+
+FRAMES = ("space", "body")
+
+
+def _joint_rotation(axis, c, sn):
+    """c 𝟙 + s [a] + (1 − c) a aᵀ as a folded 3×3 tuple (constant axis a)."""
+    a = s.const_vec(axis)
+    K = ((0.0, -a[2], a[1]), (a[2], 0.0, -a[0]), (-a[1], a[0], 0.0))
+    c1 = 1.0 - c
+    rows = []
+    for i in range(3):
+        row = []
+        for j in range(3):
+            aa = s.const(a[i] * a[j])
+            if i == j and aa == 1.0:
+                row.append(1.0)
+                continue
+            e = s.mul(sn, K[i][j])
+            if i == j:
+                e = s.add(e, c)
+            row.append(s.add(e, s.mul(c1, aa)))
+        rows.append(tuple(row))
+    return tuple(rows)
+
+
+def joint_angles(robot: Robot, q):
+    """θ of every moving joint as a list of scalars (θ_b = multiplier · q_k + offset)."""
+    out = []
+    for body in robot.bodies[1:]:
+        out.append(s.add(s.mul(s.const(body.multiplier), q[body.coordinate]), s.const(body.offset)))
+    return out
+
+
+def body_frames(robot: Robot, q):
+    """World pose (R, p) of every body, and the world joint axis a_w, as folded tuples.
+
+    Returns:
+        R: list of 3×3 tuples, p: list of 3-tuples, axis: list of 3-tuples (None for the base).
+    """
+    R = [s.const_mat(np.eye(3))]
+    p = [(0.0, 0.0, 0.0)]
+    axis = [None]
+    theta = joint_angles(robot, q)
+    for b, body in enumerate(robot.bodies[1:], start=1):
+        Rp, pp = R[body.parent], p[body.parent]
+        Ro = s.matmul(Rp, s.const_mat(body.origin[:3, :3]))
+        po = s.vadd(pp, s.matvec(Rp, s.const_vec(body.origin[:3, 3])))
+        aw = s.matvec(Ro, s.const_vec(body.axis))
+        th = theta[b - 1]
+        if body.kind == PRISMATIC:
+            R.append(Ro)
+            p.append(s.vadd(po, s.vscale(th, aw)))
+        else:
+            R.append(s.matmul(Ro, _joint_rotation(body.axis, jnp.cos(th), jnp.sin(th))))
+            p.append(po)
+        axis.append(aw)
+    return R, p, axis
+
+
+def screw_axes(robot: Robot, p, axis):
+    """World screw axis S_b = (ω, v) of every moving body (index 0: None)."""
+    S = [None]
+    for b, body in enumerate(robot.bodies[1:], start=1):
+        a = axis[b]
+        if body.kind == PRISMATIC:
+            S.append(((0.0, 0.0, 0.0), a))
+        else:
+            S.append((a, s.cross(p[b], a)))
+    return S
+
+
+def _ancestors(robot: Robot, b: int) -> list[int]:
+    """Moving bodies from b down to the base (b included, base excluded)."""
+    out = []
+    while b > 0:
+        out.append(b)
+        b = robot.bodies[b].parent
+    return out
+
+
+def _pose_matrix(R, p, dtype):
+    rows = [jnp.stack([jnp.asarray(x, dtype) for x in (*R[i], p[i])]) for i in range(3)]
+    rows.append(jnp.asarray([0, 0, 0, 1], dtype))
+    return jnp.stack(rows)
+
+
+def _link_pose_tuples(robot: Robot, R, p, link: int):
+    b = robot.link_body[link]
+    off = robot.link_offset[link]
+    Rl = s.matmul(R[b], s.const_mat(off[:3, :3]))
+    pl = s.vadd(p[b], s.matvec(R[b], s.const_vec(off[:3, 3])))
+    return Rl, pl
+
+
+def link_poses(robot: Robot, params: RobotParams, q) -> jnp.ndarray:
+    """World pose of every link frame, shape ``(L, 4, 4)`` in ``robot.link_names`` order.
+
+    Args:
+        q: coordinates, shape ``(n,)`` [rad or m]. ``params`` is unused (the
+            geometry is static) and kept for a uniform signature.
+    """
+    del params
+    q = jnp.asarray(q)
+    R, p, _ = body_frames(robot, q)
+    return jnp.stack(
+        [
+            _pose_matrix(*_link_pose_tuples(robot, R, p, i), q.dtype)
+            for i in range(len(robot.link_names))
+        ]
+    )
+
+
+def link_pose(robot: Robot, params: RobotParams, q, link) -> jnp.ndarray:
+    """World pose T ∈ SE(3) of one link frame (name or index), shape ``(4, 4)``."""
+    del params
+    q = jnp.asarray(q)
+    i = robot.link_index(link)
+    R, p, _ = body_frames(robot, q)
+    return _pose_matrix(*_link_pose_tuples(robot, R, p, i), q.dtype)
+
+
+def _space_columns(robot, S, b):
+    """Columns of the space Jacobian of body b as a list (length n) of 6-tuples (or None)."""
+    cols = [None] * robot.n_q
+    for j in _ancestors(robot, b):
+        body = robot.bodies[j]
+        m = s.const(body.multiplier)
+        sw = tuple(s.mul(m, x) for x in (*S[j][0], *S[j][1]))
+        k = body.coordinate
+        if cols[k] is not None:
+            sw = tuple(s.add(x, y) for x, y in zip(cols[k], sw, strict=True))
+        cols[k] = sw
+    return cols
+
+
+def _jacobian_tuples(robot, R, p, S, link, frame):
+    if frame not in FRAMES:
+        raise ValueError(f"frame must be one of {FRAMES}, got {frame!r}")
+    cols = _space_columns(robot, S, robot.link_body[link])
+    if frame == "body":
+        Rl, pl = _link_pose_tuples(robot, R, p, link)
+        out = []
+        for c in cols:
+            if c is None:
+                out.append(None)
+                continue
+            w, v = c[:3], c[3:]
+            out.append((*s.matTvec(Rl, w), *s.matTvec(Rl, s.vadd(v, s.cross(w, pl)))))
+        cols = out
+    return cols
+
+
+def _stack_jacobian(cols, dtype):
+    zero = jnp.zeros((), dtype)
+    return jnp.stack(
+        [
+            jnp.stack([zero if c is None else jnp.asarray(c[r], dtype) for c in cols])
+            for r in range(6)
+        ]
+    )
+
+
+def link_jacobian(robot: Robot, params: RobotParams, q, link, *, frame: str = "space"):
+    """Geometric Jacobian of a link frame, shape ``(6, n)``, rows (ω, v).
+
+    ``frame="space"``: V_s = J q̇ is the link's spatial twist (v: velocity of the
+    point at the world origin). ``frame="body"``: the body twist, in the link's
+    frame (v: velocity of the link origin).
+    """
+    del params
+    q = jnp.asarray(q)
+    i = robot.link_index(link)
+    R, p, axis = body_frames(robot, q)
+    S = screw_axes(robot, p, axis)
+    return _stack_jacobian(_jacobian_tuples(robot, R, p, S, i, frame), q.dtype)
+
+
+def link_jacobians(robot: Robot, params: RobotParams, q, *, frame: str = "space"):
+    """Jacobians of every link, shape ``(L, 6, n)`` (see :func:`link_jacobian`)."""
+    del params
+    q = jnp.asarray(q)
+    R, p, axis = body_frames(robot, q)
+    S = screw_axes(robot, p, axis)
+    return jnp.stack(
+        [
+            _stack_jacobian(_jacobian_tuples(robot, R, p, S, i, frame), q.dtype)
+            for i in range(len(robot.link_names))
+        ]
+    )

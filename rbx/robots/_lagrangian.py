@@ -1,0 +1,112 @@
+"""A robot's energies, written once for any tree, and its ``rbx.System``.
+
+With V_b = (ω_b, v_b) the body twist of body b (in its own frame, v_b the
+velocity of its origin) and (m_b, h_b = m_b c_b, I_b) its merged inertia about
+that origin,
+
+    T = Σ_b ½ V_bᵀ 𝒢_b V_b + ½ Σ_j a_j θ̇_j²
+      = Σ_b ½ (ω_b·I_b ω_b + 2 ω_b·(h_b × v_b) + m_b v_b·v_b) + ½ Σ_j a_j θ̇_j²
+    V = −g · Σ_b (m_b p_b + R_b h_b)
+
+(a_j: armature of moving joint j, θ̇ = E q̇). The non-conservative force is
+viscous damping and Coulomb friction at every moving joint, mapped onto the
+coordinates by the mimic matrix: Q = Eᵀ (−d ⊙ θ̇ − f ⊙ sign θ̇).
+The rest — M, C, G, forward and inverse dynamics — the engine derives.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from ..core._system import System
+from . import _scalar as s
+from ._model import PRISMATIC, Robot, RobotParams, body_inertias
+
+
+def _joint_rates(robot: Robot, qd):
+    return [s.mul(s.const(b.multiplier), qd[b.coordinate]) for b in robot.bodies[1:]]
+
+
+def _frames(robot: Robot, q):
+    """World rotation R_b ``(3, 3)``, origin p_b ``(3,)`` and joint axis a_b of every body.
+
+    Written with small array operations (not scalars): the Lagrangian path is
+    differentiated twice by the engine, and a compact graph keeps that cheap
+    to compile.
+    """
+    dt = jnp.result_type(q)
+    R, p, axis = [jnp.eye(3, dtype=dt)], [jnp.zeros(3, dt)], [None]
+    for body in robot.bodies[1:]:
+        th = body.multiplier * q[body.coordinate] + body.offset
+        Ro = R[body.parent] @ jnp.asarray(body.origin[:3, :3], dt)
+        po = p[body.parent] + R[body.parent] @ jnp.asarray(body.origin[:3, 3], dt)
+        a = np.asarray(body.axis)
+        aw = Ro @ jnp.asarray(a, dt)
+        if body.kind == PRISMATIC:
+            R.append(Ro)
+            p.append(po + th * aw)
+        else:
+            K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+            c, sn = jnp.cos(th), jnp.sin(th)
+            J = c * np.eye(3) + sn * K + (1 - c) * np.outer(a, a)
+            R.append(Ro @ J.astype(dt))
+            p.append(po)
+        axis.append(aw)
+    return R, p, axis
+
+
+def kinetic_energy(robot: Robot, params: RobotParams, q, qd):
+    """T(q, q̇) [J] from the link twists (see module docstring)."""
+    R, p, axis = _frames(robot, q)
+    mass, h, I = body_inertias(robot, params)
+    dt = jnp.result_type(q, qd)
+    W = [(jnp.zeros(3, dt), jnp.zeros(3, dt))]  # world twists (ω, v at the world origin)
+    T = jnp.zeros((), dt)
+    rates = []
+    for b, body in enumerate(robot.bodies[1:], start=1):
+        rate = body.multiplier * qd[body.coordinate]
+        rates.append(rate)
+        w0, v0 = W[body.parent]
+        if body.kind == PRISMATIC:
+            w, v = w0, v0 + rate * axis[b]
+        else:
+            w = w0 + rate * axis[b]
+            v = v0 + rate * jnp.cross(p[b], axis[b])
+        W.append((w, v))
+        wb = R[b].T @ w  # body twist: ω_b = Rᵀ ω, v_b = Rᵀ (v + ω × p)
+        vb = R[b].T @ (v + jnp.cross(w, p[b]))
+        T = T + wb @ (I[b] @ wb) + 2.0 * wb @ jnp.cross(h[b], vb) + mass[b] * (vb @ vb)
+    T = T + jnp.sum(params.armature * jnp.stack(rates) ** 2)
+    return 0.5 * T
+
+
+def potential_energy(robot: Robot, params: RobotParams, q):
+    """V(q) = −g · Σ_b (m_b p_b + R_b h_b) [J]."""
+    R, p, _ = _frames(robot, q)
+    mass, h, _ = body_inertias(robot, params)
+    first = sum(mass[b] * p[b] + R[b] @ h[b] for b in range(1, len(robot.bodies)))
+    return -params.gravity @ first
+
+
+def joint_friction_force(robot: Robot, params: RobotParams, q, qd):
+    """Q = Eᵀ (−d ⊙ θ̇ − f ⊙ sign θ̇), shape ``(n,)`` [N·m or N]."""
+    del q
+    rates = _joint_rates(robot, qd)
+    Q = [0.0] * robot.n_q
+    for j, (body, r) in enumerate(zip(robot.bodies[1:], rates, strict=True)):
+        tau = -params.damping[j] * r - params.friction[j] * jnp.sign(r)
+        Q[body.coordinate] = s.add(Q[body.coordinate], s.mul(s.const(body.multiplier), tau))
+    return jnp.stack([jnp.asarray(x, jnp.result_type(qd)) * jnp.ones((), qd.dtype) for x in Q])
+
+
+def robot_system(robot: Robot) -> System:
+    """The ``rbx.System`` of a robot over its coordinates q (names: ``robot.joint_names``)."""
+    return System(
+        kinetic_energy=lambda params, q, qd: kinetic_energy(robot, params, q, qd),
+        potential_energy=lambda params, q: potential_energy(robot, params, q),
+        n_q=robot.n_q,
+        coordinate_names=robot.joint_names,
+        generalized_force=lambda params, q, qd: joint_friction_force(robot, params, q, qd),
+        name=robot.name,
+    )

@@ -1,0 +1,206 @@
+"""Recursive rigid-body dynamics in the world frame (Newton–Euler, composite bodies).
+
+Everything is expressed in world coordinates, so no frame changes appear in
+the recursions: with S_b the world screw axis of body b (see
+:mod:`rbx.robots._kinematics`) and 𝕀_b = (m, h, I_O) its spatial inertia about
+the world origin (h = m c the first moment, I_O the rotational inertia about
+the origin),
+
+    𝕀 (ω, v) = (I_O ω + h × v,  m v − h × ω)
+
+- **CRBA**: composite inertias 𝕀ᶜ_b = Σ_{subtree} 𝕀, F_b = 𝕀ᶜ_b S_b,
+  M_bj = S_j · F_b for j an ancestor of b (or b); then M = Eᵀ M_θ E + Eᵀ diag(a) E.
+- **RNEA**: V_b = V_p + S_b θ̇_b, A_b = A_p + (V_b × S_b) θ̇_b + S_b θ̈_b with
+  A_base = (0, −g) (gravity as a base acceleration), F_b = 𝕀_b A_b + V_b ×* 𝕀_b V_b,
+  summed over subtrees, τ_θ = S_b · F_b^{subtree}; τ = Eᵀ (τ_θ + a ⊙ θ̈).
+- **Forward dynamics**: M q̈ = τ + Q_nc − h(q, q̇) with h the RNEA at q̈ = 0,
+  solved by an unrolled square-root-free Cholesky.
+
+Every quantity is a tuple of scalars (one batch array per scalar under
+``vmap``), with the model's zeros and ones folded at trace time. Mimic
+joints enter through E (θ = E q + θ₀), so they are exact.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from ..core._linalg import ldl_solve_scalars
+from . import _scalar as s
+from ._kinematics import body_frames, screw_axes
+from ._lagrangian import joint_friction_force
+from ._model import Robot, RobotParams, body_inertias
+
+_ZERO3 = (0.0, 0.0, 0.0)
+
+
+def _world_inertias(robot: Robot, params: RobotParams, R, p):
+    """(m, h, I_O) of each body about the world origin in world axes (index 0: None).
+
+    I_Oʷ = R I_O Rᵀ + m (|p|² 𝟙 − p pᵀ) + 2 (p·h_w) 𝟙 − p h_wᵀ − h_w pᵀ,  h_w = R h,
+    first moment about the origin m p + h_w.
+    """
+    mass, h, I = body_inertias(robot, params)
+    out = [None]
+    for b in range(1, len(robot.bodies)):
+        m = mass[b]
+        hw = s.matvec(R[b], tuple(h[b, i] for i in range(3)))
+        Ib = tuple(tuple(I[b, i, j] for j in range(3)) for i in range(3))
+        Iw = [list(r) for r in s.sym_sandwich(R[b], Ib)]
+        pb = p[b]
+        pp = s.dot(pb, pb)
+        ph = s.dot(pb, hw)
+        for i in range(3):
+            for j in range(i, 3):
+                e = s.sub(
+                    s.mul(m, s.neg(s.mul(pb[i], pb[j]))),
+                    s.add(s.mul(pb[i], hw[j]), s.mul(hw[i], pb[j])),
+                )
+                if i == j:
+                    e = s.add(e, s.add(s.mul(m, pp), 2.0 * ph))
+                Iw[i][j] = s.add(Iw[i][j], e)
+                Iw[j][i] = Iw[i][j]
+        first = s.vadd(s.vscale(m, pb), hw)
+        out.append((m, first, tuple(tuple(r) for r in Iw)))
+    return out
+
+
+def _apply_inertia(inertia, w, v):
+    """𝕀 (ω, v) = (I_O ω + h × v, m v − h × ω)."""
+    m, h, I = inertia
+    return s.vadd(s.matvec(I, w), s.cross(h, v)), s.vsub(s.vscale(m, v), s.cross(h, w))
+
+
+def _inertia_sum(a, b):
+    return (
+        s.add(a[0], b[0]),
+        s.vadd(a[1], b[1]),
+        tuple(
+            tuple(s.add(x, y) for x, y in zip(ra, rb, strict=True))
+            for ra, rb in zip(a[2], b[2], strict=True)
+        ),
+    )
+
+
+def _children(robot: Robot):
+    ch = [[] for _ in robot.bodies]
+    for b, body in enumerate(robot.bodies[1:], start=1):
+        ch[body.parent].append(b)
+    return ch
+
+
+def _mass_entries(robot: Robot, params: RobotParams, q):
+    """M as nested lists of scalars (CRBA, see module docstring)."""
+    R, p, axis = body_frames(robot, q)
+    S = screw_axes(robot, p, axis)
+    inertia = _world_inertias(robot, params, R, p)
+    nb = len(robot.bodies)
+    comp = list(inertia)
+    for b in reversed(range(2, nb)):
+        par = robot.bodies[b].parent
+        if par > 0:
+            comp[par] = _inertia_sum(comp[par], comp[b])
+    n = robot.n_q
+    M = [[0.0] * n for _ in range(n)]
+    arm = params.armature
+    for b in range(1, nb):
+        bb = robot.bodies[b]
+        n_, f_ = _apply_inertia(comp[b], *S[b])
+        j = b
+        while j > 0:
+            bj = robot.bodies[j]
+            Mbj = s.add(s.dot(S[j][0], n_), s.dot(S[j][1], f_))
+            w = s.mul(s.const(bb.multiplier * bj.multiplier), Mbj)
+            k, l = bb.coordinate, bj.coordinate
+            M[k][l] = s.add(M[k][l], w)
+            if j != b:
+                M[l][k] = s.add(M[l][k], w)
+            j = bj.parent
+        k = bb.coordinate
+        M[k][k] = s.add(M[k][k], s.mul(s.const(bb.multiplier**2), arm[b - 1]))
+    return M
+
+
+def _rnea_entries(robot: Robot, params: RobotParams, q, qd, qdd, *, gravity: bool = True):
+    """τ = M q̈ + C q̇ + G as a list of scalars (RNEA, see module docstring)."""
+    R, p, axis = body_frames(robot, q)
+    S = screw_axes(robot, p, axis)
+    inertia = _world_inertias(robot, params, R, p)
+    nb = len(robot.bodies)
+    g = params.gravity
+    V = [(_ZERO3, _ZERO3)]
+    A = [(_ZERO3, tuple(-g[i] for i in range(3)) if gravity else _ZERO3)]
+    F = [None]
+    rates, accs = [None], [None]
+    for b in range(1, nb):
+        bb = robot.bodies[b]
+        m = s.const(bb.multiplier)
+        rd = s.mul(m, qd[bb.coordinate]) if qd is not None else 0.0
+        rdd = s.mul(m, qdd[bb.coordinate]) if qdd is not None else 0.0
+        rates.append(rd)
+        accs.append(rdd)
+        Sw, Sv = S[b]
+        w0, v0 = V[bb.parent]
+        w, v = s.vadd(w0, s.vscale(rd, Sw)), s.vadd(v0, s.vscale(rd, Sv))
+        # (V × S) θ̇ with the motion cross product (ω, v) × (ω', v') = (ω × ω', ω × v' + v × ω')
+        cw = s.cross(w, Sw)
+        cv = s.vadd(s.cross(w, Sv), s.cross(v, Sw))
+        aw0, av0 = A[bb.parent]
+        aw = s.vadd(aw0, s.vadd(s.vscale(rd, cw), s.vscale(rdd, Sw)))
+        av = s.vadd(av0, s.vadd(s.vscale(rd, cv), s.vscale(rdd, Sv)))
+        V.append((w, v))
+        A.append((aw, av))
+        In, If = _apply_inertia(inertia[b], aw, av)
+        Pn, Pf = _apply_inertia(inertia[b], w, v)
+        # force cross product (ω, v) ×* (n, f) = (ω × n + v × f, ω × f)
+        F.append((s.vadd(In, s.vadd(s.cross(w, Pn), s.cross(v, Pf))), s.vadd(If, s.cross(w, Pf))))
+    for b in reversed(range(2, nb)):
+        par = robot.bodies[b].parent
+        if par > 0:
+            F[par] = (s.vadd(F[par][0], F[b][0]), s.vadd(F[par][1], F[b][1]))
+    tau = [0.0] * robot.n_q
+    arm = params.armature
+    for b in range(1, nb):
+        bb = robot.bodies[b]
+        t = s.add(s.dot(S[b][0], F[b][0]), s.dot(S[b][1], F[b][1]))
+        t = s.add(t, s.mul(arm[b - 1], accs[b]))
+        k = bb.coordinate
+        tau[k] = s.add(tau[k], s.mul(s.const(bb.multiplier), t))
+    return tau
+
+
+def _stack(entries, like):
+    z = jnp.zeros_like(like[0]) if like is not None else 0.0
+    return jnp.stack([jnp.asarray(x, like.dtype) + z for x in entries])
+
+
+def crba(robot: Robot, params: RobotParams, q):
+    """Mass matrix M(q) by the composite-rigid-body algorithm, shape ``(n, n)``."""
+    q = jnp.asarray(q)
+    M = _mass_entries(robot, params, q)
+    return jnp.stack([_stack(row, q) for row in M])
+
+
+def rnea(robot: Robot, params: RobotParams, q, qd, qdd):
+    """Rigid-body inverse dynamics τ = M q̈ + C q̇ + G by Newton–Euler, shape ``(n,)``.
+
+    Joint damping and friction are not included (as in Pinocchio's ``rnea``);
+    ``rbx.inverse_dynamics`` on ``robot.system`` returns τ − Q_nc.
+    """
+    q = jnp.asarray(q)
+    return _stack(_rnea_entries(robot, params, q, jnp.asarray(qd), jnp.asarray(qdd)), q)
+
+
+def recursive_forward_dynamics(robot: Robot, params: RobotParams, q, qd, tau):
+    """Joint accelerations q̈ from M q̈ = τ + Q_nc − h (CRBA + RNEA + unrolled Cholesky), ``(n,)``.
+
+    The same equation as ``rbx.forward_dynamics(robot.system, params, q, qd, tau)``,
+    computed recursively; Q_nc is the joint damping and Coulomb friction.
+    """
+    q, qd = jnp.asarray(q), jnp.asarray(qd)
+    tau = jnp.broadcast_to(jnp.asarray(tau, qd.dtype), qd.shape)
+    M = _mass_entries(robot, params, q)
+    h = _rnea_entries(robot, params, q, qd, None)
+    Q = joint_friction_force(robot, params, q, qd)
+    rhs = [tau[i] + Q[i] - h[i] for i in range(robot.n_q)]
+    return jnp.stack(ldl_solve_scalars(M, rhs)).astype(qd.dtype)

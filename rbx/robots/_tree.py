@@ -1,0 +1,245 @@
+"""From a parsed model description (links, joints) to a validated :class:`Robot`.
+
+Shared by the URDF and MJCF loaders: they produce :class:`LinkSpec` and
+:class:`JointSpec` records; :func:`build_robot` checks the tree (one root, no
+cycles, known names, supported joints, physical inertias), orders it depth
+first, merges fixed joints into bodies and reads the default params.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+
+from ._model import PRISMATIC, REVOLUTE, Body, JointLimits, Robot, RobotParams
+
+MOVING = ("revolute", "continuous", "prismatic")
+UNSUPPORTED = ("floating", "planar", "spherical", "ball", "free")
+
+
+class ModelError(ValueError):
+    """A robot description rbx cannot use; the message names the link or joint."""
+
+
+@dataclasses.dataclass
+class LinkSpec:
+    name: str
+    mass: float | None  # None: no inertial data
+    com: np.ndarray  # (3,) in the link frame
+    inertia: np.ndarray  # (3, 3) about the CoM, link-frame axes
+
+
+@dataclasses.dataclass
+class JointSpec:
+    name: str
+    kind: str  # revolute | continuous | prismatic | fixed
+    parent: str
+    child: str
+    origin: np.ndarray  # (4, 4)
+    axis: np.ndarray  # (3,)
+    lower: float = -np.inf
+    upper: float = np.inf
+    velocity: float = np.inf
+    effort: float = np.inf
+    damping: float = 0.0
+    friction: float = 0.0
+    armature: float = 0.0
+    mimic: tuple[str, float, float] | None = None  # (master, multiplier, offset)
+
+
+def check_inertia(link: LinkSpec, *, tol: float = 1e-9) -> None:
+    """Raise ModelError naming the link unless m ≥ 0 and I is symmetric PSD with
+    principal moments obeying the triangle inequality I₁ + I₂ ≥ I₃ (and a
+    massless link carries no inertia)."""
+    m, I = link.mass, np.asarray(link.inertia, float)
+    if not np.isfinite(m) or m < 0:
+        raise ModelError(f"link {link.name!r}: mass must be ≥ 0, got {m}")
+    if not np.all(np.isfinite(I)) or not np.all(np.isfinite(link.com)):
+        raise ModelError(f"link {link.name!r}: non-finite inertia or centre of mass")
+    scale = max(float(np.abs(I).max()), 1e-300)
+    if np.abs(I - I.T).max() > tol * scale:
+        raise ModelError(f"link {link.name!r}: inertia tensor is not symmetric: {I.tolist()}")
+    if m == 0 and np.abs(I).max() > 0:
+        raise ModelError(f"link {link.name!r}: mass 0 with a non-zero inertia tensor")
+    ev = np.linalg.eigvalsh(0.5 * (I + I.T))
+    if ev[0] < -tol * scale:
+        raise ModelError(
+            f"link {link.name!r}: inertia tensor has a negative principal moment {ev[0]:.3g}"
+        )
+    if ev[0] + ev[1] < ev[2] - tol * scale:
+        raise ModelError(
+            f"link {link.name!r}: principal moments {ev.tolist()} violate the triangle "
+            f"inequality I1 + I2 >= I3"
+        )
+
+
+def _children_and_root(links, joints):
+    names = [lk.name for lk in links]
+    if len(set(names)) != len(names):
+        dup = next(n for n in names if names.count(n) > 1)
+        raise ModelError(f"link {dup!r} is defined twice")
+    known = set(names)
+    child_of = {}
+    for j in joints:
+        if j.kind in UNSUPPORTED:
+            raise ModelError(
+                f"joint {j.name!r} has type {j.kind!r}: rbx supports revolute, continuous, "
+                f"prismatic and fixed joints (fixed-base models)"
+            )
+        if j.kind not in MOVING + ("fixed",):
+            raise ModelError(f"joint {j.name!r} has unknown type {j.kind!r}")
+        for end in (j.parent, j.child):
+            if end not in known:
+                raise ModelError(f"joint {j.name!r} refers to unknown link {end!r}")
+        if j.child in child_of:
+            raise ModelError(
+                f"link {j.child!r} is the child of two joints, {child_of[j.child].name!r} "
+                f"and {j.name!r} (closed loops are not supported)"
+            )
+        child_of[j.child] = j
+    roots = [n for n in names if n not in child_of]
+    if len(roots) != 1:
+        raise ModelError(f"the model must have exactly one root link, found {roots or 'none'}")
+    children = {n: [] for n in names}
+    for j in joints:
+        children[j.parent].append(j)
+    return roots[0], children, child_of
+
+
+def _depth_first(root, children, n_links):
+    order, stack, seen = [], [(root, None)], set()
+    while stack:
+        name, joint = stack.pop()
+        if name in seen:
+            raise ModelError(f"the kinematic graph has a cycle through link {name!r}")
+        seen.add(name)
+        order.append((name, joint))
+        for j in reversed(children[name]):
+            stack.append((j.child, j))
+    if len(order) != n_links:
+        missing = set(children) - seen
+        raise ModelError(f"links not connected to the root: {sorted(missing)}")
+    return order
+
+
+def _coordinates(order):
+    joints = [j for _, j in order if j is not None and j.kind in MOVING]
+    by_name = {j.name: j for j in joints}
+    coords = [j for j in joints if j.mimic is None]
+    index = {j.name: i for i, j in enumerate(coords)}
+    for j in joints:
+        if j.mimic is not None:
+            master = by_name.get(j.mimic[0])
+            if master is None:
+                raise ModelError(f"joint {j.name!r} mimics unknown moving joint {j.mimic[0]!r}")
+            if master.mimic is not None:
+                raise ModelError(
+                    f"joint {j.name!r} mimics {master.name!r}, itself a mimic joint "
+                    f"(chains of mimic joints are not supported)"
+                )
+    return coords, index
+
+
+def build_robot(name: str, links: list[LinkSpec], joints: list[JointSpec], *, dtype=None) -> Robot:
+    """Validate the tree and assemble the :class:`Robot` (see module docstring)."""
+    for lk in links:
+        if lk.mass is not None:
+            check_inertia(lk)
+    root, children, _ = _children_and_root(links, joints)
+    order = _depth_first(root, children, len(links))
+    spec = {lk.name: lk for lk in links}
+    for lname, _ in order[1:]:
+        if spec[lname].mass is None:
+            raise ModelError(
+                f"link {lname!r} has no <inertial> (mass, inertia); give one (mass 0 and a zero "
+                f"inertia for a pure frame)"
+            )
+    coords, cindex = _coordinates(order)
+
+    link_index, link_parent, link_joint, link_body, link_offset = {}, [], [], [], []
+    bodies = [Body(-1, "fixed", np.eye(4), np.zeros(3), -1, 0.0, 0.0, "")]
+    moving_names = []
+    for i, (lname, j) in enumerate(order):
+        link_index[lname] = i
+        if j is None:
+            link_parent.append(-1)
+            link_joint.append("")
+            link_body.append(0)
+            link_offset.append(np.eye(4))
+            continue
+        p = link_index[j.parent]
+        link_parent.append(p)
+        link_joint.append(j.name)
+        to_joint = link_offset[p] @ j.origin
+        if j.kind == "fixed":
+            link_body.append(link_body[p])
+            link_offset.append(to_joint)
+            continue
+        axis = np.asarray(j.axis, float)
+        if j.mimic is None:
+            coord, mult, off = cindex[j.name], 1.0, 0.0
+        else:
+            coord, mult, off = cindex[j.mimic[0]], float(j.mimic[1]), float(j.mimic[2])
+        kind = PRISMATIC if j.kind == "prismatic" else REVOLUTE
+        bodies.append(Body(link_body[p], kind, to_joint, axis, coord, mult, off, j.name))
+        moving_names.append(j.name)
+        link_body.append(len(bodies) - 1)
+        link_offset.append(np.eye(4))
+
+    _check_moving_mass(order, spec, link_body, bodies)
+    movers = [j for _, j in order if j is not None and j.kind in MOVING]
+    limits = JointLimits(
+        lower=np.array([j.lower for j in coords], float),
+        upper=np.array([j.upper for j in coords], float),
+        velocity=np.array([j.velocity for j in coords], float),
+        effort=np.array([j.effort for j in coords], float),
+    )
+    dt = dtype or jnp.result_type(float)
+    names = [n for n, _ in order]
+    params = RobotParams(
+        mass=jnp.asarray([spec[n].mass or 0.0 for n in names], dt),
+        com=jnp.asarray(np.stack([spec[n].com for n in names]), dt),
+        inertia=jnp.asarray(np.stack([spec[n].inertia for n in names]), dt),
+        damping=jnp.asarray([j.damping for j in movers], dt).reshape(-1),
+        friction=jnp.asarray([j.friction for j in movers], dt).reshape(-1),
+        armature=jnp.asarray([j.armature for j in movers], dt).reshape(-1),
+        gravity=jnp.asarray([0.0, 0.0, -9.81], dt),
+    )
+    if not coords:
+        raise ModelError(f"model {name!r} has no moving joints")
+    from ._lagrangian import robot_system  # local: the system closes over the finished tree
+
+    robot = Robot(
+        name=name,
+        joint_names=tuple(j.name for j in coords),
+        moving_joint_names=tuple(moving_names),
+        link_names=tuple(names),
+        link_parent=tuple(link_parent),
+        link_joint=tuple(link_joint),
+        bodies=tuple(bodies),
+        link_body=tuple(link_body),
+        link_offset=np.stack(link_offset),
+        limits=limits,
+        params=params,
+    )
+    return robot.replace(system=robot_system(robot))
+
+
+def _check_moving_mass(order, spec, link_body, bodies):
+    """Each moving joint must carry some mass or inertia (else M is singular)."""
+    B = len(bodies)
+    carried = np.zeros(B)
+    for (lname, _), b in zip(order, link_body, strict=True):
+        lk = spec[lname]
+        if lk.mass:
+            carried[b] += lk.mass + np.abs(lk.inertia).sum()
+    for b in reversed(range(1, B)):
+        carried[bodies[b].parent] += carried[b]
+    for b in range(1, B):
+        if carried[b] <= 0:
+            raise ModelError(
+                f"joint {bodies[b].joint!r} moves no mass (its links are all massless): "
+                f"the mass matrix would be singular"
+            )

@@ -1,0 +1,182 @@
+"""URDF loading with the standard library's XML parser.
+
+Reads ``<link><inertial>`` (mass, origin, inertia) and ``<joint>`` (type,
+parent, child, origin, axis, limit, dynamics, mimic). Visual and collision
+geometry, meshes, transmissions and Gazebo tags are ignored: kinematics and
+dynamics never need them, and missing mesh files are fine.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import xml.etree.ElementTree as ET
+
+import numpy as np
+
+from ._model import Robot
+from ._tree import JointSpec, LinkSpec, ModelError, build_robot
+
+
+def rpy_matrix(rpy) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll), the URDF convention for ``rpy``."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def _floats(el, attr, n, default, where):
+    text = el.get(attr) if el is not None else None
+    if text is None:
+        return np.array(default, float)
+    try:
+        vals = np.array([float(t) for t in text.split()], float)
+    except ValueError:
+        raise ModelError(f"{where}: {attr}={text!r} is not a list of numbers") from None
+    if vals.shape != (n,):
+        raise ModelError(f"{where}: {attr}={text!r} must have {n} numbers")
+    return vals
+
+
+def _float(el, attr, default, where):
+    text = el.get(attr) if el is not None else None
+    if text is None:
+        return float(default)
+    try:
+        return float(text)
+    except ValueError:
+        raise ModelError(f"{where}: {attr}={text!r} is not a number") from None
+
+
+def _origin(el, where):
+    o = el.find("origin")
+    T = np.eye(4)
+    T[:3, :3] = rpy_matrix(_floats(o, "rpy", 3, [0, 0, 0], where))
+    T[:3, 3] = _floats(o, "xyz", 3, [0, 0, 0], where)
+    return T
+
+
+def _link(el) -> LinkSpec:
+    name = el.get("name")
+    where = f"link {name!r}"
+    inertial = el.find("inertial")
+    if inertial is None:
+        return LinkSpec(name, None, np.zeros(3), np.zeros((3, 3)))
+    mass_el, inertia_el = inertial.find("mass"), inertial.find("inertia")
+    if mass_el is None or inertia_el is None:
+        raise ModelError(f"{where}: <inertial> needs both <mass> and <inertia>")
+    if mass_el.get("value") is None:
+        raise ModelError(f"{where}: <mass> has no value")
+    mass = _float(mass_el, "value", 0.0, where)
+    k = {a: _float(inertia_el, a, 0.0, where) for a in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+    I = np.array(
+        [
+            [k["ixx"], k["ixy"], k["ixz"]],
+            [k["ixy"], k["iyy"], k["iyz"]],
+            [k["ixz"], k["iyz"], k["izz"]],
+        ]
+    )
+    T = _origin(inertial, where)
+    R = T[:3, :3]
+    return LinkSpec(name, mass, T[:3, 3], R @ I @ R.T)
+
+
+def _joint(el) -> JointSpec:
+    name, kind = el.get("name"), el.get("type")
+    where = f"joint {name!r}"
+    if name is None:
+        raise ModelError("a <joint> has no name")
+    if kind is None:
+        raise ModelError(f"{where} has no type")
+    parent, child = el.find("parent"), el.find("child")
+    if parent is None or child is None or parent.get("link") is None or child.get("link") is None:
+        raise ModelError(f"{where} needs <parent link=...> and <child link=...>")
+    axis = _floats(el.find("axis"), "xyz", 3, [1, 0, 0], where)
+    if kind in ("revolute", "continuous", "prismatic"):
+        norm = np.linalg.norm(axis)
+        if not norm > 0:
+            raise ModelError(f"{where}: axis {axis.tolist()} has zero length")
+        axis = axis / norm
+    spec = JointSpec(name, kind, parent.get("link"), child.get("link"), _origin(el, where), axis)
+    limit = el.find("limit")
+    if limit is not None and kind != "continuous":
+        spec.lower = _float(limit, "lower", -np.inf if kind != "revolute" else 0.0, where)
+        spec.upper = _float(limit, "upper", np.inf if kind != "revolute" else 0.0, where)
+        if spec.lower == spec.upper == 0.0 and kind == "revolute":
+            spec.lower, spec.upper = -np.inf, np.inf  # limits omitted
+        if spec.lower > spec.upper:
+            raise ModelError(f"{where}: limit lower={spec.lower} > upper={spec.upper}")
+    if limit is not None:
+        spec.velocity = _float(limit, "velocity", np.inf, where)
+        spec.effort = _float(limit, "effort", np.inf, where)
+    dyn = el.find("dynamics")
+    spec.damping = _float(dyn, "damping", 0.0, where)
+    spec.friction = _float(dyn, "friction", 0.0, where)
+    if spec.damping < 0 or spec.friction < 0:
+        raise ModelError(f"{where}: damping and friction must be ≥ 0")
+    mimic = el.find("mimic")
+    if mimic is not None:
+        if mimic.get("joint") is None:
+            raise ModelError(f"{where}: <mimic> has no joint attribute")
+        spec.mimic = (
+            mimic.get("joint"),
+            _float(mimic, "multiplier", 1.0, where),
+            _float(mimic, "offset", 0.0, where),
+        )
+    return spec
+
+
+def _read_root(source) -> tuple[ET.Element, str]:
+    if isinstance(source, str) and source.lstrip().startswith("<"):
+        text, origin = source, "URDF string"
+    else:
+        path = pathlib.Path(os.fspath(source))
+        if not path.is_file():
+            raise FileNotFoundError(f"URDF file not found: {path}")
+        text, origin = path.read_text(), str(path)
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as e:
+        raise ModelError(f"malformed XML in {origin}: {e}") from None
+    if root.tag != "robot":
+        raise ModelError(f"{origin}: the root element is <{root.tag}>, expected <robot>")
+    return root, origin
+
+
+def load_urdf(source, *, mimic: bool = True, dtype=None) -> Robot:
+    """Load a fixed-base robot from URDF.
+
+    Args:
+        source: a path to a ``.urdf`` file, or the XML text itself.
+        mimic: if True (default), a ``<mimic>`` joint follows its master exactly
+            (θ = multiplier · q_master + offset) and owns no coordinate; if
+            False it becomes an independent coordinate (as most parsers do).
+        dtype: dtype of the default params (default: JAX's default float).
+
+    Returns:
+        a :class:`Robot`; ``robot.params`` holds the file's masses, centres of
+        mass, inertias (rotated from the ``<inertial><origin>`` frame into the
+        link frame), joint damping and friction; armature is 0 (URDF has none).
+
+    Raises:
+        ModelError (a ValueError) naming the link or joint for malformed XML,
+        unsupported joint types (floating, planar), unknown link references,
+        links without ``<inertial>`` (except the root), negative masses or
+        inertia tensors that are not physical; FileNotFoundError for a missing file.
+    """
+    root, _ = _read_root(source)
+    links = [_link(el) for el in root.findall("link")]
+    for el in root.findall("link"):
+        if el.get("name") is None:
+            raise ModelError("a <link> has no name")
+    joints = [_joint(el) for el in root.findall("joint")]
+    if not mimic:
+        for j in joints:
+            j.mimic = None
+    return build_robot(root.get("name") or "robot", links, joints, dtype=dtype)

@@ -1,0 +1,149 @@
+"""URDF loading: the tree it builds, and a clear error (naming the culprit) for bad input."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from _robot_models import BRANCHED_MIMIC, SHIPPED, SKEW_CHAIN, joint, link, urdf
+
+import rbx.robots as rr
+
+
+def test_tree_structure_of_the_panda():
+    robot = rr.load_urdf(SHIPPED["panda"])
+    assert robot.joint_names[:7] == tuple(f"panda_joint{i}" for i in range(1, 8))
+    assert robot.joint_names[7] == "panda_finger_joint1"
+    assert robot.moving_joint_names[-1] == "panda_finger_joint2"
+    assert len(robot.link_names) == 13 and robot.link_names[0] == "panda_link0"
+    # panda_link8, panda_hand and panda_hand_tcp are welded to panda_link7's body
+    b7 = robot.link_body[robot.link_index("panda_link7")]
+    for name in ("panda_link8", "panda_hand", "panda_hand_tcp"):
+        assert robot.link_body[robot.link_index(name)] == b7
+    np.testing.assert_allclose(
+        robot.limits.upper[:7], [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973]
+    )
+    np.testing.assert_allclose(robot.params.damping[-2:], [0.3, 0.3])
+    E = robot.mimic_matrix()
+    assert E.shape == (9, 8) and E[8, 7] == 1.0
+
+
+def test_mimic_multiplier_and_offset_move_the_follower_exactly():
+    robot = rr.load_urdf(BRANCHED_MIMIC)
+    free = rr.load_urdf(BRANCHED_MIMIC, mimic=False)
+    assert "r1" not in robot.joint_names and "r1" in free.joint_names
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-1, 1, robot.n_q)
+    qf = np.zeros(free.n_q)
+    for i, n in enumerate(robot.joint_names):
+        qf[free.joint_names.index(n)] = q[i]
+    qf[free.joint_names.index("r1")] = -1.5 * q[robot.joint_names.index("l1")] + 0.2
+    np.testing.assert_allclose(
+        rr.link_poses(robot, robot.params, q), rr.link_poses(free, free.params, qf), atol=1e-15
+    )
+
+
+def test_continuous_joint_is_unbounded_and_rpy_origin_read():
+    robot = rr.load_urdf(SKEW_CHAIN)
+    i = robot.joint_names.index("spin")
+    assert robot.limits.lower[i] == -np.inf and robot.limits.upper[i] == np.inf
+    assert robot.limits.lower[robot.joint_names.index("slide")] == -2.0
+
+
+def test_mesh_references_are_ignored(tmp_path):
+    text = urdf(
+        "meshy",
+        [
+            '<link name="base"><visual><geometry><mesh filename="package://nope/base.dae"/>'
+            "</geometry></visual></link>",
+            link("arm"),
+            joint("j", "revolute", "base", "arm"),
+            '<gazebo reference="arm"><material>Gazebo/Grey</material></gazebo>',
+        ],
+    )
+    path = tmp_path / "meshy.urdf"
+    path.write_text(text)
+    assert rr.load_urdf(path).joint_names == ("j",)
+
+
+def _two_links(joint_kind="revolute", inertial=None, extra=""):
+    arm = inertial if inertial is not None else link("arm")
+    return urdf(
+        "t", ['<link name="base"/>', arm, joint("j", joint_kind, "base", "arm", extra=extra)]
+    )
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("<robot><link name='a'>", "malformed XML"),
+        (_two_links("floating"), "joint 'j' has type 'floating'"),
+        (_two_links("planar"), "joint 'j' has type 'planar'"),
+        (_two_links("screw"), "joint 'j' has unknown type 'screw'"),
+        (_two_links(inertial='<link name="arm"/>'), "link 'arm' has no <inertial>"),
+        (_two_links(inertial=link("arm", -1.0)), "link 'arm': mass must be ≥ 0"),
+        (_two_links(inertial=link("arm", 1.0, I=(1, 0, 0, 1, 0, 3))), "link 'arm'.*triangle"),
+        (_two_links(inertial=link("arm", 1.0, I=(-1, 0, 0, 1, 0, 1))), "link 'arm'.*negative"),
+        (_two_links(inertial=link("arm", 0.0)), "link 'arm': mass 0 with a non-zero inertia"),
+        (
+            _two_links(inertial=link("arm", 0.0, I=(0, 0, 0, 0, 0, 0))),
+            "joint 'j' moves no mass",
+        ),
+        (
+            _two_links(extra='<mimic joint="ghost"/>'),
+            "joint 'j' mimics unknown moving joint 'ghost'",
+        ),
+        (
+            urdf(
+                "t", ['<link name="base"/>', link("arm"), joint("j", "revolute", "base", "elbow")]
+            ),
+            "joint 'j' refers to unknown link 'elbow'",
+        ),
+        (urdf("t", [link("a"), link("b")]), "exactly one root link"),
+        (
+            urdf(
+                "t",
+                [
+                    '<link name="base"/>',
+                    link("arm"),
+                    joint("j", "revolute", "base", "arm", axis="0 0 0"),
+                ],
+            ),
+            "joint 'j': axis .* zero length",
+        ),
+        (
+            urdf(
+                "t",
+                [
+                    '<link name="base"/>',
+                    link("arm"),
+                    joint("j", "revolute", "base", "arm", xyz="1 x 0"),
+                ],
+            ),
+            "joint 'j': xyz='1 x 0' is not a list of numbers",
+        ),
+    ],
+)
+def test_bad_models_raise_a_clear_error(text, match):
+    with pytest.raises(rr.ModelError, match=match):
+        rr.load_urdf(text)
+
+
+def test_missing_file_names_the_path(tmp_path):
+    with pytest.raises(FileNotFoundError, match="nothere.urdf"):
+        rr.load_urdf(tmp_path / "nothere.urdf")
+
+
+def test_unknown_link_name_lists_the_links():
+    robot = rr.load_urdf(SHIPPED["ur5"])
+    with pytest.raises(ValueError, match="no link 'hand'.*tool0"):
+        rr.link_pose(robot, robot.params, jnp.zeros(6), "hand")
+
+
+def test_float32_params_and_kinematics_keep_dtype():
+    robot = rr.load_urdf(SHIPPED["ur5"], dtype=jnp.float32)
+    assert robot.params.mass.dtype == jnp.float32
+    q = jnp.zeros(6, jnp.float32)
+    assert rr.link_pose(robot, robot.params, q, "tool0").dtype == jnp.float32
+    assert rr.crba(robot, robot.params, q).dtype == jnp.float32
+    assert rr.link_jacobian(robot, robot.params, q, "tool0", frame="body").dtype == jnp.float32

@@ -1,0 +1,195 @@
+"""Every shipped robot and two unseen trees against Pinocchio, 1,000 random states each.
+
+Pinocchio (``buildModelFromUrdf`` / ``buildModelFromXML`` on the same text)
+is an independent implementation: M (crba), C q̇ + G and G (rnea), forward
+dynamics (aba, or M⁻¹(τ − h) for mimic models), inverse dynamics (rnea),
+and every link's pose and space/body Jacobian. Coordinates are mapped by
+joint name; a continuous joint is (cos θ, sin θ) in Pinocchio's q. Both rbx
+paths are checked: the autodiff Lagrangian (``rbx.mass_matrix`` etc. on
+``robot.system``) and the recursive one (``rbx.robots.crba``/``rnea``/
+``recursive_forward_dynamics``).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from _robot_models import SHIPPED, UNSEEN, random_states
+
+import rbx
+import rbx.robots as rr
+
+pin = pytest.importorskip("pinocchio")
+
+N_STATES = 1000
+TOL = 1e-10
+
+CASES = [
+    ("ur5", False),
+    ("panda", True),  # the second finger mimics the first: 8 coordinates
+    ("panda", False),  # the second finger as its own coordinate: 9
+    ("double_pendulum", False),
+    ("solo12", False),
+    ("skew_chain", False),
+    ("branched_mimic", True),
+]
+
+
+def _load(name, mimic):
+    if name in SHIPPED:
+        text = SHIPPED[name].read_text()
+    else:
+        text = UNSEEN[name]
+    robot = rr.load_urdf(text, mimic=mimic)
+    model = pin.buildModelFromXML(text, mimic=True) if mimic else pin.buildModelFromXML(text)
+    return robot, model
+
+
+def _coordinate_map(robot, model):
+    """For each rbx coordinate: (Pinocchio idx_q, idx_v, is continuous)."""
+    out = []
+    for name in robot.joint_names:
+        j = model.joints[model.getJointId(name)]
+        out.append((j.idx_q, j.idx_v, j.nq == 2))
+    return out
+
+
+def _pin_q(cmap, model, q):
+    qp = np.zeros(model.nq)
+    for (iq, _, cont), x in zip(cmap, q, strict=True):
+        if cont:
+            qp[iq : iq + 2] = np.cos(x), np.sin(x)
+        else:
+            qp[iq] = x
+    return qp
+
+
+def _pin_v(cmap, model, v):
+    vp = np.zeros(model.nv)
+    vp[[iv for _, iv, _ in cmap]] = v
+    return vp
+
+
+def _pinocchio_reference(robot, model, q, qd, qdd):
+    data = model.createData()
+    cmap = _coordinate_map(robot, model)
+    iv = [c[1] for c in cmap]
+    frames = [model.getFrameId(name) for name in robot.link_names]
+    mimic = model.nv != robot.n_q or any(b.multiplier != 1 for b in robot.bodies[1:])
+    ref = {k: [] for k in ("M", "h", "G", "fd", "id", "poses", "Js", "Jb")}
+    for x, xd, xdd in zip(q, qd, qdd, strict=True):
+        qp, vp, ap = _pin_q(cmap, model, x), _pin_v(cmap, model, xd), _pin_v(cmap, model, xdd)
+        M = pin.crba(model, data, qp)
+        M = np.triu(M) + np.triu(M, 1).T
+        h = pin.rnea(model, data, qp, vp, np.zeros(model.nv))
+        tau = pin.rnea(model, data, qp, vp, ap)
+        ref["M"].append(M[np.ix_(iv, iv)])
+        ref["h"].append(h[iv])
+        ref["G"].append(pin.computeGeneralizedGravity(model, data, qp)[iv])
+        ref["id"].append(tau[iv])
+        if mimic:
+            ref["fd"].append(np.linalg.solve(M[np.ix_(iv, iv)], xdd - h[iv]))
+        else:
+            ref["fd"].append(pin.aba(model, data, qp, vp, _pin_v(cmap, model, xdd))[iv])
+        pin.computeJointJacobians(model, data, qp)
+        pin.updateFramePlacements(model, data)
+        ref["poses"].append(np.stack([data.oMf[f].homogeneous for f in frames]))
+        for key, rf in (("Js", pin.WORLD), ("Jb", pin.LOCAL)):
+            J = np.stack([pin.getFrameJacobian(model, data, f, rf) for f in frames])
+            ref[key].append(np.concatenate([J[:, 3:], J[:, :3]], axis=1)[:, :, iv])
+    return {k: np.stack(v) for k, v in ref.items()}
+
+
+def _recursive_and_kinematics(robot):
+    """Recursive dynamics and every link's pose and Jacobians: one jitted, vmapped call."""
+    P = robot.params
+
+    def one(q, qd, qdd):
+        z = jnp.zeros_like(qd)
+        return {
+            "poses": rr.link_poses(robot, P, q),
+            "Js": rr.link_jacobians(robot, P, q, frame="space"),
+            "Jb": rr.link_jacobians(robot, P, q, frame="body"),
+            "M": rr.crba(robot, P, q),
+            "h": rr.rnea(robot, P, q, qd, z),
+            "G": rr.rnea(robot, P, q, z, z),
+            "fd": rr.recursive_forward_dynamics(robot, P, q, qd, qdd),
+            "id": rr.rnea(robot, P, q, qd, qdd),
+        }
+
+    return jax.jit(jax.vmap(one))
+
+
+def _lagrangian(robot, keys):
+    """The engine on ``robot.system`` (autodiff of the link-twist energies)."""
+    sys_, P = robot.system, robot.params
+    fns = {
+        "M": lambda q, qd, qdd: rbx.mass_matrix(sys_, P, q),
+        "h": lambda q, qd, qdd: rbx.bias_force(sys_, P, q, qd),
+        "G": lambda q, qd, qdd: rbx.gravity_vector(sys_, P, q),
+        "fd": lambda q, qd, qdd: rbx.forward_dynamics(sys_, P, q, qd, qdd),
+        "id": lambda q, qd, qdd: rbx.inverse_dynamics(sys_, P, q, qd, qdd),
+    }
+    return jax.jit(jax.vmap(lambda *a: {k: fns[k](*a) for k in keys}))
+
+
+def _assert_close(name, path, got, ref):
+    for key, want in ref.items():
+        if key not in got:
+            continue
+        scale = max(1.0, float(np.abs(want).max()))
+        err = float(np.abs(got[key] - want).max())
+        assert err <= TOL * scale, f"{name}: {path} {key} error {err:.3g} (scale {scale:.3g})"
+
+
+def _rigid(robot):
+    """Params without joint damping/friction/armature (Pinocchio's rigid-body equations)."""
+    z = jnp.zeros_like(robot.params.damping)
+    return robot.replace(params=robot.params.replace(damping=z, friction=z, armature=z))
+
+
+@pytest.fixture(scope="module", params=CASES, ids=[f"{n}-mimic{m}" for n, m in CASES])
+def compared(request):
+    """(name, robot, states, Pinocchio's reference) per case, computed once."""
+    name, mimic = request.param
+    robot, model = _load(name, mimic)
+    robot = _rigid(robot)
+    assert model.nv == robot.n_q
+    states = random_states(robot, N_STATES, seed=sum(map(ord, name)))
+    return name, robot, states, _pinocchio_reference(robot, model, *states)
+
+
+@pytest.mark.slow
+def test_recursive_dynamics_and_kinematics_match_pinocchio(compared):
+    name, robot, states, ref = compared
+    _assert_close(name, "recursive/kinematics", _recursive_and_kinematics(robot)(*states), ref)
+
+
+@pytest.mark.slow
+def test_lagrangian_matches_pinocchio(compared):
+    """M, C q̇ + G and G from the energies by autodiff; FD and ID too on the two arms."""
+    name, robot, states, ref = compared
+    keys = ("M", "h", "G", "fd", "id") if name in ("ur5", "panda") else ("M", "h", "G")
+    _assert_close(name, "lagrangian", _lagrangian(robot, keys)(*states), ref)
+
+
+def test_shipped_masses_and_sizes():
+    """Total masses and coordinate counts as Pinocchio reads the same files."""
+    expect = {
+        "ur5": (6, 20.99),
+        "panda": (8, 17.45),
+        "double_pendulum": (2, 0.60),
+        "solo12": (12, 2.50),
+    }
+    for name, (n, mass) in expect.items():
+        robot = rr.load_urdf(SHIPPED[name])
+        assert robot.n_q == n
+        assert float(jnp.sum(robot.params.mass)) == pytest.approx(mass, abs=0.006)
+        model = pin.buildModelFromUrdf(str(SHIPPED[name]), mimic=True)
+        data = model.createData()
+        assert float(jnp.sum(robot.params.mass)) == pytest.approx(
+            pin.computeTotalMass(model, data), abs=1e-12
+        )
+    assert rr.load_urdf(SHIPPED["panda"], mimic=False).n_q == 9
