@@ -168,7 +168,9 @@ def estimates_figure(r):
         th = np.asarray(est.theta)
         ref = th.copy()
         if truth is not None:
-            ref[: len(truth)] = truth
+            for n, v in zip(r.model.param.names, truth, strict=True):
+                if n in names:
+                    ref[names.index(n)] = v
         sc = np.where(np.abs(ref) > 0, np.abs(ref), 1.0)
         ax.errorbar(
             x + 0.15 * j,
@@ -183,7 +185,9 @@ def estimates_figure(r):
         ee_v = [ee[r.model.param.names.index(names[i])] / sc[i] for i in ee_x]
         ax.plot(np.asarray(ee_x) + 0.15 * j + 0.05, ee_v, "x", label=f"equation error, {k}")
     if truth is not None:
-        ax.plot(x[: len(truth)], np.sign(truth), "k_", ms=20, mew=2, label="truth")
+        tx = [names.index(n) for n in r.model.param.names if n in names]
+        tv = [np.sign(v) for n, v in zip(r.model.param.names, truth, strict=True) if n in names]
+        ax.plot(tx, tv, "k_", ms=20, mew=2, label="truth")
     ax.set_xticks(x, names, rotation=30)
     ax.set_ylabel("estimate / " + ("|truth|" if truth is not None else "|output-error estimate|"))
     ax.set_title("identified parameters with Gauss–Newton 95 % intervals")

@@ -708,15 +708,17 @@ def summarize(r: IdentifyResult) -> dict:
             for k, th in r.references.items()
         }
         return metrics
-    truth = r.model.truth
+    truth = dict(zip(r.model.param.names, map(float, r.model.truth), strict=True))
     lo, hi = rbx.identification.confidence_interval(est0)
-    th = np.asarray(est0.theta)[: len(truth)]
-    sys_names = r.model.param.names
-    metrics["truth"] = dict(zip(sys_names, map(float, truth), strict=True))
-    metrics["start"] = dict(zip(sys_names, map(float, r.model.param.initial), strict=True))
-    metrics["inside_ci95"] = {n: bool(lo[i] <= truth[i] <= hi[i]) for i, n in enumerate(sys_names)}
+    fitted = {n: i for i, n in enumerate(names) if n in truth}  # the system's parameters
+    metrics["truth"] = truth
+    metrics["start"] = dict(
+        zip(r.model.param.names, map(float, r.model.param.initial), strict=True)
+    )
+    metrics["inside_ci95"] = {n: bool(lo[i] <= truth[n] <= hi[i]) for n, i in fitted.items()}
     metrics["relative_error"] = {
-        n: float(abs(th[i] - truth[i]) / max(abs(truth[i]), 1e-12)) for i, n in enumerate(sys_names)
+        n: float(abs(est0.theta[i] - truth[n]) / max(abs(truth[n]), 1e-12))
+        for n, i in fitted.items()
     }
     metrics["prediction_rmse"] = heldout["synthetic"]
     return metrics

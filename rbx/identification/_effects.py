@@ -5,14 +5,17 @@ The torque that reaches the joints is modelled from the measured torque
 
     u(t)   = g ⊙ τ_m(t − d) + τ_off + τ_off,r             gain g, delay d [s], offsets
     T u̇_f = u − u_f                                        first-order lag, T [s]
-    τ      = u_f − F_s e^{−(q̇/v_st)²} tanh(q̇/v_s) − ΔF_c |tanh(q̇/v_s)|
+    τ      = u_f − F_s e^{−(q̇/v_st)²} tanh(q̇/v_s) − ΔF_c tanh²(q̇/v_s)
 
 (``u_f = u`` without a lag). τ_off,r is an offset of the window's recording
 (a per-recording nuisance such as a sensor zero that changes between
 sessions). The Stribeck term raises the friction near zero speed by F_s
 above the system's Coulomb level, decaying over v_st; the asymmetry ΔF_c
 makes the Coulomb level F_c + ΔF_c for q̇ > 0 and F_c − ΔF_c for q̇ < 0 (with
-the system's symmetric F_c tanh(q̇/v_s)). A delay needs the torque between
+the system's symmetric F_c tanh(q̇/v_s); tanh² is the smooth |tanh|, so the
+integrator sees no kink at q̇ = 0). A lag's state at a window's start is the
+lag's response to the torque of the window's history (exact for the held or
+interpolated torque; start from the earliest history sample). A delay needs the torque between
 samples: with a delay the measured torque is interpolated linearly between
 its samples (a continuous d, differentiable), otherwise it is held
 (zero-order hold). Each effect is optional (a ``None`` field is absent).
@@ -80,7 +83,7 @@ def input_torque(e: Effects, tau_meas: Array, recording) -> Array:
 
 
 def friction_torque(e: Effects, qd: Array) -> Array:
-    """Extra friction F_s e^{−(q̇/v_st)²} tanh(q̇/v_s) + ΔF_c |tanh(q̇/v_s)| [N·m]."""
+    """Extra friction F_s e^{−(q̇/v_st)²} tanh(q̇/v_s) + ΔF_c tanh²(q̇/v_s) [N·m]."""
     out = jnp.zeros_like(qd)
     if e.stribeck is None and e.coulomb_asymmetry is None:
         return out
@@ -88,7 +91,7 @@ def friction_torque(e: Effects, qd: Array) -> Array:
     if e.stribeck is not None:
         out = out + e.stribeck * jnp.exp(-((qd / e.stribeck_velocity) ** 2)) * s
     if e.coulomb_asymmetry is not None:
-        out = out + e.coulomb_asymmetry * jnp.abs(s)
+        out = out + e.coulomb_asymmetry * s**2
     return out
 
 

@@ -5,8 +5,10 @@ state (q, q̇)(t_s) under the measured torque: held constant between samples
 (zero-order hold; the sample intervals t_{k+1} − t_k may differ), or, for a
 model with a transport delay, interpolated linearly and shifted,
 τ_m(t − d) (see :mod:`rbx.identification._effects`). Each sample interval is
-integrated by ``substeps`` steps of the chosen integrator; a first-order
-torque lag adds its state u_f and is integrated by RK4 on (q, q̇, u_f).
+integrated by ``substeps`` steps of the chosen integrator. Within a step
+the (delayed) input is linear between the step's ends, and a first-order
+torque lag follows its exact solution for that input (an exponential
+integrator: stable for any lag time constant and step).
 """
 
 from __future__ import annotations
@@ -47,23 +49,29 @@ def _measured_torque(e: Effects, ts, us):
     return tau_at
 
 
-def _rk4_lag(system, sp, e, tau_at, recording, x, t, h):
-    """One RK4 step of (q, q̇, u_f) with T u̇_f = u(t) − u_f."""
+def _lagged(e: Effects, a, b, uf0, s):
+    """Exact first-order lag of a linear input a + b s over a step: u_f at offset s.
 
-    def f(t_, s):
-        q, qd, uf = s
-        qdd = forward_dynamics(system, sp, q, qd, uf - friction_torque(e, qd))
-        return (qd, qdd, (input_torque(e, tau_at(t_), recording) - uf) / e.lag)
+        T u̇_f = a + b s − u_f   ⇒   u_f(s) = a + b (s − T) + (u_f0 − a + b T) e^{−s/T}
 
-    add = lambda s, k, c: tuple(a + c * b for a, b in zip(s, k, strict=True))
-    k1 = f(t, x)
-    k2 = f(t + 0.5 * h, add(x, k1, 0.5 * h))
-    k3 = f(t + 0.5 * h, add(x, k2, 0.5 * h))
-    k4 = f(t + h, add(x, k3, h))
-    return tuple(
-        a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
-        for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)
-    )
+    (stable for any T > 0 and step, unlike an explicit integration of the stiff lag).
+    """
+    T = e.lag
+    return a + b * (s - T) + (uf0 - a + b * T) * jnp.exp(-s / T)
+
+
+def _lag_through_history(e: Effects, u_in, ts, us, interpolate):
+    """The lag's state at the window start: its exact response to the history's torque."""
+    hs = jnp.diff(ts)
+
+    def one(uf, inp):
+        t0, h, u = inp
+        a = u_in(t0, u)
+        b = (u_in(t0 + h, u) - a) / jnp.where(h > 0, h, 1.0) if interpolate else 0.0 * a
+        return _lagged(e, a, b, uf, h), None
+
+    uf, _ = jax.lax.scan(one, u_in(ts[0], us[0]), (ts[:-1], hs, us[:-1]))
+    return uf
 
 
 def simulate_window(
@@ -92,7 +100,7 @@ def simulate_window(
         history_t, history_tau: torque samples before t[0], ``(H,)`` and ``(H, n)``.
         recording: index of the window's recording (per-recording offsets).
         substeps: integrator steps per sample interval.
-        method: one of :data:`rbx.sim.INTEGRATORS` (a lag always uses RK4).
+        method: one of :data:`rbx.sim.INTEGRATORS`.
 
     Returns:
         ``(q, qd)`` at the sample times, each ``(K + 1, n)`` (initial state first).
@@ -108,46 +116,38 @@ def simulate_window(
             us = jnp.concatenate([jnp.asarray(history_tau, tau.dtype), tau])
         tau_at = _measured_torque(e, ts, us)
     dts = jnp.diff(t) / substeps
-    t0s = t[:-1]
 
-    if e.lag is not None:
-        if method != "rk4":
-            raise ValueError(f"a torque lag is integrated by RK4 only, got method={method!r}")
-        zoh = None if interpolate else tau[:-1]
-        uf0 = input_torque(e, tau_at(t[0]) if interpolate else tau[0], recording)
+    step = INTEGRATORS[method]
 
-        def interval(x, inp):
-            h, ta, u = inp
-            at = tau_at if zoh is None else (lambda _t: u)
+    def u_in(tt, u_zoh):
+        return input_torque(e, tau_at(tt) if interpolate else u_zoh, recording)
 
-            def sub(c, _):
-                s, tt = c
-                return (_rk4_lag(system, sp, e, at, recording, s, tt, h), tt + h), None
+    def interval(carry, inp):
+        h, ta, u = inp
 
-            (x, _), _ = jax.lax.scan(sub, (x, ta), None, length=substeps)
-            return x, x[:2]
+        def sub(c, _):
+            state, uf0, tt = c
+            a = u_in(tt, u)
+            b = (u_in(tt + h, u) - a) / jnp.where(h > 0, h, 1.0) if interpolate else 0.0 * a
 
-        inputs = (dts, t0s, tau[:-1])
-        _, (q, qd) = jax.lax.scan(interval, (q0, qd0, uf0), inputs)
-    else:
-        step = INTEGRATORS[method]
+            def accel(q, qd, t_stage):
+                uf = (
+                    a + b * (t_stage - tt) if e.lag is None else _lagged(e, a, b, uf0, t_stage - tt)
+                )
+                return forward_dynamics(system, sp, q, qd, uf - friction_torque(e, qd))
 
-        def interval(state, inp):
-            h, ta, u = inp
+            uf1 = uf0 if e.lag is None else _lagged(e, a, b, uf0, h)
+            return (step(accel, state, tt, h), uf1, tt + h), None
 
-            def accel(q, qd, tt):
-                tm = tau_at(tt) if interpolate else u
-                tq = input_torque(e, tm, recording) - friction_torque(e, qd)
-                return forward_dynamics(system, sp, q, qd, tq)
+        state, uf, _ = carry  # restart the clock at the sample time (no accumulated drift)
+        carry, _ = jax.lax.scan(sub, (state, uf, ta), None, length=substeps)
+        return carry, carry[0]
 
-            def sub(c, _):
-                s, tt = c
-                return (step(accel, s, tt, h), tt + h), None
-
-            (state, _), _ = jax.lax.scan(sub, (state, ta), None, length=substeps)
-            return state, state
-
-        _, (q, qd) = jax.lax.scan(interval, State(q0, qd0), (dts, t0s, tau[:-1]))
+    uf_start = u_in(t[0], tau[0])
+    if e.lag is not None and history_t is not None and np.shape(history_t)[0] > 0:
+        H1 = np.shape(history_t)[0] + 1  # the history's samples and the window's first
+        uf_start = _lag_through_history(e, u_in, ts[:H1], us[:H1], interpolate)
+    _, (q, qd) = jax.lax.scan(interval, (State(q0, qd0), uf_start, t[0]), (dts, t[:-1], tau[:-1]))
     return jnp.concatenate([q0[None], q], 0), jnp.concatenate([qd0[None], qd], 0)
 
 

@@ -1,40 +1,210 @@
-"""The identify experiment end to end (small synthetic run) and its error handling."""
+"""The identify experiment: many recordings of different rates, leave-one-out and explicit
+splits, the synthetic truth and start, model selection, and its error handling."""
 
 import json
+import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
+from rbx_experiments import identify
 
 from rbx.run._cli import main
 
 REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO / "tests" / "identification"))
+import scipy_reference as ref  # noqa: E402
+
+SMALL = [
+    "--set",
+    "filter_sweep=[9]",
+    "--set",
+    "ee_steps=30",
+    "--set",
+    "oe_steps=10",
+    "--set",
+    "filter_window=9",
+    "--set",
+    "substeps=4",
+    "--set",
+    "trim_factor=0.0",
+]
+
+
+def _write(path, t, q, qd, tau):
+    rows = np.stack([t, q, qd, tau], 1)
+    np.savetxt(path, rows, delimiter=",", header="time,position,velocity,torque", comments="")
+    return path
+
+
+@pytest.fixture(scope="module")
+def three(tmp_path_factory):
+    """Three solve_ivp recordings at 100, 154 and 125 Hz of different lengths."""
+    d = tmp_path_factory.mktemp("recs")
+    specs = [(200, 0.01, 1, 0.0), (260, 0.0065, 2, 0.4), (180, 0.008, 3, -0.3)]
+    return [
+        _write(d / f"rec{i}.csv", *ref.pendulum_recording(T=T, dt=dt, seed=s, q0=q0))
+        for i, (T, dt, s, q0) in enumerate(specs)
+    ]
+
+
+def _config(tmp_path, files, test_files=None, extra=""):
+    cfg = tmp_path / "c.toml"
+    lines = [
+        'experiment = "identify"',
+        'mode = "recordings"',
+        'precision = "float64"',
+        f"train_files = {json.dumps([str(f) for f in files])}",
+        'initial_velocity = "measured"',
+        "window = 0.25",
+        "eval_window = 0.25",
+    ]
+    if test_files is not None:
+        lines.append(f"test_files = {json.dumps([str(f) for f in test_files])}")
+    lines += [
+        extra,
+        "[system]",
+        'kind = "pendulum"',
+        "[system.params]",
+        "mass = 1.0",
+        "length = 0.5",
+        "coulomb_velocity_scale = 0.05",
+        "[initial]",
+        "J = 0.2",
+        "ml = 0.35",
+        "b = 0.1",
+        "Fc = 0.05",
+        "tau0 = 0.0",
+        "[references.nominal]",
+        "J = 0.25",
+        "ml = 0.5",
+        "b = 0.0",
+        "Fc = 0.0",
+    ]
+    cfg.write_text("\n".join(lines) + "\n")
+    return cfg
+
+
+def _run(tmp_path, cfg, *args):
+    out = tmp_path / "out"
+    assert main(["run", str(cfg), "--out", str(out), *SMALL, *args]) in (0, None)
+    (run,) = (out / "identify").iterdir()
+    return run, json.loads((run / "metrics.json").read_text())
+
+
+def _rel(values):
+    return {n: abs(values[n]["value"] / ref.PENDULUM[n] - 1) for n in ref.PENDULUM}
+
+
+@pytest.mark.slow
+def test_leave_one_out_over_three_recordings_of_different_rates(tmp_path, three):
+    """Default evaluation: each recording predicted by a fit on the other two (whose
+    sample rates differ), plus a joint fit and a model-selection table."""
+    cfg = _config(tmp_path, three, extra='joint_fit = true\nmodel_selection = ["stribeck"]')
+    run, m = _run(tmp_path, cfg)
+    assert set(m["folds"]) == {"rec0", "rec1", "rec2"}
+    assert m["folds"]["rec0"]["trained_on"] == ["rec1", "rec2"]
+    for fold in m["folds"].values():  # noise-free data, RK4 at 4 substeps: ~1e-6
+        assert max(_rel(fold["output_error"]).values()) < 1e-5, fold["output_error"]
+    assert max(_rel(m["joint"]["output_error"]).values()) < 1e-5
+    for held in m["heldout_rmse"].values():
+        assert held["identified"] < 1e-6 < 1e-3 < held["nominal"]
+    sel = m["model_selection"]
+    assert set(sel) == {"identified", "variant:stribeck"}
+    assert {"aic", "bic", "n", "k"} <= set(sel["variant:stribeck"]["joint_criteria"])
+    assert sel["variant:stribeck"]["n_parameters"] == 7
+    for f in (
+        "model_selection.png",
+        "estimates.png",
+        "identifiability.png",
+        "predictions_rec1.png",
+    ):
+        assert (run / f).is_file()
+
+
+@pytest.mark.slow
+def test_explicit_train_and_test_files(tmp_path, three):
+    cfg = _config(tmp_path, three[:2], test_files=three[2:])
+    _, m = _run(tmp_path, cfg)
+    assert list(m["folds"]) == ["rec2"] and m["folds"]["rec2"]["trained_on"] == ["rec0", "rec1"]
+    assert max(_rel(m["folds"]["rec2"]["output_error"]).values()) < 1e-5
+    assert m["heldout_rmse"]["rec2"]["identified"] < 1e-6
+
+
+def test_synthetic_truth_from_system_params_and_every_start_perturbed():
+    cfg = identify.Config(
+        system=identify.SystemConfig(
+            kind="pendulum",
+            params=dict(
+                mass=0.5,
+                length=0.5,
+                inertia=0.14,
+                damping=0.05,
+                coulomb_friction=0.15,
+                torque_offset=-0.05,
+                coulomb_velocity_scale=0.05,
+            ),
+        ),
+        initial={"J": 0.3},
+    )
+    model = identify._model(cfg, seed=0)
+    truth = dict(zip(model.param.names, model.truth, strict=True))
+    assert truth == pytest.approx(dict(J=0.14, ml=0.25, b=0.05, Fc=0.15, tau0=-0.05), rel=1e-15)
+    start = dict(zip(model.param.names, model.param.initial, strict=True))
+    assert start["J"] == 0.3  # the configured guess is the start, not the truth
+    for n in ("ml", "b", "Fc", "tau0"):
+        assert 0.15 < abs(start[n] / truth[n] - 1) < 0.45, (n, start[n], truth[n])
+    other = identify._model(cfg.__class__(system=cfg.system), seed=1)
+    assert other.param.initial != identify._model(cfg.__class__(system=cfg.system), 0).param.initial
+    arm = identify.Config(
+        system=identify.SystemConfig(
+            kind="planar_2r",
+            params=dict(
+                mx1=0.4,
+                mx2=0.25,
+                zz1=0.15,
+                zz2=0.08,
+                damping=[0.1, 0.05],
+                coulomb_friction=[0.2, 0.1],
+                coulomb_velocity_scale=0.05,
+            ),
+        )
+    )
+    am = identify._model(arm, seed=0)
+    for n, s, t in zip(am.param.names, am.param.initial, am.truth, strict=True):
+        assert abs(s - t) > 0.1 * abs(t), (n, s, t)  # the first moments MX1R, mx2 included
 
 
 @pytest.mark.slow
 def test_synthetic_pendulum_run(tmp_path):
+    """Every parameter within 4 standard errors of the truth (a calibrated interval misses
+    that by chance with probability 6e-5 per parameter: not a lucky seed)."""
     cfg = REPO / "configs" / "identify_synthetic_pendulum.toml"
+    out = tmp_path / "out"
     rc = main(
         [
             "run",
             str(cfg),
             "--out",
-            str(tmp_path),
+            str(out),
             "--set",
-            "duration=3.0",
+            "duration=4.0",
             "--set",
             "filter_sweep=[9, 15]",
             "--set",
             "ee_steps=50",
             "--set",
-            "oe_steps=10",
+            "oe_steps=12",
         ]
     )
     assert rc in (0, None)
-    (run,) = (tmp_path / "identify").iterdir()
+    (run,) = (out / "identify").iterdir()
     m = json.loads((run / "metrics.json").read_text())
-    assert m["mode"] == "synthetic"
-    assert set(m["truth"]) == {"J", "ml", "b", "Fc", "tau0"}
-    assert max(m["relative_error"][k] for k in ("J", "ml", "b")) < 0.05
+    assert m["truth"] == pytest.approx(dict(J=0.14, ml=0.25, b=0.05, Fc=0.15, tau0=-0.05))
+    est = m["folds"]["synthetic"]["output_error"]
+    for n, v in m["truth"].items():
+        assert abs(est[n]["value"] - v) < 4 * est[n]["std_error"], (n, est[n], v)
+        assert m["start"][n] != v
     for f in ("estimates.png", "torque_decomposition.png", "filter_window_sweep.png"):
         assert (run / f).is_file()
 
@@ -53,7 +223,17 @@ def test_bad_recording_exits_2(tmp_path, capsys):
     assert "train_files[0]" in err and "not strictly increasing at sample 30" in err
 
 
-def test_missing_file_exits_2(tmp_path, capsys):
+@pytest.mark.parametrize(
+    "setting, message",
+    [
+        ('test_files=["data/dfki_pendulum/nope.csv"]', "not found"),
+        ('model_selection=["delay+warp"]', "model_selection[0]"),
+        ('effects=["delay", "delay"]', "effects"),
+        ("recording_weights.nope=1.0", "recording_weights"),
+        ("references.published.coulomb_scale=0.0", "coulomb_scale"),
+    ],
+)
+def test_bad_settings_exit_2(tmp_path, capsys, setting, message):
     rc = main(
         [
             "run",
@@ -61,8 +241,8 @@ def test_missing_file_exits_2(tmp_path, capsys):
             "--out",
             str(tmp_path),
             "--set",
-            'test_files=["data/dfki_pendulum/nope.csv"]',
+            setting,
         ]
     )
     assert rc == 2
-    assert "not found" in capsys.readouterr().err
+    assert message in capsys.readouterr().err

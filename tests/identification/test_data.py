@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import rbx
-from rbx.identification._filters import savgol_coefficients, savgol_filter
+from rbx.identification import savgol_coefficients, savgol_filter
 
 DATA = "data/dfki_pendulum/"
 
@@ -100,3 +100,15 @@ def test_resample_and_differentiate_nonuniform_time():
     d = rbx.identification.differentiate(rec, window=21, order=4)
     np.testing.assert_allclose(d.qd[:, 0], 2 * np.cos(2 * d.t), atol=2e-3)
     np.testing.assert_allclose(d.qdd[:, 0], -4 * np.sin(2 * d.t), atol=2e-2)
+
+
+def test_resample_uniform_linear_positions_held_torque():
+    t = np.array([0.0, 0.1, 0.25, 0.3, 0.41])
+    rec = rbx.identification.make_recording(t, 2.0 * t + 1.0, np.arange(5.0), 3.0 * t)
+    u = rbx.identification.resample_uniform(rec, dt=0.1)
+    np.testing.assert_allclose(u.t, [0.0, 0.1, 0.2, 0.3, 0.4], atol=1e-15)
+    np.testing.assert_allclose(u.q[:, 0], 2.0 * u.t + 1.0, atol=1e-14)  # exact for lines
+    np.testing.assert_allclose(u.qd[:, 0], 3.0 * u.t, atol=1e-14)
+    np.testing.assert_array_equal(u.tau[:, 0], [0, 1, 1, 3, 3])  # zero-order hold
+    with pytest.raises(rbx.identification.DataError):
+        rbx.identification.resample_uniform(rec, dt=0.0)

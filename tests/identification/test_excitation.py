@@ -8,6 +8,32 @@ import pytest
 import rbx
 from rbx.systems import pendulum
 
+VS = 0.05
+
+
+def test_information_matrix_equals_hand_written_regressor():
+    """F = YᵀY/σ² with Y the pendulum's regressor written out by hand (not autodiff)."""
+    G = 9.81
+    base = pendulum.Params(
+        mass=0.5,
+        length=0.5,
+        damping=0.05,
+        coulomb_friction=0.1,
+        torque_offset=-0.05,
+        gravity=G,
+        coulomb_velocity_scale=VS,
+    )
+    par = pendulum.parameterization(base)
+    rng = np.random.default_rng(1)
+    q, qd, qdd = (rng.normal(size=(50, 1)) for _ in range(3))
+    F = rbx.identification.information_matrix(
+        pendulum.system, par, jnp.asarray(par.initial), q, qd, qdd, sigma=2.0
+    )
+    Y = np.concatenate(
+        [qdd, G * np.sin(q), qd, np.tanh(qd / VS), np.ones_like(q)], axis=1
+    )  # τ = J q̈ + ml g sin q + b q̇ + F_c tanh(q̇/v_s) + τ0
+    np.testing.assert_allclose(F, Y.T @ Y / 4.0, rtol=1e-12)
+
 
 def test_fourier_derivatives_match_autodiff():
     key = jax.random.PRNGKey(0)
@@ -63,10 +89,6 @@ def test_design_increases_information_within_limits():
         *rbx.identification.fourier_trajectory(best, t, base_frequency=f),
         **kw,
     )
+    assert isinstance(m1, rbx.identification.ExcitationMetrics)
     assert float(m1.logdet) > float(m0.logdet) + 1.0
     assert float(m1.max_violation) < 0.05
-    # Fisher information = YᵀY
-    q, qd, qdd = rbx.identification.fourier_trajectory(best, t, base_frequency=f)
-    F = rbx.identification.information_matrix(pendulum.system, par, th, q, qd, qdd, sigma=2.0)
-    Y = rbx.identification.regressor(pendulum.system, par, th, q, qd, qdd).reshape(-1, 5)
-    np.testing.assert_allclose(F, Y.T @ Y / 4.0, rtol=1e-12)
