@@ -3,18 +3,17 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import matplotlib
 import numpy as np
 
 import rbx
 from rbx.run import option
 from rbx.systems import slider_crank as sc
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+from ._plotting import plt
 
 
 @dataclasses.dataclass(frozen=True)
@@ -27,21 +26,38 @@ class Config:
     points: int = option(2001, ge=11, doc="samples of q1 over [−π, π]")
 
 
-def run(cfg: Config, run: rbx.run.Run) -> dict:
+class SliderCrankResult(NamedTuple):
+    """What :func:`compute` returns: arrays over q1 ``(points,)`` [rad] of q3 [m], the
+    velocity ratio q̇3/q̇1 [m/rad] (closed form ``ratio`` and by autodiff of the constraint
+    ``ratio_ad``), the crank torque [N·m], the crank speed at the actuator speed limit
+    [rad/s] (+inf where singular), the near-singular mask and q3 by Newton projection."""
+
+    cfg: Config
+    q1: np.ndarray
+    q3: np.ndarray
+    ratio: np.ndarray
+    ratio_ad: np.ndarray
+    torque: np.ndarray
+    speed: np.ndarray
+    singular: np.ndarray
+    q3_newton: np.ndarray
+
+
+def compute(cfg: Config, *, dtype="float64") -> SliderCrankResult:
+    """Closed forms and the generic closed-chain tools over q1 ∈ [−π, π]."""
     params = sc.Params(l1=cfg.l1, l2=cfg.l2)
-    q1 = jnp.linspace(-jnp.pi, jnp.pi, cfg.points, dtype=run.dtype)
+    q1 = jnp.linspace(-jnp.pi, jnp.pi, cfg.points, dtype=dtype)
 
     @jax.jit
     @jax.vmap
     def evaluate(q1_):
         q3 = sc.inverse_position(params, q1_)
-        q = jnp.stack([q1_, q3])
         # the generic closed-chain helper: Newton from a perturbed guess, autodiff ratio
         proj = sc.solve_position(params, jnp.stack([q1_, q3 * 1.2 + 0.1]), free=(1,))
         return dict(
             q3=q3,
             ratio=sc.velocity_ratio(params, q1_),
-            ratio_ad=sc.velocity_ratio_autodiff(params, q),
+            ratio_ad=sc.velocity_ratio_autodiff(params, jnp.stack([q1_, q3])),
             torque=sc.joint_torque(params, q1_, cfg.actuator_force),
             speed=sc.max_crank_speed(
                 params, q1_, cfg.actuator_speed_limit, margin=cfg.singular_margin
@@ -51,79 +67,85 @@ def run(cfg: Config, run: rbx.run.Run) -> dict:
         )
 
     out = {k: np.asarray(v) for k, v in evaluate(q1).items()}
-    q1n = np.asarray(q1)
-    sing = out["singular"]
-    exact_sing = np.array([-np.pi, 0.0, np.pi])
-    dev_pos = float(np.abs(out["q3_newton"] - out["q3"]).max())
-    dev_ratio = float(np.abs(out["ratio_ad"] - out["ratio"]).max())
-    run.log(f"closed chain vs closed form: |Δq3| ≤ {dev_pos:.1e} m, |Δratio| ≤ {dev_ratio:.1e}")
+    return SliderCrankResult(cfg=cfg, q1=np.asarray(q1), **out)
 
-    deg = np.degrees(q1n)
-    fig, axes = plt.subplots(1, 4, figsize=(18, 4.2))
 
-    def shade(ax):
-        ax.fill_between(
-            deg,
-            0,
-            1,
-            where=sing,
-            color="C3",
-            alpha=0.15,
-            lw=0,
-            transform=ax.get_xaxis_transform(),
-            label=f"|sin q1| < {cfg.singular_margin:g}",
-        )
-        for s in exact_sing:
-            ax.axvline(np.degrees(s), color="C3", lw=0.8, ls="--")
-        ax.set_xlabel("crank angle $q_1$ [deg]")
-        ax.set_xlim(-180, 180)
-        ax.set_xticks(np.arange(-180, 181, 90))
+def summarize(r: SliderCrankResult) -> dict:
+    """Stroke, peak torque and where it occurs, peak ratio, slowest crank speed, the
+    near-singular fraction, and the gaps between the closed forms and the generic tools.
 
-    ax = axes[0]
-    ax.plot(deg, out["q3"], label=r"$q_3 = \sqrt{l_1^2 + l_2^2 - 2 l_1 l_2 \cos q_1}$")
-    ax.plot(deg[::50], out["q3_newton"][::50], "k.", ms=4, label="Newton projection")
-    shade(ax)
-    ax.set_ylabel("actuator length $q_3$ [m]")
-    ax.set_title("position")
-    ax.legend(fontsize=8)
-    ax = axes[1]
-    ax.plot(deg, out["ratio"], label=r"$l_1 l_2 \sin q_1 / q_3$")
-    ax.plot(deg[::50], out["ratio_ad"][::50], "k.", ms=4, label="autodiff of the constraint")
-    shade(ax)
-    ax.set_ylabel(r"$\dot q_3 / \dot q_1$ [m/rad]")
-    ax.set_title("velocity ratio")
-    ax.legend(fontsize=8)
-    ax = axes[2]
-    ax.plot(deg, out["torque"], color="C2")
-    shade(ax)
-    ax.set_ylabel(r"$\tau_1$ [N·m]")
-    ax.set_title(f"crank torque for f = {cfg.actuator_force:g} N (virtual work)")
-    ax.axhline(0, color="0.5", lw=0.5)
-    ax = axes[3]
-    finite = np.isfinite(out["speed"])
-    ax.semilogy(
-        deg, np.where(finite, out["speed"], np.nan), color="C1", label="reached $|\\dot q_1|$"
+    With l1 = l2 the actuator length reaches 0 at q1 = 0, where the autodiff ratio is +inf
+    (the constraint Jacobian 2 q3 vanishes): ``closed_chain_ratio_error`` is then inf and is
+    written to metrics.json as null, listed under ``non_finite``."""
+    i_max = int(np.argmax(r.torque))
+    finite = np.isfinite(r.speed)
+    return {
+        "q3_min_m": float(r.q3.min()),
+        "q3_max_m": float(r.q3.max()),
+        "max_torque_Nm": float(r.torque[i_max]),
+        "q1_at_max_torque_deg": float(np.degrees(r.q1[i_max])),
+        "max_velocity_ratio_m_per_rad": float(np.abs(r.ratio).max()),
+        "min_crank_speed_rad_s": float(r.speed[finite].min()) if finite.any() else float("inf"),
+        "near_singular_fraction": float(r.singular.mean()),
+        "closed_chain_position_error_m": float(np.abs(r.q3_newton - r.q3).max()),
+        "closed_chain_ratio_error": float(np.abs(r.ratio_ad - r.ratio).max()),
+    }
+
+
+def _shade(ax, r: SliderCrankResult):
+    deg = np.degrees(r.q1)
+    ax.fill_between(
+        deg,
+        0,
+        1,
+        where=r.singular,
+        color="C3",
+        alpha=0.15,
+        lw=0,
+        transform=ax.get_xaxis_transform(),
+        label=f"|sin q1| < {r.cfg.singular_margin:g}",
     )
-    shade(ax)
-    ax.set_ylabel(r"$|\dot q_1|$ [rad/s]")
-    ax.set_title(f"crank speed at |q̇3| = {cfg.actuator_speed_limit:g} m/s")
-    ax.legend(fontsize=8, loc="upper center")
+    for s in (-180, 0, 180):
+        ax.axvline(s, color="C3", lw=0.8, ls="--")
+    ax.set_xlabel("crank angle $q_1$ [deg]")
+    ax.set_xlim(-180, 180)
+    ax.set_xticks(np.arange(-180, 181, 90))
+
+
+def figures(r: SliderCrankResult, run: rbx.run.Run):
+    """slider_crank.png: q3, the velocity ratio, the torque and the crank speed over q1."""
+    deg, c = np.degrees(r.q1), r.cfg
+    fig, axes = plt.subplots(1, 4, figsize=(18, 4.2))
+    axes[0].plot(deg, r.q3, label=r"$q_3 = \sqrt{l_1^2 + l_2^2 - 2 l_1 l_2 \cos q_1}$")
+    axes[0].plot(deg[::50], r.q3_newton[::50], "k.", ms=4, label="Newton projection")
+    axes[0].set(ylabel="actuator length $q_3$ [m]", title="position")
+    axes[1].plot(deg, r.ratio, label=r"$l_1 l_2 \sin q_1 / q_3$")
+    ad = np.where(np.isfinite(r.ratio_ad), r.ratio_ad, np.nan)
+    axes[1].plot(deg[::50], ad[::50], "k.", ms=4, label="autodiff of the constraint")
+    axes[1].set(ylabel=r"$\dot q_3 / \dot q_1$ [m/rad]", title="velocity ratio")
+    axes[2].plot(deg, r.torque, color="C2")
+    axes[2].axhline(0, color="0.5", lw=0.5)
+    axes[2].set(ylabel=r"$\tau_1$ [N·m]", title=f"crank torque for f = {c.actuator_force:g} N")
+    speed = np.where(np.isfinite(r.speed), r.speed, np.nan)
+    axes[3].semilogy(deg, speed, color="C1", label="reached $|\\dot q_1|$")
+    axes[3].set(
+        ylabel=r"$|\dot q_1|$ [rad/s]",
+        title=f"crank speed at |q̇3| = {c.actuator_speed_limit:g} m/s",
+    )
+    for ax in axes:
+        _shade(ax, r)
+    for ax in (axes[0], axes[1], axes[3]):
+        ax.legend(fontsize=8)
     fig.suptitle(
-        f"slider-crank (1-RRPR), l1 = {cfg.l1:g} m, l2 = {cfg.l2:g} m; singular where sin q1 = 0"
+        f"slider-crank (1-RRPR), l1 = {c.l1:g} m, l2 = {c.l2:g} m; singular where sin q1 = 0"
     )
     fig.tight_layout()
     run.save_figure(fig, "slider_crank.png")
-    run.save_arrays("slider_crank.npz", q1=q1n, **out)
 
-    i_max = int(np.argmax(out["torque"]))
-    return {
-        "q3_min_m": float(out["q3"].min()),
-        "q3_max_m": float(out["q3"].max()),
-        "max_torque_Nm": float(out["torque"][i_max]),
-        "q1_at_max_torque_deg": float(deg[i_max]),
-        "max_velocity_ratio_m_per_rad": float(np.abs(out["ratio"]).max()),
-        "min_crank_speed_rad_s": float(out["speed"][finite].min()),
-        "near_singular_fraction": float(sing.mean()),
-        "closed_chain_position_error_m": dev_pos,
-        "closed_chain_ratio_error": dev_ratio,
-    }
+
+def run(cfg: Config, run: rbx.run.Run) -> dict:
+    r = compute(cfg, dtype=run.dtype)
+    figures(r, run)
+    arrays = {k: v for k, v in r._asdict().items() if k != "cfg"}
+    run.save_arrays("slider_crank.npz", **arrays)
+    return summarize(r)

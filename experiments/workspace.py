@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import jax
-import matplotlib
 import numpy as np
 
 import rbx
@@ -13,9 +13,7 @@ from rbx.run import option
 from rbx.systems import rrp_leg
 
 from ._kinematics import LegLimits
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+from ._plotting import plt
 
 
 @dataclasses.dataclass(frozen=True)
@@ -26,70 +24,108 @@ class Config:
     slice_halfwidth: float = option(0.03, gt=0, doc="half thickness of the y = 0 slice [m]")
 
 
-def run(cfg: Config, run: rbx.run.Run) -> dict:
-    dtype = run.dtype
+class WorkspaceResult(NamedTuple):
+    """What :func:`compute` returns.
+
+    Attributes:
+        q ``(S, 3)``, p = fk(q) ``(S, 3)`` [m]: joint samples and foot positions;
+        box ``(N, 3)`` [m], reach ``(N,)`` bool: Monte Carlo points of the cube
+        [−q3,max, q3,max]³ and whether the analytic IK has a solution within the limits;
+        lower, upper ``(3,)``; volume_exact, volume_mc, volume_se [m³].
+    """
+
+    q: np.ndarray
+    p: np.ndarray
+    box: np.ndarray
+    reach: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    volume_exact: float
+    volume_mc: float
+    volume_se: float
+
+
+def compute(cfg: Config, *, dtype="float64", seed=0, log=None) -> WorkspaceResult:
+    """Sample fk over the limits; estimate the reachable volume by Monte Carlo (analytic IK)
+    and compare it with the closed form (r³/3 · Δq1 · Δsin q2)."""
     lo, hi = cfg.limits.lower.astype(dtype), cfg.limits.upper.astype(dtype)
-    k1, k2 = jax.random.split(jax.random.PRNGKey(run.seed))
+    k1, k2 = jax.random.split(jax.random.PRNGKey(seed))
     Q = rrp_leg.sample_joints(k1, cfg.samples, lower=lo, upper=hi, dtype=dtype)
     P = np.asarray(jax.vmap(rrp_leg.fk)(Q))
-    r = np.linalg.norm(P, axis=1)
-
-    # Monte Carlo volume: box points that the analytic IK reaches within the limits
     rmax = float(hi[2])
     box = jax.random.uniform(k2, (cfg.monte_carlo, 3), dtype, -rmax, rmax)
     _, valid = jax.jit(jax.vmap(lambda p: rrp_leg.ik_analytic(p, lower=lo, upper=hi)))(box)
     reach = np.asarray(valid).any(axis=1)
-    vol_mc = reach.mean() * (2 * rmax) ** 3
+    frac = reach.mean()
+    vol_mc = frac * (2 * rmax) ** 3
+    vol_se = np.sqrt(frac * (1 - frac) / cfg.monte_carlo) * (2 * rmax) ** 3
     vol_exact = cfg.limits.shell_volume()
-    vol_se = np.sqrt(reach.mean() * (1 - reach.mean()) / cfg.monte_carlo) * (2 * rmax) ** 3
-    run.log(f"volume {vol_exact:.4f} m³ (closed form), {vol_mc:.4f} ± {vol_se:.4f} (Monte Carlo)")
+    if log:
+        log(f"volume {vol_exact:.4f} m³ (closed form), {vol_mc:.4f} ± {vol_se:.4f} (Monte Carlo)")
+    return WorkspaceResult(
+        np.asarray(Q), P, np.asarray(box), reach, lo, hi, vol_exact, vol_mc, vol_se
+    )
 
-    fig = plt.figure(figsize=(15, 4.8))
-    ax = fig.add_subplot(1, 3, 1, projection="3d")
-    sc = ax.scatter(P[:, 0], P[:, 2], P[:, 1], c=np.asarray(Q[:, 2]), s=1, cmap="viridis")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("z [m]")
-    ax.set_zlabel("y [m]")
-    ax.set_title("foot positions fk(q), q uniform in the limits")
-    fig.colorbar(sc, ax=ax, shrink=0.6, pad=0.18, label="$q_3$ [m]")
 
-    ax = fig.add_subplot(1, 3, 2)
-    sl = np.abs(box[:, 1]) < cfg.slice_halfwidth
-    b = np.asarray(box)[sl]
-    ax.scatter(b[~reach[sl], 0], b[~reach[sl], 2], s=1, c="0.85", label="unreachable")
-    ax.scatter(b[reach[sl], 0], b[reach[sl], 2], s=1, c="C0", label="reachable (analytic IK)")
+def summarize(r: WorkspaceResult) -> dict:
+    """Radii of the samples (within [q3,min, q3,max]), ‖fk(q)‖ = |q3|, and the two volumes
+    with the Monte Carlo standard error and their gap in standard errors."""
+    rad = np.linalg.norm(r.p, axis=1)
+    return {
+        "radius_min_m": float(rad.min()),
+        "radius_max_m": float(rad.max()),
+        "volume_closed_form_m3": float(r.volume_exact),
+        "volume_monte_carlo_m3": float(r.volume_mc),
+        "volume_monte_carlo_stderr_m3": float(r.volume_se),
+        "volume_gap_in_stderr": float(abs(r.volume_mc - r.volume_exact) / max(r.volume_se, 1e-300)),
+        "max_fk_norm_minus_q3": float(np.abs(rad - np.abs(r.q[:, 2])).max()),
+    }
+
+
+def _slice_axes(ax, r: WorkspaceResult, halfwidth: float):
+    sl = np.abs(r.box[:, 1]) < halfwidth
+    b, reach = r.box[sl], r.reach[sl]
+    ax.scatter(b[~reach, 0], b[~reach, 2], s=1, c="0.85", label="unreachable")
+    ax.scatter(b[reach, 0], b[reach, 2], s=1, c="C0", label="reachable (analytic IK)")
     t = np.linspace(0, 2 * np.pi, 400)
-    for rad, name in ((lo[2], r"$q_{3,\min}$"), (hi[2], r"$q_{3,\max}$")):
+    for rad, name in ((r.lower[2], r"$q_{3,\min}$"), (r.upper[2], r"$q_{3,\max}$")):
         ax.plot(rad * np.sin(t), rad * np.cos(t), "k--", lw=0.8)
         ax.annotate(name, (rad * np.sin(0.6), rad * np.cos(0.6)), fontsize=9)
     ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("z [m]")
-    ax.set_title(f"slice |y| < {cfg.slice_halfwidth:g} m")
+    ax.set(xlabel="x [m]", ylabel="z [m]", title=f"slice |y| < {halfwidth:g} m")
     ax.legend(loc="lower right", markerscale=6, fontsize=8)
 
+
+def figures(r: WorkspaceResult, run: rbx.run.Run, *, halfwidth: float = 0.03):
+    """workspace.png: the sampled shell (3-D), the y = 0 slice, the radius histogram."""
+    fig = plt.figure(figsize=(15, 4.8))
+    ax = fig.add_subplot(1, 3, 1, projection="3d")
+    sc = ax.scatter(r.p[:, 0], r.p[:, 2], r.p[:, 1], c=r.q[:, 2], s=1, cmap="viridis")
+    ax.set(xlabel="x [m]", ylabel="z [m]", zlabel="y [m]")
+    ax.set_title("foot positions fk(q), q uniform in the limits")
+    fig.colorbar(sc, ax=ax, shrink=0.6, pad=0.18, label="$q_3$ [m]")
+    _slice_axes(fig.add_subplot(1, 3, 2), r, halfwidth)
     ax = fig.add_subplot(1, 3, 3)
-    ax.hist(r, bins=60, density=True, color="C1", alpha=0.8, label="samples")
-    ax.axvline(lo[2], color="k", ls="--", lw=0.8)
-    ax.axvline(hi[2], color="k", ls="--", lw=0.8)
-    ax.set_xlabel("‖p‖ [m]")
-    ax.set_ylabel("density")
+    ax.hist(np.linalg.norm(r.p, axis=1), bins=60, density=True, color="C1", alpha=0.8)
+    for v in (r.lower[2], r.upper[2]):
+        ax.axvline(v, color="k", ls="--", lw=0.8)
+    ax.set(xlabel="‖p‖ [m]", ylabel="density")
     ax.set_title(
-        f"radius = $q_3$ ∈ [{lo[2]:g}, {hi[2]:g}] m\n"
-        f"volume {vol_exact:.3f} m³ (closed form), {vol_mc:.3f} m³ (MC)"
+        f"radius = $q_3$ ∈ [{r.lower[2]:g}, {r.upper[2]:g}] m\n"
+        f"volume {r.volume_exact:.3f} m³ (closed form), {r.volume_mc:.3f} m³ (MC)"
     )
+    deg = np.degrees
     fig.suptitle(
-        f"RRP leg workspace: q1 ∈ {list(cfg.limits.q1_deg)}°, q2 ∈ {list(cfg.limits.q2_deg)}°, "
-        f"q3 ∈ {list(cfg.limits.q3)} m"
+        f"RRP leg workspace: q1 ∈ {np.round(deg([r.lower[0], r.upper[0]]), 1).tolist()}°, "
+        f"q2 ∈ {np.round(deg([r.lower[1], r.upper[1]]), 1).tolist()}°, "
+        f"q3 ∈ {[float(r.lower[2]), float(r.upper[2])]} m"
     )
     fig.tight_layout()
     run.save_figure(fig, "workspace.png")
-    run.save_arrays("workspace.npz", q=np.asarray(Q), p=P)
-    return {
-        "radius_min_m": float(r.min()),
-        "radius_max_m": float(r.max()),
-        "volume_closed_form_m3": float(vol_exact),
-        "volume_monte_carlo_m3": float(vol_mc),
-        "volume_monte_carlo_stderr_m3": float(vol_se),
-        "max_fk_norm_minus_q3": float(np.abs(r - np.abs(np.asarray(Q[:, 2]))).max()),
-    }
+
+
+def run(cfg: Config, run: rbx.run.Run) -> dict:
+    r = compute(cfg, dtype=run.dtype, seed=run.seed, log=run.log)
+    figures(r, run, halfwidth=cfg.slice_halfwidth)
+    run.save_arrays("workspace.npz", q=r.q, p=r.p)
+    return summarize(r)

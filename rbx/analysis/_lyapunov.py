@@ -128,13 +128,23 @@ def find_lyapunov_counterexamples(
         controller, tau: as in :func:`lyapunov_rate`.
 
     Returns:
-        :class:`Counterexamples` (empty arrays when V̇ ≤ tol everywhere found).
+        :class:`Counterexamples` (empty arrays when V̇ ≤ tol everywhere found, and for
+        an empty batch B = 0, with ``n_checked = 0``). Integer states are converted
+        to the default float dtype.
     """
     q = jnp.asarray(q)
     qd = jnp.asarray(qd, q.dtype)
     n = system.n_q
     if q.ndim != 2 or q.shape[1] != n or qd.shape != q.shape:
         raise ValueError(f"q and qd must have shape (B, {n}), got {q.shape} and {qd.shape}")
+    if not jnp.issubdtype(q.dtype, jnp.floating):
+        q = q.astype(jnp.result_type(float))
+        qd = qd.astype(q.dtype)
+    if q.shape[0] == 0:
+        empty = np.zeros((0, n), q.dtype)
+        return Counterexamples(
+            empty, empty, np.zeros(0, q.dtype), empty, empty, np.zeros(0, q.dtype), 0, 0
+        )
     x = jnp.concatenate([q, qd], axis=1)
 
     def rate(x_):

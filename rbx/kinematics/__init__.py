@@ -8,13 +8,14 @@ from ._closed_chain import constraint_jacobian as constraint_jacobian
 from ._closed_chain import constraint_singularity as constraint_singularity
 from ._closed_chain import dependent_velocity as dependent_velocity
 from ._closed_chain import independent_force as independent_force
-from ._closed_chain import project as project
+from ._closed_chain import project_onto_constraint as project_onto_constraint
 from ._ik import IKResult as IKResult
 from ._ik import IKStatus as IKStatus
 from ._ik import ik_dls as ik_dls
 from ._ik import ik_dls_batch as ik_dls_batch
 from ._ik import ik_optax as ik_optax
 from ._ik import position_posture_cost as position_posture_cost
+from ._ik import reach_ball as reach_ball
 from ._lie import ad as ad
 from ._lie import adjoint as adjoint
 from ._lie import analytic_jacobian as analytic_jacobian

@@ -4,7 +4,7 @@ A mechanism with coordinates q ``(n,)`` and m independent constraints
 φ(q) ``(m,)`` has n − m degrees of freedom. From φ alone (its Jacobian
 J = ∂φ/∂q by autodiff) this module gives
 
-- :func:`project`: Newton projection of a guess onto φ = 0, moving only the
+- :func:`project_onto_constraint`: Newton projection of a guess onto φ = 0, moving only the
   chosen coordinates (the minimum-norm step Δq_F = −J_Fᵀ(J_F J_Fᵀ)⁻¹ φ);
 - :func:`dependent_velocity`: q̇_d = −J_d⁻¹ J_i q̇_i, the velocity map from
   the independent coordinates i to the dependent ones d;
@@ -23,6 +23,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ._rotations import _safe_norm
+
 
 def constraint_jacobian(constraint, q):
     """J = ∂φ/∂q by forward-mode autodiff, shape ``(m, n)``; ``constraint(q) -> (m,)``."""
@@ -30,7 +32,7 @@ def constraint_jacobian(constraint, q):
 
 
 class ProjectionResult(NamedTuple):
-    """Result of :func:`project`.
+    """Result of :func:`project_onto_constraint`.
 
     Attributes:
         q: projected coordinates ``(n,)``.
@@ -45,7 +47,9 @@ class ProjectionResult(NamedTuple):
     converged: jax.Array
 
 
-def project(constraint, q0, *, free=None, tol=1e-12, max_iters=50, regularization=1e-14):
+def project_onto_constraint(
+    constraint, q0, *, free=None, tol=1e-12, max_iters=50, regularization=1e-14
+):
     """Newton projection of q0 onto the constraint manifold φ(q) = 0.
 
         q_F ← q_F − J_Fᵀ (J_F J_Fᵀ + ε I)⁻¹ φ(q)
@@ -76,10 +80,10 @@ def project(constraint, q0, *, free=None, tol=1e-12, max_iters=50, regularizatio
         A = J @ J.T + regularization * jnp.eye(J.shape[0], dtype=q.dtype)
         dq = J.T @ jnp.linalg.solve(A, phi)
         q = q.at[idx].add(-dq)
-        res = jnp.linalg.norm(jnp.atleast_1d(constraint(q)))
+        res = _safe_norm(jnp.atleast_1d(constraint(q)))
         return q, res, it + 1
 
-    res0 = jnp.linalg.norm(jnp.atleast_1d(constraint(q0)))
+    res0 = _safe_norm(jnp.atleast_1d(constraint(q0)))
     q, res, it = jax.lax.while_loop(cond, body, (q0, res0, jnp.asarray(0, jnp.int32)))
     return ProjectionResult(q, res, it, res <= tol)
 
@@ -98,20 +102,34 @@ def _split(constraint, q, independent):
 def dependent_velocity(constraint, q, *, independent):
     """∂q_d/∂q_i = −J_d⁻¹ J_i, shape ``(n − k, k)``, so that q̇_d = (∂q_d/∂q_i) q̇_i.
 
+    Where J_d is singular (det J_d = 0, see :func:`constraint_singularity`) the
+    dependent velocities are not determined by the independent ones and the map
+    is unbounded: every entry is then +inf (never NaN), with derivative 0.
+
     Args:
         constraint: ``φ(q) -> (m,)`` with m = n − k.
         q: a configuration on the constraint ``(n,)``.
         independent: static tuple of the k independent coordinate indices.
     """
     Jd, Ji = _split(constraint, q, independent)
-    return -jnp.linalg.solve(Jd, Ji)
+    singular = jnp.linalg.det(Jd) == 0
+    eye = jnp.eye(Jd.shape[0], dtype=Jd.dtype)
+    G = -jnp.linalg.solve(jnp.where(singular, eye, Jd), Ji)
+    return jnp.where(singular, jnp.inf, G)
 
 
 def independent_force(constraint, q, f_dependent, *, independent):
     """τ_i = (∂q_d/∂q_i)ᵀ f_d ``(k,)``: the force on the independent coordinates that balances
-    (by virtual work) the forces f_d ``(n − k,)`` acting on the dependent ones."""
-    G = dependent_velocity(constraint, q, independent=independent)
-    return G.T @ jnp.asarray(f_dependent, G.dtype)
+    (by virtual work) the forces f_d ``(n − k,)`` acting on the dependent ones.
+
+    Where J_d is singular the map is unbounded (see :func:`dependent_velocity`): +inf.
+    """
+    Jd, Ji = _split(constraint, q, independent)
+    singular = jnp.linalg.det(Jd) == 0
+    eye = jnp.eye(Jd.shape[0], dtype=Jd.dtype)
+    G = -jnp.linalg.solve(jnp.where(singular, eye, Jd), Ji)
+    tau = G.T @ jnp.atleast_1d(jnp.asarray(f_dependent, G.dtype))
+    return jnp.where(singular, jnp.inf, tau)
 
 
 def constraint_singularity(constraint, q, *, independent):

@@ -5,8 +5,9 @@ Two solvers, both single-target (batch with ``jax.vmap``; under ``vmap`` the
 frozen once it has):
 
 - :func:`ik_dls`: damped least squares / Levenberg–Marquardt with an active
-  set for the joint limits, a tolerance, an iteration cap and a per-target
-  :class:`IKStatus`. Position targets ``(3,)`` or pose targets ``(4, 4)``.
+  set for the joint limits, a tolerance, an iteration cap, restarts from
+  deterministic random seeds and a per-target :class:`IKStatus`. Position
+  targets ``(3,)`` or pose targets ``(4, 4)``.
 - :func:`ik_optax`: any optax optimiser on any differentiable cost, e.g.
   :func:`position_posture_cost` (position error plus a posture term),
   projected onto the joint limits after every step.
@@ -19,6 +20,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ..core._linalg import cholesky_solve
 from ._lie import (
@@ -38,15 +40,24 @@ class IKStatus(enum.IntEnum):
     """Per-target outcome of :func:`ik_dls` (stored as int32 in :class:`IKResult`).
 
     CONVERGED: error ≤ tol.
-    MAX_ITERS: the iteration cap was hit before the tolerance.
-    UNREACHABLE: stopped at a stationary point of ½‖r‖² (within the joint
-        limits) with error > tol: the target is out of reach (from this start)
-        and ``q`` is the closest reachable configuration found.
+    MAX_ITERS: every start hit the iteration cap before the tolerance.
+    LOCAL_MINIMUM: every start stopped at a stationary point of ½‖r‖² (within
+        the joint limits) with error > tol. The target may still be reachable
+        (a local minimum, a corner of the joint limits): ``q`` is the best
+        stationary point found, not necessarily the closest reachable configuration.
+    UNREACHABLE: provably out of reach: the target point lies outside a ball
+        that contains every configuration within the limits (see
+        :func:`reach_ball`); ``q`` is the stationary point (or last iterate) found.
+    INVALID_INPUT: the target or the initial guess is not finite (under ``jit``;
+        outside it :func:`ik_dls` raises ``ValueError``); ``q`` is then 0 clipped to
+        the limits and ``error`` NaN.
     """
 
     CONVERGED = 0
     MAX_ITERS = 1
-    UNREACHABLE = 2
+    LOCAL_MINIMUM = 2
+    UNREACHABLE = 3
+    INVALID_INPUT = 4
 
 
 class IKResult(NamedTuple):
@@ -57,7 +68,7 @@ class IKResult(NamedTuple):
         status: :class:`IKStatus` value, int32 scalar.
         error: final residual norm: ‖p* − p(q)‖ [m] for position targets,
             ‖log(T(q)⁻¹ T*)‖ (ω and v stacked) for pose targets.
-        iterations: residual/Jacobian evaluations used, int32 scalar.
+        iterations: residual/Jacobian evaluations used over all starts, int32 scalar.
     """
 
     q: jax.Array
@@ -81,7 +92,7 @@ def _fk_and_space_jacobian(screws, M_home, q):
 
 
 def _position_residual(screws, M_home, target, point):
-    """(q ↦ (r, J), q ↦ r) with r = p* − p(q) and J = ∂p/∂q."""
+    """(q ↦ (r, J), q ↦ r) with r = p* − p(q) and J = ∂p/∂q = −∂r/∂q (exact)."""
 
     def f(q):
         T, Js = _fk_and_space_jacobian(screws, M_home, q)
@@ -96,26 +107,98 @@ def _position_residual(screws, M_home, target, point):
 
 
 def _pose_residual(screws, M_home, target):
-    """(q ↦ (r, J_b), q ↦ r) with r = log(T(q)⁻¹ T*) (body frame)."""
+    """(q ↦ (r, J), q ↦ r) with r = log(T(q)⁻¹ T*) (body frame) and J = −∂r/∂q.
+
+    With T(q + dq) = T(q) exp([J_b dq]), r(q + dq) = log(exp(−[J_b dq]) X), X = T⁻¹T*, so
+
+        ∂r/∂q = −J_l(r)⁻¹ J_b(q),   J_l(r)⁻¹ = ∂/∂δ log(exp([δ]) X) at δ = 0
+
+    (J_l the left Jacobian of SE(3)), not −J_b: Jᵀr is then the exact gradient of
+    ½‖r‖² also where r ≠ 0 (out-of-reach poses). J_l(r)⁻¹ is taken by forward-mode
+    autodiff of that 6-D map (one exp and one log, not the whole chain).
+    """
     B = body_screws(screws, M_home)
 
     def value(q):
         return log_se3(_mm(inverse_transform(fk_space(screws, M_home, q)), target))
 
     def f(q):
-        return value(q), jacobian_body(B, q)
+        X = _mm(inverse_transform(fk_space(screws, M_home, q)), target)
+        r = log_se3(X)
+        Jl_inv = jax.jacfwd(lambda d: log_se3(_mm(exp_se3(d), X)))(jnp.zeros_like(r))
+        return r, _mm(Jl_inv, jacobian_body(B, q))
 
     return f, value
+
+
+def _safe_norm(x):
+    """‖x‖ with a zero (not NaN) derivative at x = 0."""
+    n2 = jnp.sum(x * x)
+    zero = n2 == 0
+    return jnp.where(zero, 0.0, jnp.sqrt(jnp.where(zero, 1.0, n2)))
+
+
+def reach_ball(screws, M_home, *, lower=None, upper=None, point=None):
+    """A ball that contains the point's position p(q) for every q within the limits.
+
+    Backward over the joints, keeping a centre a and a radius ρ with
+    ‖x_k − a‖ ≤ ρ for x_k = exp([S_k]q_k) ⋯ exp([S_n]q_n) p_home:
+
+    - revolute/helical joint (ω ≠ 0): a ← the point of its axis nearest a,
+      ρ ← ρ + ‖a_old − a‖ + |ω·v|/‖ω‖ · max|q_k| (the helical translation);
+      a rotation about an axis keeps the distance to every point on it;
+    - prismatic joint (ω = 0): ρ ← ρ + ‖v‖ · max|q_k|.
+
+    max|q_k| = max(|lower_k|, |upper_k|) (inf without limits, so an unlimited
+    prismatic or helical joint gives ρ = inf). A target farther than ρ from a
+    is out of reach.
+
+    Args:
+        screws: ``(n, 6)``; M_home: ``(4, 4)``; lower, upper: ``(n,)`` or None.
+        point: point in end-effector coordinates ``(3,)`` [m]; default the frame origin.
+
+    Returns:
+        (centre ``(3,)`` [m], radius [m]).
+    """
+    screws = jnp.asarray(screws)
+    dtype = screws.dtype
+    M_home = jnp.asarray(M_home, dtype)
+    n = screws.shape[0]
+    lo = jnp.full(n, -jnp.inf, dtype) if lower is None else jnp.asarray(lower, dtype)
+    hi = jnp.full(n, jnp.inf, dtype) if upper is None else jnp.asarray(upper, dtype)
+    qmax = jnp.maximum(jnp.abs(lo), jnp.abs(hi))
+    a = M_home[:3, 3] if point is None else _mm(M_home[:3, :3], jnp.asarray(point, dtype))
+    a = a + (0 if point is None else M_home[:3, 3])
+    rho = jnp.zeros((), dtype)
+    for k in range(n - 1, -1, -1):
+        w, v = screws[k, :3], screws[k, 3:]
+        w2 = jnp.dot(w, w)
+        revolute = w2 > 0
+        w2s = jnp.where(revolute, w2, 1.0)
+        w_hat = w / jnp.sqrt(w2s)
+        c0 = jnp.cross(w, v) / w2s
+        a_axis = c0 + w_hat * jnp.dot(a - c0, w_hat)
+        along = jnp.abs(jnp.dot(w, v)) / jnp.sqrt(w2s)  # translation per unit q (helical)
+        slide = jnp.where(revolute, along, _safe_norm(v))
+        grow = jnp.where(slide > 0, slide * qmax[k], 0.0)
+        rho = rho + jnp.where(revolute, _safe_norm(a - a_axis), 0.0) + grow
+        a = jnp.where(revolute, a_axis, a)
+    return a, rho
 
 
 class _State(NamedTuple):
     q: jax.Array  # (n,)
     r: jax.Array  # (m,) residual
-    J: jax.Array  # (m, n) ∂(prediction)/∂q, so the Gauss–Newton step solves J dq = r
+    J: jax.Array  # (m, n) ∂(prediction)/∂q = −∂r/∂q, so the Gauss–Newton step solves J dq = r
     err: jax.Array  # () ‖r‖
     mu: jax.Array  # () LM damping factor
     it: jax.Array  # () int32
     status: jax.Array  # () int32, −1 while running
+
+
+_RUNNING = -1
+_NEWTON = -2  # status of a target handed from the LM loop to the Newton loop
+_IDLE = -3  # a lane of a batched restart that does not need the restart
 
 
 def _clip(q, lower, upper):
@@ -136,6 +219,33 @@ def _free_mask(q, g, lower, upper):
     return free
 
 
+def _as_float(x, dtype=None):
+    x = jnp.asarray(x)
+    if dtype is not None:
+        return x.astype(dtype)
+    return x if jnp.issubdtype(x.dtype, jnp.floating) else x.astype(jnp.result_type(float))
+
+
+def _check_finite(name, x):
+    """ValueError naming ``name`` if a concrete (non-traced) x has non-finite entries."""
+    if isinstance(x, jax.core.Tracer):
+        return
+    x = np.asarray(x)
+    if not np.all(np.isfinite(x)):
+        raise ValueError(
+            f"ik_dls: {name} must be finite, got {x.tolist()} "
+            "(under jit a non-finite target gives status INVALID_INPUT)"
+        )
+
+
+def _restart_seed(key, k, q0, lower, upper):
+    """Start k of the multi-start: uniform within the limits, q0 ± π where a limit is infinite."""
+    lo = q0 - jnp.pi if lower is None else jnp.where(jnp.isfinite(lower), lower, q0 - jnp.pi)
+    hi = q0 + jnp.pi if upper is None else jnp.where(jnp.isfinite(upper), upper, q0 + jnp.pi)
+    u = jax.random.uniform(jax.random.fold_in(key, k), q0.shape, q0.dtype)
+    return lo + u * (hi - lo)
+
+
 def ik_dls(
     screws,
     M_home,
@@ -147,6 +257,8 @@ def ik_dls(
     point=None,
     tol=None,
     max_iters=30,
+    restarts=4,
+    key=None,
     mu0=1e-2,
     damping_floor=1e-12,
     stationary_tol=None,
@@ -158,62 +270,152 @@ def ik_dls(
 
         (J_Fᵀ J_F + λ I) Δq = J_Fᵀ r,   λ = μ ‖r‖² + λ_floor,   q ← clip(q + Δq)
 
-    (λ ∝ ‖r‖² gives quadratic convergence to zero-residual solutions even at
-    singular J, Yamashita–Fukushima). A step is accepted only if ‖r‖ decreases
-    (then μ ← μ/4), otherwise μ ← 8μ. When an accepted step reduces ‖r‖ by
-    less than ``newton_switch``·‖r‖ (Gauss–Newton's linear rate at a non-zero
-    residual, i.e. an out-of-reach target), the target continues with damped
-    Newton steps (∇²f + λI)Δq = −∇f on f = ½‖r‖² (Hessian by autodiff).
-    It stops with CONVERGED when ‖r‖ ≤ tol, UNREACHABLE when the projected
-    gradient g = P(Jᵀr) is negligible,
-    ‖g‖ ≤ stationary_tol · ‖J‖_F ‖r‖ (a stationary point: the target is out
-    of reach and q is the closest reachable point), MAX_ITERS at the cap.
+    with J = −∂r/∂q exact (for pose targets by autodiff of r = log(T(q)⁻¹T*), so
+    Jᵀr is the gradient of ½‖r‖² on SE(3)); λ ∝ ‖r‖² gives quadratic
+    convergence to zero-residual solutions even at singular J
+    (Yamashita–Fukushima). A step is accepted only if ‖r‖ decreases (then
+    μ ← μ/4), otherwise μ ← 8μ. When an accepted step reduces ‖r‖ by less than
+    ``newton_switch``·‖r‖ (Gauss–Newton's linear rate at a non-zero residual),
+    the target continues with damped Newton steps (∇²f + λI)Δq = −∇f on
+    f = ½‖r‖² (Hessian by autodiff). A start stops when ‖r‖ ≤ tol, when the
+    projected gradient g = P(Jᵀr) is negligible, ‖g‖ ≤ stationary_tol · ‖J‖_F ‖r‖
+    (a stationary point), or at the cap. A start that does not converge is
+    followed by up to ``restarts`` more from deterministic random seeds
+    (uniform within the limits, from ``key``), unless the target is provably
+    out of reach (:func:`reach_ball`); the best start is returned.
 
     Args:
         screws: space-frame screw axes, shape ``(n, 6)`` (ω, v).
         M_home: home pose, shape ``(4, 4)``.
         target: a point p* ``(3,)`` [m] (position IK of ``point``) or a pose
-            T* ``(4, 4)`` (residual log(T(q)⁻¹T*) in the body frame, body Jacobian).
-        q0: initial guess, shape ``(n,)`` (clipped to the limits).
+            T* ``(4, 4)`` (residual log(T(q)⁻¹T*) in the body frame).
+        q0: initial guess, shape ``(n,)`` (clipped to the limits); integers are
+            converted to the default float dtype.
         lower, upper: joint limits, shape ``(n,)`` or None (±inf allowed).
         point: for position targets, the point in end-effector coordinates
             ``(3,)`` [m]; default the frame origin.
         tol: convergence tolerance on ‖r‖; default max(1e-10, 100 ε) (1e-10 in
             float64, 1.2e-5 in float32).
-        max_iters: cap on residual/Jacobian evaluations (the initial one included);
-            ``tol`` and ``max_iters`` may be traced values.
+        max_iters: cap on residual/Jacobian evaluations per start (the initial
+            one included); ``tol`` and ``max_iters`` may be traced values.
+        restarts: further starts after a start that did not converge (static int ≥ 0).
+        key: ``jax.random`` key of the restart seeds; default ``PRNGKey(0)``.
         mu0: initial LM factor μ; damping_floor: λ_floor.
-        stationary_tol: relative projected-gradient threshold for UNREACHABLE;
-            default 10 √ε (1.5e-7 in float64). ‖r‖ is stationary at the closest
-            point, so its rounding (ε‖r‖) bounds how small the gradient can get.
+        stationary_tol: relative projected-gradient threshold of a stationary
+            point; default 10 √ε (1.5e-7 in float64).
         newton_switch: relative error decrease below which an accepted LM step
-            hands the target to Newton's method on ½‖r‖² (exact Hessian by
-            autodiff), which converges quadratically also at a non-zero residual.
+            hands the target to Newton's method on ½‖r‖².
 
     Returns:
-        :class:`IKResult`.
+        :class:`IKResult` (``iterations`` summed over the starts).
+
+    Raises:
+        ValueError: (outside ``jit``) non-finite ``target`` or ``q0``, or a bad shape.
     """
-    q0 = jnp.asarray(q0)
+    _check_finite("target", target)
+    _check_finite("q0", q0)
+    q0 = _as_float(q0)
     dtype = q0.dtype
-    screws = jnp.asarray(screws, dtype)
-    M_home = jnp.asarray(M_home, dtype)
-    target = jnp.asarray(target, dtype)
-    lower = None if lower is None else jnp.asarray(lower, dtype)
-    upper = None if upper is None else jnp.asarray(upper, dtype)
-    if target.shape == (3,):
-        residual, residual_value = _position_residual(
-            screws, M_home, target, None if point is None else jnp.asarray(point, dtype)
+    screws = _as_float(screws, dtype)
+    M_home = _as_float(M_home, dtype)
+    target = _as_float(target, dtype)
+    lower = None if lower is None else _as_float(lower, dtype)
+    upper = None if upper is None else _as_float(upper, dtype)
+    point = None if point is None else _as_float(point, dtype)
+    if q0.ndim != 1 or screws.shape != (q0.shape[0], 6):
+        raise ValueError(
+            f"ik_dls: q0 must be (n,) and screws (n, 6), got {q0.shape}, {screws.shape}"
         )
+    if target.shape == (3,):
+        residual, residual_value = _position_residual(screws, M_home, target, point)
+        target_point = target
     elif target.shape == (4, 4):
         residual, residual_value = _pose_residual(screws, M_home, target)
+        target_point, point = target[:3, 3], None
     else:
-        raise ValueError(f"target must have shape (3,) or (4, 4), got {target.shape}")
-    n = q0.shape[0]
-    eye = jnp.eye(n, dtype=dtype)
+        raise ValueError(f"ik_dls: target must have shape (3,) or (4, 4), got {target.shape}")
+    if not (isinstance(restarts, int) and restarts >= 0):
+        raise ValueError(f"ik_dls: restarts must be an int ≥ 0, got {restarts!r}")
     if tol is None:
         tol = max(1e-10, 100 * float(jnp.finfo(dtype).eps))
     if stationary_tol is None:
         stationary_tol = 10 * float(jnp.finfo(dtype).eps) ** 0.5
+    key = jax.random.PRNGKey(0) if key is None else key
+    centre, radius = reach_ball(screws, M_home, lower=lower, upper=upper, point=point)
+    eps = jnp.finfo(dtype).eps
+    gap = _safe_norm(target_point - centre) - radius
+    out_of_reach = gap > tol + 1e3 * eps * (radius + _safe_norm(centre) + 1.0)
+    invalid = ~(jnp.all(jnp.isfinite(target)) & jnp.all(jnp.isfinite(q0)))
+    solve = _attempt(
+        residual,
+        residual_value,
+        q0.shape[0],
+        dtype,
+        lower,
+        upper,
+        tol,
+        max_iters,
+        mu0,
+        damping_floor,
+        stationary_tol,
+        newton_switch,
+    )
+
+    q_start = _clip(jnp.where(invalid, jnp.zeros_like(q0), q0), lower, upper)
+    # one traced solve for all starts: start 0 from q0, start k ≥ 1 from seed k − 1
+    r_shape, J_shape = jax.eval_shape(residual, q_start)
+    none = _State(
+        q_start,
+        jnp.zeros(r_shape.shape, dtype),
+        jnp.zeros(J_shape.shape, dtype),
+        jnp.asarray(jnp.inf, dtype),
+        jnp.asarray(mu0, dtype),
+        jnp.asarray(0, jnp.int32),
+        jnp.asarray(_IDLE, jnp.int32),
+    )
+
+    def needs_start(s, k):
+        first = (k == 0) & ~invalid
+        again = (k <= restarts) & ~invalid & ~out_of_reach & (s.status != IKStatus.CONVERGED)
+        return first | (again & (k > 0))
+
+    def body(c):
+        s, k = c
+        active = needs_start(s, k)
+        seed = jnp.where(k == 0, q_start, _restart_seed(key, k - 1, q0, lower, upper))
+        t = solve(seed, active)
+        better = active & ((t.status == IKStatus.CONVERGED) | (t.err < s.err))
+        it = s.it + jnp.where(active, t.it, 0)
+        s = jax.tree_util.tree_map(lambda a, b: jnp.where(better, a, b), t, s)
+        return s._replace(it=it), k + 1
+
+    best, _ = jax.lax.while_loop(lambda c: needs_start(*c), body, (none, 0))
+    status = jnp.where(best.status == _STATIONARY, IKStatus.LOCAL_MINIMUM, best.status)
+    status = jnp.where(out_of_reach & (status != IKStatus.CONVERGED), IKStatus.UNREACHABLE, status)
+    status = jnp.where(invalid, IKStatus.INVALID_INPUT, status).astype(jnp.int32)
+    err = jnp.where(invalid, jnp.nan, best.err)
+    return IKResult(best.q, status, err, best.it)
+
+
+_STATIONARY = 5  # internal: a start that stopped at a stationary point
+
+
+def _attempt(
+    residual,
+    residual_value,
+    n,
+    dtype,
+    lower,
+    upper,
+    tol,
+    max_iters,
+    mu0,
+    damping_floor,
+    stationary_tol,
+    newton_switch,
+):
+    """``solve(q_start, active) -> _State``: one LM start (then Newton), idle where not active."""
+    eye = jnp.eye(n, dtype=dtype)
 
     def status_of(q, r, J, err, it):
         g = _mm(J.T, r)
@@ -224,20 +426,26 @@ def ik_dls(
             err <= tol,
             IKStatus.CONVERGED,
             jnp.where(
-                stationary, IKStatus.UNREACHABLE, jnp.where(it >= max_iters, IKStatus.MAX_ITERS, -1)
+                stationary, _STATIONARY, jnp.where(it >= max_iters, IKStatus.MAX_ITERS, _RUNNING)
             ),
         ).astype(jnp.int32)
 
-    q = _clip(q0, lower, upper)
-    r, J = residual(q)
-    err = jnp.linalg.norm(r)
-    it = jnp.asarray(1, jnp.int32)
-    init = _State(q, r, J, err, jnp.asarray(mu0, dtype), it, status_of(q, r, J, err, it))
-
-    _NEWTON = -2  # status of a target handed from the LM loop to the Newton loop
-
-    def cond_lm(s):
-        return s.status == -1
+    def accept_step(s, q_try, mu_up):
+        r_try, J_try = residual(q_try)
+        err_try = jnp.linalg.norm(r_try)
+        accept = err_try < s.err
+        pick = lambda a, b: jnp.where(accept, a, b)  # noqa: E731
+        mu = pick(jnp.maximum(s.mu / 4, 1e-8), mu_up)
+        s_new = _State(
+            pick(q_try, s.q),
+            pick(r_try, s.r),
+            pick(J_try, s.J),
+            pick(err_try, s.err),
+            mu.astype(dtype),
+            s.it + 1,
+            s.status,
+        )
+        return s_new, accept, err_try
 
     def body_lm(s):
         g = _mm(s.J.T, s.r)
@@ -245,36 +453,21 @@ def ik_dls(
         Jf = s.J * free[None, :]
         lam = s.mu * s.err**2 + damping_floor
         dq = cholesky_solve(_mm(Jf.T, Jf) + lam * eye, g * free)
-        q_try = _clip(s.q + dq, lower, upper)
-        r_try, J_try = residual(q_try)
-        err_try = jnp.linalg.norm(r_try)
-        accept = err_try < s.err
-        q = jnp.where(accept, q_try, s.q)
-        r = jnp.where(accept, r_try, s.r)
-        J = jnp.where(accept, J_try, s.J)
-        err = jnp.where(accept, err_try, s.err)
-        mu = jnp.where(accept, jnp.maximum(s.mu / 4, 1e-8), jnp.minimum(s.mu * 8, 1e12))
-        it = s.it + 1
-        status = status_of(q, r, J, err, it)
-        # Gauss–Newton is only linearly convergent at a non-zero residual (target out of
-        # reach): an accepted step that gains < newton_switch · ‖r‖ hands over to Newton.
-        # (only for near Gauss–Newton steps: a short, heavily damped step is slow anyway)
+        s_new, accept, err_try = accept_step(
+            s, _clip(s.q + dq, lower, upper), jnp.minimum(s.mu * 8, 1e12)
+        )
+        status = status_of(s_new.q, s_new.r, s_new.J, s_new.err, s_new.it)
+        # Gauss–Newton is only linearly convergent at a non-zero residual: an accepted
+        # near-Gauss–Newton step that gains < newton_switch · ‖r‖ hands over to Newton.
         gauss_newton = lam <= 1e-6 * jnp.sum(Jf * Jf)
         slow = accept & gauss_newton & (s.err - err_try < newton_switch * s.err)
-        status = jnp.where((status == -1) & slow, _NEWTON, status)
-        return _State(q, r, J, err, mu.astype(dtype), it, status)
+        return s_new._replace(status=jnp.where((status == _RUNNING) & slow, _NEWTON, status))
 
-    # Newton on f(q) = ½‖r(q)‖² with the exact Hessian (autodiff), for the rare targets
-    # that the LM loop found to converge slowly; when no target in a batch needs it the
-    # loop body never runs.
     def objective(q):
         r_ = residual_value(q)
         return 0.5 * jnp.sum(r_ * r_)
 
     hessian = jax.jacfwd(jax.grad(objective))
-
-    def cond_newton(s):
-        return s.status == _NEWTON
 
     def body_newton(s):
         g = _mm(s.J.T, s.r)  # −∇f
@@ -283,24 +476,22 @@ def ik_dls(
         lam = s.mu * jnp.linalg.norm(g * free) + damping_floor
         dq = cholesky_solve(H + lam * eye, g * free)
         ok = jnp.all(jnp.isfinite(dq))
-        q_try = _clip(s.q + jnp.where(ok, dq, 0.0), lower, upper)
-        r_try, J_try = residual(q_try)
-        err_try = jnp.linalg.norm(r_try)
-        accept = ok & (err_try < s.err)
-        q = jnp.where(accept, q_try, s.q)
-        r = jnp.where(accept, r_try, s.r)
-        J = jnp.where(accept, J_try, s.J)
-        err = jnp.where(accept, err_try, s.err)
         mu_up = jnp.minimum(jnp.maximum(s.mu, 1e-3) * 8, 1e12)
-        mu = jnp.where(accept, jnp.maximum(s.mu / 4, 1e-8), mu_up)
-        it = s.it + 1
-        status = status_of(q, r, J, err, it)
-        status = jnp.where(status == -1, _NEWTON, status)
-        return _State(q, r, J, err, mu.astype(dtype), it, status)
+        s_new, _, _ = accept_step(s, _clip(s.q + jnp.where(ok, dq, 0.0), lower, upper), mu_up)
+        status = status_of(s_new.q, s_new.r, s_new.J, s_new.err, s_new.it)
+        return s_new._replace(status=jnp.where(status == _RUNNING, _NEWTON, status))
 
-    out = jax.lax.while_loop(cond_lm, body_lm, init)
-    out = jax.lax.while_loop(cond_newton, body_newton, out._replace(mu=jnp.asarray(1e-8, dtype)))
-    return IKResult(out.q, out.status, out.err, out.it)
+    def solve(q, active):
+        r, J = residual(q)
+        err = jnp.linalg.norm(r)
+        it = jnp.asarray(1, jnp.int32)
+        status = jnp.where(active, status_of(q, r, J, err, it), _IDLE).astype(jnp.int32)
+        s = _State(q, r, J, err, jnp.asarray(mu0, dtype), it, status)
+        s = jax.lax.while_loop(lambda s: s.status == _RUNNING, body_lm, s)
+        s = s._replace(mu=jnp.asarray(1e-8, dtype))
+        return jax.lax.while_loop(lambda s: s.status == _NEWTON, body_newton, s)
+
+    return solve
 
 
 def ik_dls_batch(screws, M_home, targets, q0, *, batch_size=32, **options):
@@ -316,16 +507,34 @@ def ik_dls_batch(screws, M_home, targets, q0, *, batch_size=32, **options):
         **options: keyword options of :func:`ik_dls`.
 
     Returns:
-        :class:`IKResult` with a leading batch axis.
+        :class:`IKResult` with a leading batch axis (B = 0 gives empty arrays).
+
+    Raises:
+        ValueError: (outside ``jit``) non-finite targets or guesses, bad shapes.
     """
-    targets = jnp.asarray(targets)
-    q0 = jnp.asarray(q0)
+    _check_finite("targets", targets)
+    _check_finite("q0", q0)
+    q0 = _as_float(q0)
+    targets = _as_float(targets, q0.dtype)
+    if targets.ndim not in (2, 3) or targets.shape[1:] not in ((3,), (4, 4)):
+        raise ValueError(f"ik_dls_batch: targets must be (B, 3) or (B, 4, 4), got {targets.shape}")
+    B = targets.shape[0]
     if q0.ndim == 1:
-        q0 = jnp.broadcast_to(q0, (targets.shape[0], q0.shape[0]))
+        q0 = jnp.broadcast_to(q0, (B, q0.shape[0]))
+    if q0.shape[0] != B:
+        raise ValueError(f"ik_dls_batch: q0 must be (n,) or ({B}, n), got {q0.shape}")
+    if B == 0:
+        n = q0.shape[1]
+        return IKResult(
+            jnp.zeros((0, n), q0.dtype),
+            jnp.zeros((0,), jnp.int32),
+            jnp.zeros((0,), q0.dtype),
+            jnp.zeros((0,), jnp.int32),
+        )
     return jax.lax.map(
         lambda a: ik_dls(screws, M_home, a[0], a[1], **options),
         (targets, q0),
-        batch_size=min(batch_size, targets.shape[0]),
+        batch_size=min(batch_size, B),
     )
 
 

@@ -22,6 +22,8 @@ from ._rotations import matrix_to_quat
 # their truncation error there is < 1e-19 and the closed forms, used above,
 # lose at most ~1e-13 to cancellation.
 _SMALL_THETA2 = 1e-2
+# ‖q_v‖² = sin²(θ/2) below which log_so3 uses its series (see there).
+_LOG_SERIES_N2 = 1e-8
 
 
 def _safe_theta2(theta2):
@@ -127,13 +129,15 @@ def log_so3(R):
     q = matrix_to_quat(R)
     w, v = q[0], q[1:]
     n2 = jnp.dot(v, v)
-    small = n2 < _SMALL_THETA2
+    # 2 atan2(n, w)/n is accurate to an ulp for every n > 0 (atan2 has no cancellation), so the
+    # series of 2 atan(u)/u, u = n/w, is needed only where n is tiny (u² < 1e-8: its first
+    # omitted term u⁶/7 is < 1e-24) and to keep the gradient finite at n = 0.
+    small = n2 < _LOG_SERIES_N2
     n = jnp.sqrt(jnp.where(small, jnp.ones_like(n2), n2))
-    # 2 atan2(n, w)/n; near n = 0 (where w ≈ 1) use the series of 2 atan(u)/u, u = n/w.
     scale = 2.0 * jnp.arctan2(n, w) / n
     w_safe = jnp.where(small, w, jnp.ones_like(w))
     u2 = n2 / (w_safe * w_safe)
-    scale_s = 2.0 / w_safe * (1 - u2 / 3 + u2 * u2 / 5 - u2**3 / 7 + u2**4 / 9 - u2**5 / 11)
+    scale_s = 2.0 / w_safe * (1 - u2 / 3 + u2 * u2 / 5)
     return jnp.where(small, scale_s, scale) * v
 
 

@@ -27,6 +27,13 @@ def _safe_sqrt(x, floor):
     return jnp.sqrt(jnp.maximum(x, floor))
 
 
+def _safe_norm(x):
+    """‖x‖ (last axis) with derivative 0 instead of NaN at x = 0 (the 'double where')."""
+    n2 = jnp.sum(x * x, axis=-1)
+    zero = n2 <= 0
+    return jnp.where(zero, jnp.zeros_like(n2), jnp.sqrt(jnp.where(zero, jnp.ones_like(n2), n2)))
+
+
 def matrix_to_quat(R):
     """Unit quaternion (w, x, y, z), w ≥ 0, of a rotation matrix (Shepperd's method).
 
@@ -110,14 +117,17 @@ def quat_distance(a, b):
 
         d = 4 atan2(‖a − s b‖, ‖a + s b‖),  s = sign(a·b)
 
-    (Equals 2 arccos|a·b| but keeps full precision for nearby rotations.)
+    (Equals 2 arccos|a·b| but keeps full precision for nearby rotations.) At a = ±b
+    the angle has a cone point; its derivative there is returned as 0.
     """
     a = jnp.asarray(a)
     b = jnp.asarray(b, a.dtype)
     a = a / jnp.linalg.norm(a)
     b = b / jnp.linalg.norm(b)
     s = jnp.where(a @ b < 0, -1.0, 1.0).astype(a.dtype)
-    return 4.0 * jnp.arctan2(jnp.linalg.norm(a - s * b), jnp.linalg.norm(a + s * b))
+    # ‖a + s b‖ ≥ √2 never vanishes; ‖a − s b‖ = 0 at a = ±b, where the safe norm gives the
+    # derivative 0 (a subgradient of the angle's cone point) instead of NaN
+    return 4.0 * jnp.arctan2(_safe_norm(a - s * b), jnp.linalg.norm(a + s * b))
 
 
 def quat_allclose(a, b, *, atol=1e-12):
@@ -161,7 +171,7 @@ def matrix_to_rpy(R, *, gimbal_tol=None):
     R = jnp.asarray(R)
     if gimbal_tol is None:
         gimbal_tol = 100 * jnp.finfo(R.dtype).eps
-    cp = jnp.sqrt(R[0, 0] ** 2 + R[1, 0] ** 2)
+    cp = _safe_norm(jnp.stack([R[0, 0], R[1, 0]]))  # finite derivative at exact gimbal lock
     pitch = jnp.arctan2(-R[2, 0], cp)
     locked = cp <= gimbal_tol
     yaw = jnp.where(locked, jnp.zeros_like(cp), _safe_atan2(R[1, 0], R[0, 0]))
@@ -216,10 +226,15 @@ def axis_angle_to_quat(axis, angle):
 
 
 def quat_to_axis_angle(q):
-    """(axis ``(3,)``, angle ∈ [0, π]) of a quaternion; axis = (1, 0, 0) for the identity."""
+    """(axis ``(3,)``, angle ∈ [0, π]) of a quaternion; axis = (1, 0, 0) for the identity.
+
+    Values and derivatives are finite everywhere; at the identity the axis is
+    not defined (its derivative is returned as 0) and the angle 2‖q_v‖ has a
+    cone point (derivative 0).
+    """
     q = quat_canonical(q)
     v = q[1:]
-    n = jnp.linalg.norm(v)
+    n = _safe_norm(v)  # derivative 0, not NaN, at the identity (the angle's cone point)
     tiny = n <= jnp.finfo(q.dtype).tiny ** 0.5
     angle = 2.0 * jnp.arctan2(n, q[0])
     axis = jnp.where(tiny, jnp.asarray([1.0, 0.0, 0.0], q.dtype), v / jnp.where(tiny, 1.0, n))

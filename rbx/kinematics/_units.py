@@ -1,10 +1,11 @@
 """Unit conversions (exact where the definition is exact) and a pose-convention converter.
 
-    1 in = 0.0254 m (exact),  1 rad = 180/π deg,  1 ft·lbf = 1.3558179483 J
+    1 in = 0.0254 m (exact),  1 rad = 180/π deg,
+    1 ft·lbf = 0.3048 m × 0.45359237 kg × 9.80665 m/s² = 1.3558179483314004 J (exact)
 
 The pose converter maps between the (metres, unit quaternion (w, x, y, z))
 convention and the (inches, roll-pitch-yaw in degrees) convention, with RPY as
-in :mod:`rbx.rotations` (R = Rz(yaw) Ry(pitch) Rx(roll)). Values keep their dtype.
+in :mod:`rbx.kinematics` (R = Rz(yaw) Ry(pitch) Rx(roll)). Values keep their dtype.
 """
 
 from __future__ import annotations
@@ -21,8 +22,10 @@ INCH_PER_METRE = 1.0 / METRE_PER_INCH
 """39.37007874… inches per metre."""
 DEG_PER_RAD = 180.0 / math.pi
 """57.29577951… degrees per radian."""
-JOULE_PER_FOOT_POUND_FORCE = 1.3558179483
-"""1 ft·lbf in joules (0.3048 m × 4.4482216152605 N)."""
+JOULE_PER_FOOT_POUND_FORCE = 1.3558179483314004
+"""1 ft·lbf in joules: 0.3048 m × (0.45359237 kg × 9.80665 m/s²) = 1.3558179483314004 J exactly
+(the international foot and pound and standard gravity are exact by definition); as a float64
+this is the nearest double to the exact product."""
 
 
 def _float(x):
@@ -55,13 +58,13 @@ def degrees_to_radians(x):
 
 
 def joules_to_foot_pounds(x):
-    """E [J] → E / 1.3558179483 [ft·lbf]."""
+    """E [J] → E / 1.3558179483314004 [ft·lbf]."""
     x = _float(x)
     return x / jnp.asarray(JOULE_PER_FOOT_POUND_FORCE, x.dtype)
 
 
 def foot_pounds_to_joules(x):
-    """E [ft·lbf] → 1.3558179483 E [J]."""
+    """E [ft·lbf] → 1.3558179483314004 E [J]."""
     x = _float(x)
     return x * jnp.asarray(JOULE_PER_FOOT_POUND_FORCE, x.dtype)
 

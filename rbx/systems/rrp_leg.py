@@ -11,7 +11,7 @@ so it lies on the sphere of radius |q₃|; with q₃ ∈ [q₃,min, q₃,max] th
 workspace is the spherical shell between those radii (cut by the revolute
 limits).
 
-Inverse kinematics (quadrant-safe, see ERRATA): r = ‖p‖, q₃ = ±r,
+Inverse kinematics (quadrant-safe; the coursework's q₁ = atan(x/z) is not): r = ‖p‖, q₃ = ±r,
 s₂ = −y/q₃, q₂ ∈ {asin s₂, π − asin s₂}, q₁ = atan2(x/(q₃c₂), z/(q₃c₂)):
 up to four solutions. Singular where c₂ = 0 (p on the y axis: q₁ is free) and
 at p = 0 (q₁, q₂ free). Joint limits are keyword arguments ``lower``/``upper``
@@ -129,7 +129,9 @@ def ik_analytic(p, *, lower=None, upper=None, tol=None, atol_limits=1e-12):
     Singular cases (see :func:`classify_target`): with c₂ = 0 (p on the y
     axis) q₁ is free and is set to the value in its limits closest to 0; at
     p = 0, q₃ = 0 and q₁, q₂ are free (set closest to 0). The solutions are
-    still exact there (fk(q) = p) and never NaN; duplicates are all marked valid.
+    still exact there (fk(q) = p) and never NaN, and so are their derivatives
+    (forward and reverse mode; the free angle's derivative is 0); duplicates are
+    all marked valid.
 
     Args:
         p: foot position, shape ``(3,)`` [m].
@@ -146,12 +148,18 @@ def ik_analytic(p, *, lower=None, upper=None, tol=None, atol_limits=1e-12):
     lo, hi = _limits(lower, upper, dtype)
     x, y, z = p[0], p[1], p[2]
     kind = classify_target(p, tol=tol)
-    r = jnp.linalg.norm(p)
+    origin = kind == TargetKind.ORIGIN
+    regular = kind == TargetKind.REGULAR
+    # safe norms and atan2 arguments ('double where'): at the origin and on the y axis the
+    # non-selected branches would otherwise give NaN derivatives in reverse mode
+    r2 = x * x + y * y + z * z
+    r = jnp.where(r2 > 0, jnp.sqrt(jnp.where(r2 > 0, r2, 1.0)), 0.0)
     # a = asin(−y/r), evaluated as atan2(−y, ρ) with ρ = √(x² + z²) = r|c₂|: same value,
     # no clipping needed and full precision next to c₂ = 0 (where asin loses half the digits)
     rho2 = x * x + z * z
-    rho = jnp.sqrt(jnp.where(rho2 > 0, rho2, 1.0)) * (rho2 > 0)
-    a = jnp.where(kind == TargetKind.ORIGIN, jnp.zeros_like(r), jnp.arctan2(-y, rho))
+    rho = jnp.where(rho2 > 0, jnp.sqrt(jnp.where(rho2 > 0, rho2, 1.0)), 0.0)
+    a = jnp.where(origin, jnp.zeros_like(r), jnp.arctan2(jnp.where(origin, 1.0, -y), rho))
+    x_s, z_s = jnp.where(regular, x, 0.0), jnp.where(regular, z, 1.0)
     centre = jnp.where(jnp.isfinite(lo + hi), 0.5 * (lo + hi), jnp.zeros_like(lo))
     # q1 free / q2 free: the admissible value closest to 0
     q_free = jnp.clip(jnp.zeros_like(lo), lo, hi)
@@ -159,11 +167,11 @@ def ik_analytic(p, *, lower=None, upper=None, tol=None, atol_limits=1e-12):
     sols = []
     for sign_r, q2 in ((1.0, a), (1.0, jnp.pi - a), (-1.0, -a), (-1.0, jnp.pi + a)):
         q3 = sign_r * r
-        q2 = jnp.where(kind == TargetKind.ORIGIN, q_free[1], q2)
+        q2 = jnp.where(origin, q_free[1], q2)
         c2 = jnp.cos(q2)
         sigma = jnp.where(sign_r * c2 >= 0, 1.0, -1.0).astype(dtype)
-        q1 = jnp.arctan2(sigma * x, sigma * z)
-        q1 = jnp.where(kind == TargetKind.REGULAR, q1, q_free[0])
+        q1 = jnp.arctan2(sigma * x_s, sigma * z_s)
+        q1 = jnp.where(regular, q1, q_free[0])
         q1 = _wrap_near(q1, centre[0])
         q2 = _wrap_near(q2, centre[1])
         sols.append(jnp.stack([q1, q2, q3]))

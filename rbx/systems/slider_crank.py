@@ -15,7 +15,7 @@ The prismatic joint is the actuator (force f, speed q̇₃), q₁ the output:
   actuator transmits no torque and the q̇₁ needed is unbounded.
 
 The closed forms live here; :func:`constraint` is also the input of the
-generic closed-chain tools (``rbx.kinematics._closed_chain``), see :func:`solve_position`.
+generic closed-chain tools of :mod:`rbx.kinematics`, see :func:`solve_position`.
 """
 
 from __future__ import annotations
@@ -23,7 +23,11 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from ..core._system import params_dataclass
-from ..kinematics._closed_chain import dependent_velocity, independent_force, project
+from ..kinematics._closed_chain import (
+    dependent_velocity,
+    independent_force,
+    project_onto_constraint,
+)
 
 
 @params_dataclass
@@ -49,11 +53,17 @@ def constraint(params: Params, q):
 def inverse_position(params: Params, q1, *, branch=1):
     """Actuator length for a crank angle: q₃ = ±√(l₁² + l₂² − 2 l₁ l₂ cos q₁) [m].
 
-    ``branch=+1`` is the physical (q₃ ≥ 0) root, ``-1`` the mirrored one.
+    Evaluated as √((l₁ − l₂)² + 4 l₁ l₂ sin²(q₁/2)) (no cancellation near q₁ = 0).
+    ``branch=+1`` is the physical (q₃ ≥ 0) root, ``-1`` the mirrored one. Where
+    q₃ = 0 (l₁ = l₂, q₁ = 0) q₃ = 2l|sin(q₁/2)| has a kink; its derivative is
+    returned as 0 there (not NaN).
     """
     q1 = jnp.asarray(q1)
     l1, l2 = params.l1, params.l2
-    return branch * jnp.sqrt(jnp.maximum(l1**2 + l2**2 - 2 * l1 * l2 * jnp.cos(q1), 0.0))
+    s = jnp.sin(0.5 * q1)
+    q3_sq = (l1 - l2) ** 2 + 4 * l1 * l2 * s * s
+    zero = q3_sq <= 0
+    return branch * jnp.where(zero, 0.0, jnp.sqrt(jnp.where(zero, 1.0, q3_sq)))
 
 
 def forward_position(params: Params, q3, *, branch=1):
@@ -61,13 +71,19 @@ def forward_position(params: Params, q3, *, branch=1):
 
     Returns:
         (q₁ [rad] on the chosen ``branch`` (+1: B above AC, −1: below), valid):
-        valid is False where |l₁ − l₂| ≤ |q₃| ≤ l₁ + l₂ fails (q₁ then the clipped value).
+        valid is False where |l₁ − l₂| ≤ |q₃| ≤ l₁ + l₂ fails (q₁ then the clipped
+        value, 0 or π). At the reach boundaries |q₃| = l₁ ± l₂ the derivative
+        dq₁/dq₃ is unbounded; it is returned as 0 there and outside (that of the
+        clipped value), never inf or NaN.
     """
     q3 = jnp.asarray(q3)
     l1, l2 = params.l1, params.l2
     c = (l1**2 + l2**2 - q3**2) / (2 * l1 * l2)
     valid = jnp.abs(c) <= 1.0
-    return branch * jnp.arccos(jnp.clip(c, -1.0, 1.0)), valid
+    inside = jnp.abs(c) < 1.0
+    q1_in = jnp.arccos(jnp.where(inside, c, 0.0))
+    q1_edge = jnp.where(c >= 1.0, 0.0, jnp.pi).astype(q1_in.dtype)
+    return branch * jnp.where(inside, q1_in, q1_edge), valid
 
 
 def points(params: Params, q1):
@@ -92,11 +108,16 @@ def velocity_ratio(params: Params, q1):
 
 
 def crank_speed(params: Params, q1, q3_dot, *, margin=1e-9):
-    """q̇₁ = q̇₃ q₃ / (l₁ l₂ sin q₁) [rad/s] for an actuator speed q̇₃ [m/s]; ±inf where singular."""
+    """q̇₁ = q̇₃ q₃ / (l₁ l₂ sin q₁) [rad/s] for an actuator speed q̇₃ [m/s].
+
+    Where singular (|sin q₁| ≤ margin) the crank speed is unbounded: +inf for
+    q̇₃ ≥ 0, −inf for q̇₃ < 0 (never NaN; derivative 0 there).
+    """
     k = velocity_ratio(params, q1)
     sing = is_singular(params, q1, margin=margin)
     q3_dot = jnp.asarray(q3_dot, k.dtype)
-    return jnp.where(sing, jnp.sign(q3_dot) * jnp.inf, q3_dot / jnp.where(sing, 1.0, k))
+    unbounded = jnp.where(q3_dot >= 0, jnp.inf, -jnp.inf).astype(k.dtype)
+    return jnp.where(sing, unbounded, q3_dot / jnp.where(sing, 1.0, k))
 
 
 def max_crank_speed(params: Params, q1, actuator_speed_limit, *, margin=1e-9):
@@ -123,15 +144,18 @@ def solve_position(params: Params, q_guess, *, free=(1,), tol=1e-12, max_iters=5
 
     ``free=(1,)`` solves for q₃ given q₁ (inverse position), ``free=(0,)`` for
     q₁ given q₃ (forward; the branch is the one the guess is nearest).
-    Returns a :class:`rbx.kinematics._closed_chain.ProjectionResult`.
+    Returns a :class:`rbx.kinematics.ProjectionResult`.
     """
-    return project(
+    return project_onto_constraint(
         lambda q: constraint(params, q), q_guess, free=free, tol=tol, max_iters=max_iters
     )
 
 
 def velocity_ratio_autodiff(params: Params, q):
-    """dq₃/dq₁ = −(∂φ/∂q₃)⁻¹ ∂φ/∂q₁ from the constraint by autodiff, at q = (q₁, q₃) on φ = 0."""
+    """dq₃/dq₁ = −(∂φ/∂q₃)⁻¹ ∂φ/∂q₁ from the constraint by autodiff, at q = (q₁, q₃) on φ = 0.
+
+    +inf where ∂φ/∂q₃ = 2q₃ = 0 (see :func:`rbx.kinematics.dependent_velocity`).
+    """
     return dependent_velocity(lambda q_: constraint(params, q_), q, independent=(0,))[0, 0]
 
 

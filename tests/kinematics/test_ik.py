@@ -1,10 +1,12 @@
-"""Batched IK (damped least squares / LM, optax variant) on the RRP leg and the UR5."""
+"""Batched IK (damped least squares with restarts, optax variant) on the RRP leg and the UR5."""
 
 import jax
 import jax.numpy as jnp
 import modern_robotics as mr
 import numpy as np
 import optax
+import pytest
+import scipy.linalg
 from _kinematics_chains import UR5_HOME, UR5_SCREWS
 
 import rbx
@@ -56,22 +58,51 @@ def test_leg_batch_converges_within_limits():
     assert np.all(best.min(1) < 1e-8)
 
 
-def test_unreachable_targets_give_closest_point():
+def test_out_of_reach_targets_statuses_and_closest_point():
+    """Beyond the reach ball (‖p‖ > q3,max = 1): UNREACHABLE, proven, no restarts. Inside the
+    inner sphere (‖p‖ < q3,min = 0.2) the generic bound proves nothing: LOCAL_MINIMUM after all
+    restarts. For this leg both stationary points are the radial projections (closest points)."""
     d = np.array([[0.3, -0.4, 0.8], [0.1, 0.2, 0.9], [-0.5, 0.1, 0.5]])
     d /= np.linalg.norm(d, axis=1, keepdims=True)
-    P = np.concatenate([1.5 * d, 0.1 * d])  # beyond q3,max = 1 and inside q3,min = 0.2
+    P = np.concatenate([1.5 * d, 0.1 * d])
     res = _solve_leg(P)
-    np.testing.assert_array_equal(np.asarray(res.status), rbx.kinematics.IKStatus.UNREACHABLE)
+    S = rbx.kinematics.IKStatus
+    np.testing.assert_array_equal(
+        np.asarray(res.status), [S.UNREACHABLE] * 3 + [S.LOCAL_MINIMUM] * 3
+    )
     closest = np.concatenate([1.0 * d, 0.2 * d])
     np.testing.assert_allclose(np.asarray(jax.vmap(leg.fk)(res.q)), closest, atol=1e-7)
     np.testing.assert_allclose(np.asarray(res.error), [0.5] * 3 + [0.1] * 3, atol=1e-7)
-    assert np.asarray(res.iterations).max() < 30
+    it = np.asarray(res.iterations)
+    assert it[:3].max() < 30  # proven out of reach: one start only
+    assert it[3:].min() > 30  # not proven: the restarts ran
+
+
+def test_reach_ball_of_the_leg_is_its_outer_sphere():
+    c, rho = rbx.kinematics.reach_ball(leg.screws, leg.M_home, lower=LO, upper=HI)
+    np.testing.assert_allclose(c, 0.0, atol=1e-15)
+    np.testing.assert_allclose(rho, 1.0, rtol=1e-15)
+    # the bound holds for every sampled configuration, with and without a tool offset
+    r = np.array([0.0, 0.05, 0.1])
+    c, rho = rbx.kinematics.reach_ball(leg.screws, leg.M_home, lower=LO, upper=HI, point=r)
+    np.testing.assert_allclose(rho, 1.0 + np.linalg.norm(r), rtol=1e-15)
+    Q = np.asarray(leg.sample_joints(jax.random.PRNGKey(9), 500))
+    P = jax.vmap(lambda q: screw.point_position(leg.screws, leg.M_home, q, point=r))(Q)
+    assert np.linalg.norm(np.asarray(P) - np.asarray(c), axis=1).max() <= float(rho)
+    # UR5 (revolute only): the ball contains random configurations; no limits needed
+    c, rho = rbx.kinematics.reach_ball(UR5_SCREWS, UR5_HOME)
+    Q = np.random.default_rng(0).uniform(-np.pi, np.pi, (500, 6))
+    P = jax.vmap(lambda q: screw.point_position(UR5_SCREWS, UR5_HOME, q))(Q)
+    assert np.linalg.norm(np.asarray(P) - np.asarray(c), axis=1).max() <= float(rho)
+    # an unlimited prismatic joint reaches everywhere
+    assert np.isinf(rbx.kinematics.reach_ball(leg.screws, leg.M_home)[1])
 
 
 def test_iteration_cap_is_reported():
     p = np.asarray(leg.fk(np.array([1.2, -1.0, 0.9])))
     res = _SOLVE_ONE(p, ORIGIN, 2)
-    assert int(res.status) == rbx.kinematics.IKStatus.MAX_ITERS and int(res.iterations) == 2
+    # the cap is per start: the first start and its 4 restarts use 2 evaluations each
+    assert int(res.status) == rbx.kinematics.IKStatus.MAX_ITERS and int(res.iterations) == 10
 
 
 def test_batch_helper_and_vmap_match_single_solves():
@@ -90,13 +121,19 @@ def test_batch_helper_and_vmap_match_single_solves():
         assert int(one.iterations) == int(a.iterations[i])
 
 
-def test_tool_point_offset():
+def test_tool_point_offset_reachable_targets_all_converge():
+    """With a tool offset, one start from the middle of the limits stops at a local minimum or
+    a limit corner for 26 of 4096 reachable targets (0.63 %, errors 0.5 mm – 5 cm); with the
+    default 4 restarts all 4096 converge (measured). Here: 2048 targets, ≥ 99.8 % asserted."""
     r = np.array([0.0, 0.05, 0.1])
-    Q = np.asarray(leg.sample_joints(jax.random.PRNGKey(7), 50))
+    Q = np.asarray(leg.sample_joints(jax.random.PRNGKey(7), _PAD))
     P = np.asarray(jax.vmap(lambda q: screw.point_position(leg.screws, leg.M_home, q, point=r))(Q))
     res = _solve_leg(P, r)
-    ok = np.asarray(res.status) == rbx.kinematics.IKStatus.CONVERGED
-    assert ok.mean() >= 0.95
+    status = np.asarray(res.status)
+    ok = status == rbx.kinematics.IKStatus.CONVERGED
+    assert ok.mean() >= 0.998, np.bincount(status)
+    # what is not converged is never claimed unreachable (these targets are reachable)
+    assert not np.any(status == rbx.kinematics.IKStatus.UNREACHABLE)
     got = jax.vmap(lambda q: screw.point_position(leg.screws, leg.M_home, q, point=r))(res.q)
     np.testing.assert_allclose(np.asarray(got)[ok], P[ok], atol=1e-10)
 
@@ -106,7 +143,9 @@ def test_ur5_pose_ik_against_ikinspace():
     Qt = rng.uniform(-2, 2, size=(8, 6))
     Q0s = Qt + rng.normal(scale=0.2, size=Qt.shape)
     T = np.stack([mr.FKinSpace(UR5_HOME, UR5_SCREWS.T, q) for q in Qt])
-    solve = jax.vmap(lambda t, q0: screw.ik_dls(UR5_SCREWS, UR5_HOME, t, q0, max_iters=50))
+    solve = jax.vmap(
+        lambda t, q0: screw.ik_dls(UR5_SCREWS, UR5_HOME, t, q0, max_iters=50, restarts=0)
+    )
     res = jax.jit(solve)(T, Q0s)
     assert np.all(np.asarray(res.status) == rbx.kinematics.IKStatus.CONVERGED)
     T_got = np.asarray(jax.vmap(lambda q: screw.fk_space(UR5_SCREWS, UR5_HOME, q))(res.q))
@@ -118,6 +157,59 @@ def test_ur5_pose_ik_against_ikinspace():
         if ok:  # both are solutions of the same pose
             np.testing.assert_allclose(mr.FKinSpace(UR5_HOME, UR5_SCREWS.T, q_mr), T[i], atol=1e-8)
     assert n_mr >= 1
+
+
+@pytest.mark.slow
+def test_pose_ik_out_of_reach_stops_at_a_true_stationary_point():
+    """A 5-joint chain (the UR5 without its last joint) cannot reach a general 6-D pose: the
+    minimum of f(q) = ½‖log(T(q)⁻¹T*)‖² is not 0. The returned q must be a stationary point of f
+    (central finite differences of f, independent of the solver's Jacobian). With Jᵀr, J the
+    body Jacobian, as the 'gradient' the solver stopped at ‖∇f‖ up to 2e-2."""
+    S5 = UR5_SCREWS[:5]
+    rng = np.random.default_rng(3)
+    Qt = rng.uniform(-2, 2, size=(8, 6))
+    T = np.stack([mr.FKinSpace(UR5_HOME, UR5_SCREWS.T, q) for q in Qt])
+    Q0 = Qt[:, :5] + rng.normal(scale=0.1, size=(8, 5))
+    solve = jax.vmap(lambda t, q: screw.ik_dls(S5, UR5_HOME, t, q, max_iters=100, restarts=0))
+    res = jax.jit(solve)(T, Q0)
+    np.testing.assert_array_equal(np.asarray(res.status), rbx.kinematics.IKStatus.LOCAL_MINIMUM)
+
+    def f(q, Tt):
+        Tq = mr.FKinSpace(UR5_HOME, S5.T, q)
+        r = mr.se3ToVec(scipy.linalg.logm(mr.TransInv(Tq) @ Tt).real)
+        return 0.5 * r @ r
+
+    h = 1e-5
+    for q, Tt, e in zip(np.asarray(res.q), T, np.asarray(res.error), strict=True):
+        g = np.array([(f(q + h * u, Tt) - f(q - h * u, Tt)) / (2 * h) for u in np.eye(5)])
+        assert np.abs(g).max() <= 1e-6, g
+        np.testing.assert_allclose(0.5 * e**2, f(q, Tt), rtol=1e-8)
+        assert e > 1e-3  # really out of reach
+
+
+def test_nan_targets_integer_inputs_and_empty_batches():
+    ik = rbx.kinematics
+    with pytest.raises(ValueError, match="target must be finite"):
+        ik.ik_dls(leg.screws, leg.M_home, np.array([np.nan, 0.0, 0.5]), Q0, lower=LO, upper=HI)
+    with pytest.raises(ValueError, match="q0 must be finite"):
+        ik.ik_dls(leg.screws, leg.M_home, np.array([0.1, 0.0, 0.5]), Q0 * np.nan)
+    with pytest.raises(ValueError, match="targets must be finite"):
+        ik.ik_dls_batch(leg.screws, leg.M_home, np.full((2, 3), np.inf), Q0)
+    # under jit: a flag, never a NaN passed off as a solution
+    bad = _SOLVE_ONE(np.array([np.nan, 0.0, 0.5]), ORIGIN, 30)
+    assert int(bad.status) == ik.IKStatus.INVALID_INPUT
+    assert np.all(np.isfinite(np.asarray(bad.q)))
+    # integer arrays are converted to floats
+    res = ik.ik_dls(
+        np.asarray(leg.screws, int), np.eye(4, dtype=int), np.array([0, 0, 1]), [0, 0, 1]
+    )
+    assert res.q.dtype == jnp.result_type(float) and int(res.status) == ik.IKStatus.CONVERGED
+    np.testing.assert_allclose(leg.fk(res.q), [0, 0, 1], atol=1e-10)
+    # B = 0
+    empty = ik.ik_dls_batch(leg.screws, leg.M_home, np.zeros((0, 3)), Q0)
+    assert empty.q.shape == (0, 3) and empty.status.shape == (0,)
+    with pytest.raises(ValueError, match="targets must be"):
+        ik.ik_dls_batch(leg.screws, leg.M_home, np.zeros((2, 2)), Q0)
 
 
 def test_optax_variant_with_posture_term():

@@ -131,3 +131,40 @@ def test_vmap_matches_single_and_float32():
     for f in (rot.matrix_to_rpy, rot.matrix_to_quat):
         assert f(R32).dtype == jnp.float32
     np.testing.assert_allclose(rot.matrix_to_rpy(R32), RPY[i], atol=1e-5)
+
+
+def test_log_so3_accuracy_in_ulp_against_mpmath():
+    """‖log(R) − ω‖ in ulp of ‖ω‖ for θ ∈ [1e-8, π], R = exp([ω]) evaluated by mpmath at 40
+    digits and rounded once to float64 (so ω is its logarithm to ~1 ulp). The series of
+    2 atan(u)/u used up to θ ≈ 0.2 cost up to ~400 ulp there; now ≤ 2 ulp measured."""
+    import mpmath as mp
+
+    mp.mp.dps = 40
+    rng = np.random.default_rng(11)
+    thetas = np.concatenate([np.geomspace(1e-8, 3.0, 80), np.pi - np.geomspace(1e-8, 0.1, 12)])
+    thetas = np.concatenate([thetas, np.linspace(0.1, 0.3, 20), [np.pi]])
+    omegas, Rs = [], []
+    for th in thetas:
+        a = rng.normal(size=3)
+        w = th * a / np.linalg.norm(a)
+        W = mp.matrix([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+        E = mp.expm(W)
+        Rs.append([[float(E[i, j]) for j in range(3)] for i in range(3)])
+        omegas.append(w)
+    got = np.asarray(jax.jit(jax.vmap(rot.log_so3))(np.array(Rs)))
+    ulp = []
+    for g, w in zip(got, omegas, strict=True):
+        d = [mp.mpf(float(x)) - mp.mpf(float(y)) for x, y in zip(g, w, strict=True)]
+        e = mp.sqrt(sum(x * x for x in d))
+        if np.pi - np.linalg.norm(w) < 1e-6:  # ±ω are both logarithms at π
+            e = min(
+                e,
+                mp.sqrt(
+                    sum(
+                        (mp.mpf(float(x)) + mp.mpf(float(y))) ** 2
+                        for x, y in zip(g, w, strict=True)
+                    )
+                ),
+            )
+        ulp.append(float(e / (np.linalg.norm(w) * 2.0**-52)))
+    assert max(ulp) <= 4.0, (thetas[int(np.argmax(ulp))], max(ulp))

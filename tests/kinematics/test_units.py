@@ -66,3 +66,14 @@ def test_float32_keeps_dtype():
     assert c.dtype == d.dtype == jnp.float32
     for f in (units.metres_to_inches, units.radians_to_degrees, units.joules_to_foot_pounds):
         assert f(p).dtype == jnp.float32
+
+
+def test_foot_pound_force_is_the_exact_product_of_its_definitions():
+    """1 ft·lbf = 0.3048 m × 0.45359237 kg × 9.80665 m/s², exactly 1.3558179483314004 J."""
+    from fractions import Fraction
+
+    exact = Fraction("0.3048") * Fraction("0.45359237") * Fraction("9.80665")
+    assert exact == Fraction("1.3558179483314004")
+    assert units.JOULE_PER_FOOT_POUND_FORCE == float(exact)  # the nearest double
+    assert float(units.foot_pounds_to_joules(1.0)) == float(exact)
+    assert float(units.joules_to_foot_pounds(float(exact))) == 1.0
