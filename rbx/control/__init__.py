@@ -12,6 +12,8 @@ from ._costs import sum_costs as sum_costs
 from ._costs import terminal_energy_cost as terminal_energy_cost
 from ._costs import terminal_quadratic_cost as terminal_quadratic_cost
 from ._costs import terminal_upright_cost as terminal_upright_cost
+from ._discrete import ensemble_cost as ensemble_cost
+from ._discrete import ensemble_rk4_dynamics as ensemble_rk4_dynamics
 from ._discrete import open_loop_rollout as open_loop_rollout
 from ._discrete import rk4_dynamics as rk4_dynamics
 from ._discrete import trajectory_cost as trajectory_cost
@@ -39,6 +41,13 @@ from ._lqr import linearize as linearize
 from ._lqr import lqr_design as lqr_design
 from ._lqr import lqr_gain as lqr_gain
 from ._lqr import solve_continuous_are as solve_continuous_are
+from ._policy import GradientGrowth as GradientGrowth
+from ._policy import Training as Training
+from ._policy import gradient_growth as gradient_growth
+from ._policy import mlp_apply as mlp_apply
+from ._policy import mlp_controller as mlp_controller
+from ._policy import mlp_init as mlp_init
+from ._policy import train_policy as train_policy
 from ._tvlqr import TVLQR as TVLQR
 from ._tvlqr import tvlqr as tvlqr
 from ._tvlqr import tvlqr_input as tvlqr_input

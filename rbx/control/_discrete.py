@@ -12,6 +12,7 @@ applies under a piecewise-constant input.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -82,3 +83,48 @@ def open_loop_rollout(dynamics, x0: Array, U: Array) -> Array:
 def trajectory_cost(running_cost, terminal_cost, X: Array, U: Array) -> Array:
     """J = Σ_k ℓ(x_k, u_k) + ℓ_f(x_N) for X of ``(N+1, 2n)`` and U of ``(N, m)``."""
     return jnp.sum(jax.vmap(running_cost)(X[:-1], U)) + terminal_cost(X[-1])
+
+
+@dataclasses.dataclass(frozen=True)
+class _EnsembleMap:
+    base: _RK4Map
+
+    def __call__(self, params, actuation, dt, x, u):
+        n2 = 2 * self.base.system.n_q
+        X = x.reshape(-1, n2)
+        size = X.shape[0]
+        params = jax.tree.map(
+            lambda a: jnp.broadcast_to(a, (size,)) if jnp.ndim(a) == 0 else a, params
+        )
+        step = lambda p, xi: self.base(p, actuation, dt, xi, u)
+        return jax.vmap(step)(params, X).reshape(-1)
+
+
+def ensemble_rk4_dynamics(
+    system: System, params_batch: PyTree, *, dt, actuation=None, substeps: int = 1
+) -> Partial:
+    """One input driving M copies of the system, one per parameter sample.
+
+        x = (x⁽¹⁾, …, x⁽ᴹ⁾) ∈ ℝ^{2nM},   x⁽ⁱ⁾_{k+1} = F(x⁽ⁱ⁾_k, u_k; θ⁽ⁱ⁾)
+
+    ``params_batch`` is a params pytree whose varying leaves have a leading
+    axis M; scalar leaves are shared by every copy.
+    With :func:`ensemble_cost` this turns any solver of this package into
+    robust (multi-model) trajectory optimisation: one open-loop input that is
+    good on average over the samples.
+    """
+    F = rk4_dynamics(system, params_batch, dt=dt, actuation=actuation, substeps=substeps)
+    return Partial(_EnsembleMap(F.func), *F.args)
+
+
+def _ensemble_cost(cost, size, x, *rest):
+    X = x.reshape(size, -1)
+    return jnp.mean(jax.vmap(lambda xi: cost(xi, *rest))(X))
+
+
+def ensemble_cost(cost, size: int) -> Partial:
+    """ℓ_ens(x, ·) = (1/M) Σ_i ℓ(x⁽ⁱ⁾, ·) on the stacked state of :func:`ensemble_rk4_dynamics`.
+
+    Works for running (``(x, u)``) and terminal (``(x)``) costs; ``size`` = M.
+    """
+    return Partial(functools.partial(_ensemble_cost, cost, int(size)))

@@ -177,3 +177,22 @@ def test_bad_shapes_name_the_argument():
         ilqr(F, l, lf, X0, jnp.zeros(5))
     with pytest.raises(ValueError, match="actuation"):
         rk4_dynamics(pendulum.system, pendulum.Params(), dt=0.1, actuation=jnp.ones((2, 1)))
+
+
+def test_ensemble_dynamics_and_cost_are_the_stacked_copies():
+    from rbx.control import ensemble_cost, ensemble_rk4_dynamics
+
+    masses = jnp.array([0.7, 0.8, 0.9])
+    batch = pendulum.Params(mass=masses, length=0.5, damping=0.01)
+    Fe = ensemble_rk4_dynamics(pendulum.system, batch, dt=0.02)
+    x = jnp.array([0.1, 0.0, 0.2, -0.1, 3.0, 0.5])
+    u = jnp.array([0.3])
+    out = Fe(x, u).reshape(3, 2)
+    lf = terminal_quadratic_cost(Q=jnp.array([2.0, 1.0]), x_ref=jnp.zeros(2))
+    for i in range(3):
+        Fi = rk4_dynamics(
+            pendulum.system, pendulum.Params(mass=masses[i], length=0.5, damping=0.01), dt=0.02
+        )
+        np.testing.assert_allclose(out[i], Fi(x[2 * i : 2 * i + 2], u), rtol=1e-14)
+    ref = np.mean([float(lf(x[2 * i : 2 * i + 2])) for i in range(3)])
+    assert float(ensemble_cost(lf, 3)(x)) == pytest.approx(ref, rel=1e-14)
