@@ -41,6 +41,8 @@ from ._lqr import linearize as linearize
 from ._lqr import lqr_design as lqr_design
 from ._lqr import lqr_gain as lqr_gain
 from ._lqr import solve_continuous_are as solve_continuous_are
+from ._mpc import MPCResult as MPCResult
+from ._mpc import simulate_mpc as simulate_mpc
 from ._policy import GradientGrowth as GradientGrowth
 from ._policy import Training as Training
 from ._policy import gradient_growth as gradient_growth
