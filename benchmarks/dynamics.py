@@ -161,7 +161,7 @@ def main():
     )
     print(f"max |rbx − closed form| = {err:.1e}, max |rbx − pinocchio| = {pin_err:.1e}")
     print()
-    w = 46
+    w = 52
     head = ("what is timed", "first call [s]", "batch [ms]", "states/s")
     print(f"| {head[0]:{w}s} | {head[1]:>14s} | {head[2]:>10s} | {head[3]:>9s} |")
     print(f"|{'-' * (w + 2)}|{'-' * 16}|{'-' * 12}|{'-' * 11}|")

@@ -19,6 +19,9 @@ in the source tree PATH (e.g. an older commit unpacked with ``git archive``),
 the two alternating run by run (pendulum 10,000 trajectories float64 and
 float32 on 1 CPU device, 2R arm 2,000 trajectories), and prints the medians
 and their ratio: a regression check that stays fair on a loaded machine.
+With ``--ab PATH --cost`` it prints XLA's cost analysis (flops, bytes
+accessed, HLO size) of the compiled sweep chunk for both trees instead: a
+comparison of the compiled code that no machine load can disturb.
 ``os.getloadavg()`` is printed with the figures.
 """
 
@@ -205,7 +208,9 @@ def worker_scipy(n, reps, out_n):
 
 def worker(args):
     kind, rest = args[0], args[1:]
-    if kind == "rbx":
+    if kind == "cost":
+        out = worker_cost(rest[0])
+    elif kind == "rbx":
         out = worker_rbx(rest[0], int(rest[1]), rest[2], int(rest[3]), rest[4])
     elif kind == "numpy":
         out = worker_numpy(int(rest[0]), rest[1], int(rest[2]), rest[3])
@@ -215,6 +220,43 @@ def worker(args):
         out = worker_scipy(int(rest[0]), int(rest[1]), rest[2])
     out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print("RESULT " + json.dumps(out))
+
+
+def worker_cost(dtype):
+    """XLA's cost analysis of the compiled sweep chunk (1,024 rollouts × STEPS RK4 steps)."""
+    import jax
+
+    jax.config.update("jax_enable_x64", dtype == "float64")
+    import numpy as np
+    from jax.sharding import Mesh, NamedSharding
+    from jax.sharding import PartitionSpec as P
+
+    import rbx
+    import rbx.sim._sweep as sw
+    from rbx.systems import pendulum, planar_2r
+
+    try:  # the step as (h_hi, h_lo), where the rbx under test splits it
+        from rbx.sim._rollout import split_step
+    except ImportError:
+        split_step = lambda h, dt: np.asarray(h, dt)  # noqa: E731
+    out = {"rbx": rbx.__file__}
+    sharding = NamedSharding(Mesh(np.asarray(jax.devices()[:1]), ("batch",)), P("batch"))
+    for name, system, params in (
+        ("pendulum", pendulum.system, pendulum.Params(damping=0.1)),
+        ("planar_2r", planar_2r.system, planar_2r.Params(damping=(0.1, 0.1))),
+    ):
+        q0 = np.full((1024, system.n_q), 0.3, dtype)
+        fn = sw._chunk_fn(system, STEPS, "rk4", None, sharding, sw._constant_or_none(params))
+        args = (None, None, np.zeros(1024, np.int32), q0, q0, split_step(DT, q0.dtype))
+        compiled = fn.lower(*args, np.asarray(0.0, dtype), None, None, None).compile()
+        ca = compiled.cost_analysis()
+        ca = ca[0] if isinstance(ca, list) else ca
+        out[name] = {
+            "flops": ca.get("flops"),
+            "bytes": ca.get("bytes accessed"),
+            "hlo_lines": compiled.as_text().count("\n"),
+        }
+    return out
 
 
 # ------------------------------------------------------------------------ driver
@@ -241,9 +283,14 @@ def main():
     ap.add_argument("--worker", nargs=argparse.REMAINDER)
     ap.add_argument("--quick", action="store_true", help="smaller samples (smoke test)")
     ap.add_argument("--ab", metavar="PATH", help="compare with the rbx of another source tree")
+    ap.add_argument(
+        "--cost", action="store_true", help="with --ab: XLA cost analysis of both, no timing"
+    )
     args = ap.parse_args()
     if args.worker:
         return worker(args.worker)
+    if args.ab and args.cost:
+        return cost_compare(args.ab)
     if args.ab:
         return ab_compare(args.ab, args.reps)
     import numpy as np
@@ -367,6 +414,23 @@ def main():
     arm = [r for r in rows if r["traj"] == arm_n]
     print(f"2R arm: rbx {arm[0]['steps_per_s'] / arm[1]['steps_per_s']:.2f}× MuJoCo rollout")
     print(f"load average after: {os.getloadavg()}")
+
+
+def cost_compare(other: str):
+    """Compiled sweep chunk of this rbx vs the rbx in ``other``: flops, bytes, HLO size."""
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    print("| chunk | flops other → this | bytes accessed other → this | HLO lines other → this |")
+    print("|---|---|---|---|")
+    for dtype in ("float64", "float32"):
+        a = run_worker(["cost", dtype], source=here)
+        b = run_worker(["cost", dtype], source=other)
+        for name in ("pendulum", "planar_2r"):
+            x, y = b[name], a[name]
+            print(
+                f"| {name} {dtype} | {x['flops']:,.0f} → {y['flops']:,.0f} "
+                f"| {x['bytes']:,.0f} → {y['bytes']:,.0f} | {x['hlo_lines']} → {y['hlo_lines']} |"
+            )
+    print(f"this: {a['rbx']}; other: {b['rbx']}")
 
 
 def ab_compare(other: str, rounds: int):
