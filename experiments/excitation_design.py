@@ -18,6 +18,12 @@ from ._systems import SystemConfig
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+# Measured by benchmarks/precision.py against float64 (configs/excitation_design.toml).
+FLOAT32_CAVEAT = (
+    "float32 parameter standard deviations are off by up to 20 % of the float64 ones "
+    "(14 of 27 metrics beyond 1e-3)"
+)
+
 
 @dataclasses.dataclass(frozen=True)
 class Config:

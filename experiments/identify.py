@@ -20,6 +20,11 @@ from ._systems import SystemConfig
 
 _REPO = Path(__file__).resolve().parent.parent
 EFFECTS = ("gain", "offset", "recording_offsets", "delay", "lag", "stribeck", "coulomb_asymmetry")
+# Measured by benchmarks/precision.py against float64 (identify_dfki_pendulum).
+FLOAT32_CAVEAT = (
+    "float32 output-error fits are inaccurate: on the DFKI recordings the damping and torque "
+    "offset estimates came out up to 5x off the float64 ones (52 of 207 metrics beyond 1e-3)"
+)
 
 
 def _check_variant(spec: str, key: str) -> tuple[str, ...]:
