@@ -129,6 +129,14 @@ def _sha256_file(path: Path, block: int = 1 << 22) -> str:
     return h.hexdigest()
 
 
+def _file_matches(path: Path) -> bool:
+    """Whether a chunk file's bytes hash to the checksum in its name (False if it vanished)."""
+    try:
+        return _sha256_file(path) == _CHUNK_RE.match(path.name).group(2)
+    except FileNotFoundError:  # removed meanwhile by another process
+        return False
+
+
 # --------------------------------------------------------------- fingerprint
 
 
@@ -272,12 +280,7 @@ class SweepStore:
         good = set()
         for k, paths in self.chunk_files().items():
             for p in paths:
-                ok = (
-                    k < num_chunks
-                    and k not in good
-                    and _sha256_file(p) == _CHUNK_RE.match(p.name).group(2)
-                )
-                if ok:
+                if k < num_chunks and k not in good and _file_matches(p):
                     good.add(k)
                     continue
                 if k not in good:
@@ -471,7 +474,6 @@ def _compute_missing(store, launch, meta, to_host, progress, pid, nproc):
     stoppable = nproc == 1
     pending = [(todo[0], launch(todo[0] * size)[1])] if todo else []
     queue = todo[1:]
-    written = 0
     store.active = True
     try:
         while pending:
@@ -483,7 +485,6 @@ def _compute_missing(store, launch, meta, to_host, progress, pid, nproc):
             m = min(size, total - k * size)
             if k % nproc == pid:
                 store.write_chunk(k, [x[:m] for x in host])
-            written += 1
             if progress is not None:
                 progress.update(m)
     finally:
