@@ -171,6 +171,7 @@ def _main(capsys, *argv):
     return code, out, err
 
 
+@pytest.mark.slow
 def test_disk_full_is_a_clear_error_and_the_run_resumes(workdir, tmp_path, capsys, monkeypatch):
     small = tmp_path / "small.toml"
     small.write_text(CONFIG.replace("[120, 80]", "[30, 20]").replace("256", "64"))
