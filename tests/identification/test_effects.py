@@ -20,10 +20,10 @@ def _fit(
     noise=0.0,
     history=0.0,
     base=BASE,
+    start=None,
 ):
-    par = pendulum.parameterization(
-        base, names=names, initial=dict(J=0.17, ml=0.3, b=0.07, Fc=0.12, tau0=-0.03)
-    )
+    start = start or dict(J=0.17, ml=0.3, b=0.07, Fc=0.12, tau0=-0.03)  # 20–40 % off
+    par = pendulum.parameterization(base, names=names, initial=start)
     opts = rbx.identification.EffectOptions(**{e: True for e in effects}, velocity_scale=ref.VS)
     full = rbx.identification.with_effects(
         par, opts, n_q=1, recordings=tuple(str(i) for i in range(len(recs))), initial=initial
