@@ -6,6 +6,9 @@ from the link twists, so the whole engine (``rbx.mass_matrix``,
 ``rbx.forward_dynamics``, ``rbx.simulate``, ...) works on it unchanged.
 """
 
+from ._ik import RobotIKResult as RobotIKResult
+from ._ik import default_starts as default_starts
+from ._ik import solve_ik as solve_ik
 from ._kinematics import link_jacobian as link_jacobian
 from ._kinematics import link_jacobians as link_jacobians
 from ._kinematics import link_pose as link_pose

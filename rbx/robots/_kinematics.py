@@ -22,6 +22,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from ..core._trig import sincos
 from . import _scalar as s
 from ._model import PRISMATIC, Robot, RobotParams
 
@@ -77,7 +78,8 @@ def body_frames(robot: Robot, q):
             R.append(Ro)
             p.append(s.vadd(po, s.vscale(th, aw)))
         else:
-            R.append(s.matmul(Ro, _joint_rotation(body.axis, jnp.cos(th), jnp.sin(th))))
+            sn, c = sincos(th)
+            R.append(s.matmul(Ro, _joint_rotation(body.axis, c, sn)))
             p.append(po)
         axis.append(aw)
     return R, p, axis

@@ -77,7 +77,7 @@ def _pinocchio_reference(robot, model, q, qd, qdd):
     cmap = _coordinate_map(robot, model)
     iv = [c[1] for c in cmap]
     frames = [model.getFrameId(name) for name in robot.link_names]
-    mimic = model.nv != robot.n_q or any(b.multiplier != 1 for b in robot.bodies[1:])
+    mimic = len(robot.bodies) - 1 != robot.n_q  # Pinocchio's aba has no mimic joints
     ref = {k: [] for k in ("M", "h", "G", "fd", "id", "poses", "Js", "Jb")}
     for x, xd, xdd in zip(q, qd, qdd, strict=True):
         qp, vp, ap = _pin_q(cmap, model, x), _pin_v(cmap, model, xd), _pin_v(cmap, model, xdd)

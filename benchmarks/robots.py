@@ -1,0 +1,313 @@
+"""Robot dynamics throughput: rbx (recursive and Lagrangian) against Pinocchio and MJX.
+
+    .venv/bin/python benchmarks/robots.py [--states 100000] [--reps 5] [--no-cpp]
+
+One run, float64, all CPU cores. Robots: UR5 (6 joints), Panda arm (7: the
+fingers welded), full Panda (9: both fingers as coordinates). For each, forward
+dynamics (FD) and the mass matrix (M) over a batch of random states:
+
+- rbx recursive: ``rbx.robots.recursive_forward_dynamics`` / ``crba``, jit +
+  vmap over chunks of 1,000 states (``lax.map``), the batch split over the
+  host devices (one per core).
+- rbx Lagrangian: ``rbx.forward_dynamics`` / ``rbx.mass_matrix`` on
+  ``robot.system`` (autodiff of the link-twist energies), same wrapper.
+- Pinocchio Python loop: ``pin.aba`` / ``pin.crba`` called once per state
+  from Python (timed on a sample, extrapolated): what a Python user pays.
+- Pinocchio C++ loop: a one-core C++ program (``benchmarks/pinocchio_loop.cpp``,
+  header-only against the headers the ``pin`` wheel ships and Eigen) running
+  the same model (joint types, placements and inertias exported from
+  ``pin.buildModelFromUrdf``); needs g++ and Eigen headers (``libeigen3-dev``),
+  skipped otherwise.
+- MJX: ``jax.vmap(mjx.forward)`` on CPU, skipped (by name) when
+  ``mujoco-mjx`` cannot be imported (install a ``mujoco``/``mujoco-mjx`` pair
+  of the same version).
+
+The rounds of the contenders are interleaved so that load from other
+processes hits them alike; the median of ``--reps`` rounds is reported, and
+``os.getloadavg()`` is printed. First-call (trace + compile) times are reported
+separately. ``XLA_FLAGS=--xla_cpu_use_fusion_emitters=false`` is set before JAX
+starts (unless XLA_FLAGS is already set): scalarised dynamics runs far faster
+with XLA:CPU's older emitters.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import pathlib
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+os.environ.setdefault(
+    "XLA_FLAGS",
+    f"--xla_cpu_use_fusion_emitters=false --xla_force_host_platform_device_count={os.cpu_count()}",
+)
+
+import jax  # noqa: E402
+
+jax.config.update("jax_enable_x64", True)
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+from jax.sharding import Mesh, NamedSharding, PartitionSpec  # noqa: E402
+
+import rbx  # noqa: E402
+import rbx.robots as rr  # noqa: E402
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+DATA = ROOT / "data" / "robots"
+CHUNK = 1000
+
+
+def robot_texts():
+    panda = (DATA / "panda" / "panda.urdf").read_text()
+    return {
+        "UR5 (6)": ((DATA / "ur5" / "ur5_robot.urdf").read_text(), True),
+        "Panda arm (7)": (panda.replace('type="prismatic"', 'type="fixed"'), True),
+        "Panda (9)": (panda, False),
+    }
+
+
+def batched(fn, n_devices):
+    """jit of fn over a batch split over devices (shard_map), each device looping over
+    chunks of CHUNK states (lax.map of a vmap)."""
+    mesh = Mesh(np.array(jax.devices()[:n_devices]), ("b",))
+    spec = PartitionSpec("b")
+    shard = NamedSharding(mesh, spec)
+
+    def local(*xs):
+        chunks = [x.reshape(-1, CHUNK, x.shape[-1]) for x in xs]
+        out = jax.lax.map(lambda c: jax.vmap(fn)(*c), chunks)
+        return out.reshape(xs[0].shape[0], *out.shape[2:])
+
+    run = jax.shard_map(local, mesh=mesh, in_specs=spec, out_specs=spec)
+    return jax.jit(run), shard
+
+
+def time_first_call(f, *args):
+    t0 = time.perf_counter()
+    lowered = f.lower(*args)
+    t1 = time.perf_counter()
+    compiled = lowered.compile()
+    t2 = time.perf_counter()
+    jax.block_until_ready(compiled(*args))
+    return compiled, t1 - t0, t2 - t1
+
+
+def pinocchio_contenders(text, sample):
+    try:
+        import pinocchio as pin
+    except ImportError:
+        print("  skipped: Pinocchio (pinocchio not importable)")
+        return {}, None
+    model = pin.buildModelFromXML(text)
+    data = model.createData()
+    q, qd, tau = (np.ascontiguousarray(x) for x in sample)
+
+    def aba_loop():
+        for i in range(q.shape[0]):
+            pin.aba(model, data, q[i], qd[i], tau[i])
+
+    def crba_loop():
+        for i in range(q.shape[0]):
+            pin.crba(model, data, q[i])
+
+    return {
+        "FD: Pinocchio aba, Python loop": aba_loop,
+        "M: Pinocchio crba, Python loop": crba_loop,
+    }, model
+
+
+def export_model(model, path):
+    """The joint types, placements and inertias of a Pinocchio model, one line per joint."""
+    lines = []
+    for i in range(1, model.njoints):
+        j, X, inertia = model.joints[i], model.jointPlacements[i], model.inertias[i]
+        axis = getattr(j, "axis", np.zeros(3))
+        I = inertia.inertia
+        vals = [
+            model.parents[i],
+            j.shortname(),
+            *np.ravel(axis),
+            *np.ravel(X.rotation),
+            *X.translation,
+        ]
+        vals += [inertia.mass, *inertia.lever, I[0, 0], I[0, 1], I[1, 1], I[0, 2], I[1, 2], I[2, 2]]
+        lines.append(" ".join(repr(float(v)) if not isinstance(v, str) else v for v in vals))
+    path.write_text("\n".join(lines) + "\n")
+
+
+def build_cpp_loop():
+    gxx = shutil.which("g++")
+    import importlib.util
+
+    spec = importlib.util.find_spec("pinocchio")
+    if gxx is None or spec is None:
+        return None, "g++ or pinocchio missing"
+    inc = pathlib.Path(spec.origin).parents[4] / "include"  # cmeel.prefix/include
+    eigen = pathlib.Path("/usr/include/eigen3")
+    if not (inc / "pinocchio").is_dir() or not eigen.is_dir():
+        return None, f"headers missing ({inc / 'pinocchio'} or {eigen})"
+    exe = ROOT / "build" / "pinocchio_loop"
+    src = ROOT / "benchmarks" / "pinocchio_loop.cpp"
+    if not exe.exists() or exe.stat().st_mtime < src.stat().st_mtime:
+        exe.parent.mkdir(exist_ok=True)
+        flags = [
+            "-O3",
+            "-march=native",
+            "-DNDEBUG",
+            "-std=c++17",
+            "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS",
+        ]
+        flags += ["-DBOOST_MPL_LIMIT_LIST_SIZE=30", "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30"]
+        print("  compiling the Pinocchio C++ loop (once; minutes) ...", flush=True)
+        r = subprocess.run(
+            [gxx, *flags, f"-I{inc}", f"-I{eigen}", str(src), "-o", str(exe)],
+            capture_output=True,
+            text=True,
+        )
+        if r.returncode != 0:
+            return None, "compile failed: " + r.stderr[-300:]
+    return exe, None
+
+
+def cpp_contender(exe, model, n):
+    tmp = pathlib.Path(tempfile.mkdtemp()) / "model.txt"
+    export_model(model, tmp)
+    out = {}
+
+    def run():
+        r = subprocess.run([str(exe), str(tmp), str(n)], capture_output=True, text=True, check=True)
+        w = r.stdout.split()
+        out["aba"], out["crba"] = float(w[1]) * 1e-9 * n, float(w[3]) * 1e-9 * n
+
+    return run, out
+
+
+def mjx_contender(text, batch):
+    try:
+        import mujoco
+        from mujoco import mjx
+    except ImportError as e:
+        print(f"  skipped: MJX (mujoco-mjx not importable: {e})")
+        return None
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(text)
+    for link in root.findall("link"):
+        for tag in ("visual", "collision"):
+            for el in link.findall(tag):
+                link.remove(el)
+    for j in root.findall("joint"):
+        for el in j.findall("mimic") + j.findall("dynamics"):
+            j.remove(el)
+    m = mujoco.MjModel.from_xml_string(ET.tostring(root, encoding="unicode"))
+    m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_PASSIVE
+    mx = mjx.put_model(m)
+    d0 = mjx.make_data(mx)
+
+    def fd(q, qd, tau):
+        d = d0.replace(qpos=q, qvel=qd, qfrc_applied=tau)
+        return mjx.forward(mx, d).qacc
+
+    return jax.jit(jax.vmap(fd))
+
+
+def median_rounds(contenders, reps):
+    times = {k: [] for k in contenders}
+    for _ in range(reps):
+        for k, f in contenders.items():
+            t0 = time.perf_counter()
+            f()
+            times[k].append(time.perf_counter() - t0)
+    return {k: float(np.median(v)) for k, v in times.items()}
+
+
+def bench_robot(label, text, mimic, args, n_dev):
+    robot = rr.load_urdf(text, mimic=mimic)
+    z = jnp.zeros_like(robot.params.damping)
+    P = robot.params.replace(damping=z, friction=z)
+    rng = np.random.default_rng(0)
+    N, n = args.states, robot.n_q
+    q, qd, tau = (rng.uniform(-1, 1, (N, n)) for _ in range(3))
+    fns = {
+        "FD: rbx recursive": lambda q, qd, t: rr.recursive_forward_dynamics(robot, P, q, qd, t),
+        "FD: rbx Lagrangian": lambda q, qd, t: rbx.forward_dynamics(robot.system, P, q, qd, t),
+        "M: rbx recursive (CRBA)": lambda q, qd, t: rr.crba(robot, P, q),
+        "M: rbx Lagrangian": lambda q, qd, t: rbx.mass_matrix(robot.system, P, q),
+    }
+    contenders, per_state = {}, {}
+    print(f"\n{label}: n = {n}, {N} states", flush=True)
+    for k, fn in fns.items():
+        f, shard = batched(fn, n_dev)
+        xs = [jax.device_put(jnp.asarray(x), shard) for x in (q, qd, tau)]
+        compiled, t_trace, t_comp = time_first_call(f, *xs)
+        print(f"  first call {k}: trace {t_trace:.2f} s + compile {t_comp:.2f} s", flush=True)
+        contenders[k] = lambda c=compiled, xs=xs: jax.block_until_ready(c(*xs))
+        per_state[k] = N
+    sample = args.states // 10
+    pins, model = pinocchio_contenders(text, (q[:sample], qd[:sample], tau[:sample]))
+    for k, f in pins.items():
+        contenders[k] = f
+        per_state[k] = sample
+    cpp = None
+    if model is not None and args.cpp:
+        exe, why = build_cpp_loop()
+        if exe is None:
+            print(f"  skipped: Pinocchio C++ loop ({why})")
+        else:
+            run, cpp = cpp_contender(exe, model, N)
+            contenders["C++ loop"] = run
+    mjx_fd = mjx_contender(text, N) if args.mjx else None
+    if mjx_fd is not None:
+        xs = [jnp.asarray(x[:sample]) for x in (q, qd, tau)]
+        jax.block_until_ready(mjx_fd(*xs))
+        contenders["FD: MJX vmap(forward)"] = lambda: jax.block_until_ready(mjx_fd(*xs))
+        per_state["FD: MJX vmap(forward)"] = sample
+    t = median_rounds(contenders, args.reps)
+    rate = {k: per_state[k] / t[k] for k in t if k != "C++ loop"}
+    if cpp is not None:
+        rate["FD: Pinocchio aba, C++ loop (1 core)"] = N / cpp["aba"]
+        rate["M: Pinocchio crba, C++ loop (1 core)"] = N / cpp["crba"]
+    for kind in ("FD", "M"):
+        ref = rate[f"{kind}: rbx recursive" + (" (CRBA)" if kind == "M" else "")]
+        for k, r in rate.items():
+            if k.startswith(kind + ":"):
+                print(f"  {k:42s} {r:10.3g} states/s   rbx recursive / this = {ref / r:6.2f}")
+    return rate
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--states", type=int, default=100_000)
+    ap.add_argument("--reps", type=int, default=5)
+    ap.add_argument("--no-cpp", dest="cpp", action="store_false")
+    ap.add_argument("--no-mjx", dest="mjx", action="store_false")
+    ap.add_argument("--robots", nargs="*", default=None)
+    args = ap.parse_args(argv)
+    if args.states % (CHUNK * jax.device_count()):
+        sys.exit(f"--states must be a multiple of {CHUNK * jax.device_count()}")
+    vers = {"jax": jax.__version__}
+    for mod in ("pinocchio", "mujoco"):
+        try:
+            vers[mod] = __import__(mod).__version__
+        except ImportError:
+            pass
+    print(f"rbx robots benchmark  {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
+    cpu = platform.processor() or platform.machine()
+    print(f"{cpu}, {os.cpu_count()} cores, {jax.device_count()} devices")
+    print(f"versions {vers}; XLA_FLAGS={os.environ.get('XLA_FLAGS')}")
+    print(f"load average before: {os.getloadavg()}")
+    for label, (text, mimic) in robot_texts().items():
+        if args.robots and not any(r in label for r in args.robots):
+            continue
+        bench_robot(label, text, mimic, args, jax.device_count())
+        print(f"  load average: {os.getloadavg()}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,99 @@
+"""Pose IK on a Robot: reachable targets converge, honest status, limits, implicit derivative."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from _robot_models import SHIPPED
+
+import rbx.robots as rr
+from rbx.kinematics import IKStatus
+
+
+@pytest.fixture(scope="module")
+def ur5():
+    return rr.load_urdf(SHIPPED["ur5"])
+
+
+@pytest.fixture(scope="module")
+def panda_arm():
+    text = SHIPPED["panda"].read_text().replace('type="prismatic"', 'type="fixed"')
+    return rr.load_urdf(text)
+
+
+def _targets(robot, link, count, seed):
+    qs = rr.default_starts(robot, count + 1, seed=seed)[1:]
+    return qs, jax.vmap(lambda q: rr.link_pose(robot, robot.params, q, link))(qs)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("name", "link"), [("ur5", "tool0"), ("panda_arm", "panda_hand_tcp")])
+def test_reachable_poses_converge_within_limits(name, link, request):
+    robot = request.getfixturevalue(name)
+    _, T = _targets(robot, link, 32, seed=11)
+    res = jax.jit(lambda T: rr.solve_ik(robot, T, link, n_starts=16))(T)
+    ok = np.asarray(res.status) == IKStatus.CONVERGED
+    assert ok.mean() >= 0.95
+    assert float(jnp.max(jnp.where(ok, res.position_error, 0))) <= 1e-10
+    assert float(jnp.max(jnp.where(ok, res.rotation_error, 0))) <= 1e-10
+    # the status is honest: the pose of the returned q really is that close
+    T_got = jax.vmap(lambda q: rr.link_pose(robot, robot.params, q, link))(res.q)
+    dp = np.linalg.norm(np.asarray(T_got[:, :3, 3] - T[:, :3, 3]), axis=1)
+    assert np.all(dp[ok] <= 1e-10)
+    q = np.asarray(res.q)
+    assert np.all(q >= robot.limits.lower - 1e-12) and np.all(q <= robot.limits.upper + 1e-12)
+
+
+def test_unreachable_target_is_not_reported_converged(ur5):
+    T = jnp.eye(4).at[:3, 3].set(jnp.array([2.0, 0.0, 0.5]))  # 2 m away: beyond the UR5's reach
+    res = rr.solve_ik(ur5, T, "tool0", n_starts=2, max_iters=60)
+    assert int(res.status) != IKStatus.CONVERGED
+    assert float(res.position_error) > 0.5
+
+
+def test_implicit_derivative_matches_resolving(ur5):
+    """6-DoF: the solution is locally unique, so dq*/dT* equals finite differences of the solver."""
+    qs, T = _targets(ur5, "tool0", 1, seed=3)
+    T = T[0]
+    q_star = rr.solve_ik(ur5, T, "tool0", starts=qs[0][None] + 0.05).q
+    twist = jnp.array([0.1, -0.2, 0.3, 0.02, 0.01, -0.03])
+    dT = T @ rr_hat(twist)  # T* moved along a body twist
+    d = jax.jvp(lambda T_: rr.solve_ik(ur5, T_, "tool0", starts=q_star[None]).q, (T,), (dT,))[1]
+    eps = 1e-5
+    Tp = T @ jax.scipy.linalg.expm(eps * rr_hat(twist))
+    Tm = T @ jax.scipy.linalg.expm(-eps * rr_hat(twist))
+    fd = (
+        rr.solve_ik(ur5, Tp, "tool0", starts=q_star[None]).q
+        - rr.solve_ik(ur5, Tm, "tool0", starts=q_star[None]).q
+    ) / (2 * eps)
+    np.testing.assert_allclose(d, fd, atol=1e-5)
+
+
+def test_redundant_derivative_moves_the_pose_with_the_target(panda_arm):
+    """7-DoF: J_b dq = dξ (the pose follows the target), dq has no null-space component."""
+    qs, T = _targets(panda_arm, "panda_hand_tcp", 1, seed=4)
+    T = T[0]
+    twist = jnp.array([0.0, 0.1, -0.2, 0.03, 0.0, 0.01])
+    res = rr.solve_ik(panda_arm, T, "panda_hand_tcp", starts=qs[0][None] + 0.02)
+    dq = jax.jvp(
+        lambda T_: rr.solve_ik(panda_arm, T_, "panda_hand_tcp", starts=res.q[None]).q,
+        (T,),
+        (T @ rr_hat(twist),),
+    )[1]
+    J = rr.link_jacobian(panda_arm, panda_arm.params, res.q, "panda_hand_tcp", frame="body")
+    np.testing.assert_allclose(J @ dq, twist, atol=1e-9)
+    null = np.linalg.svd(np.asarray(J))[2][-1]
+    assert abs(float(null @ dq)) < 1e-9
+
+
+def test_bad_target_shape_names_the_argument(ur5):
+    with pytest.raises(ValueError, match="target must have shape"):
+        rr.solve_ik(ur5, jnp.eye(3), "tool0")
+
+
+def rr_hat(twist):
+    from rbx.kinematics import hat
+
+    return hat(twist)
