@@ -27,6 +27,13 @@ from rbx.run import ConfigError, option
 from ._plotting import PI, break_wraps, pi_ticks, plt, trajectory_color
 from ._systems import SystemConfig
 
+# Measured by benchmarks/precision.py against float64 (pendulum_phase_portrait).
+FLOAT32_CAVEAT = (
+    "float32 energy drift of the undamped samples is 4.7e-4 J against 1.4e-5 J in float64 "
+    "(float32 rounding), and cells on basin boundaries may differ (b = 0.1: 2 of 38,801 cells "
+    "unsettled against 4)"
+)
+
 UNSETTLED = np.iinfo(np.int32).min
 """Basin label of a start whose energy is still above the barrier at the horizon."""
 

@@ -17,6 +17,12 @@ from rbx.run import ConfigError, option
 from ._plotting import plt
 from ._systems import SystemConfig
 
+# Measured by benchmarks/precision.py against float64 (pendulum_simulate, planar_2r_simulate).
+FLOAT32_CAVEAT = (
+    "float32 energy-drift metrics measure float32 rounding, not the integrator: undamped drift "
+    "4e-5 J (pendulum) and 8e-4 J (2R arm) against 2e-11 J and 3e-7 J in float64"
+)
+
 
 @dataclasses.dataclass(frozen=True)
 class Config:

@@ -15,6 +15,12 @@ from rbx.systems import slider_crank as sc
 
 from ._plotting import plt
 
+# Measured by benchmarks/precision.py against float64 (slider_crank).
+FLOAT32_CAVEAT = (
+    "float32 closed-chain errors sit at float32 rounding (position error 1.2e-7 m against "
+    "3.5e-13 m in float64)"
+)
+
 
 @dataclasses.dataclass(frozen=True)
 class Config:

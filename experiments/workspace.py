@@ -15,6 +15,12 @@ from rbx.systems import rrp_leg
 from ._kinematics import LegLimits
 from ._plotting import plt
 
+# Measured by benchmarks/precision.py against float64 (rrp_leg_workspace).
+FLOAT32_CAVEAT = (
+    "float32 Monte-Carlo volume differs by 0.3 % from float64 (other samples; the volume gap is "
+    "2.3 standard errors against 1.5) and FK checks sit at float32 rounding (1.2e-7)"
+)
+
 
 @dataclasses.dataclass(frozen=True)
 class Config:
