@@ -235,3 +235,20 @@ def test_float32_caveat_is_logged_and_flagged_only_in_float32():
     assert _longrun.float32_caveat(Module, "float64", {"a": 1.0}, lines.append) == {"a": 1.0}
     assert _longrun.float32_caveat(object(), "float32", {"a": 1.0}, lines.append) == {"a": 1.0}
     assert len(lines) == 1
+
+
+def test_float32_run_of_a_caveated_experiment_warns_in_log_and_metrics(capsys, tmp_path):
+    cfg = Path(__file__).resolve().parents[2] / "configs" / "pendulum_simulate.toml"
+    fast = ["--set", "duration=0.2", "--set", "dt=0.01", "--set", "save_every=1"]
+    try:
+        code, _, err = _main(
+            capsys, "run", cfg, *fast, "--set", "precision=float32", "--out", tmp_path
+        )
+    finally:
+        import jax
+
+        jax.config.update("jax_enable_x64", True)  # the runner switched x64 off
+    assert code == 0, err
+    assert "warning: float32: float32 energy-drift metrics" in err
+    (metrics,) = tmp_path.rglob("metrics.json")
+    assert "float32 rounding" in json.loads(metrics.read_text())["float32_warning"]
