@@ -29,7 +29,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-TIMING = re.compile(r"(^|\.)(wall_time_s|fit_time_s|.*_time_s|.*elapsed.*|.*compile.*)$")
+TIMING = re.compile(
+    r"(^|\.)(\w*time_s|\w*elapsed\w*|\w*compile\w*|\w*per_s|steady_state_s|first_call_s)$"
+)
 FLOOR = 1e-6
 
 

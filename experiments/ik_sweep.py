@@ -18,6 +18,12 @@ from rbx.systems import rrp_leg
 from ._kinematics import LegLimits
 from ._plotting import plt
 
+# Measured by benchmarks/precision.py against float64 (rrp_leg_ik_sweep).
+FLOAT32_CAVEAT = (
+    "float32 IK converges only to 1.2e-5 m (1e-10 m in float64), needs up to 22 iterations "
+    "instead of 14, and the closest-point gap for unreachable targets is 5.8e-4 m (1e-12 m)"
+)
+
 
 @dataclasses.dataclass(frozen=True)
 class Config:
