@@ -100,13 +100,14 @@ def test_box_limits_satisfy_kkt(solver):
 
 def test_box_qp_matches_scipy():
     rng = np.random.default_rng(0)
+    solve = jax.jit(box_qp)  # one compile per size m
     for m in (1, 2, 3):
         for _ in range(5):
             M = rng.normal(size=(m, m))
             H = M @ M.T + 0.1 * np.eye(m)
             g = rng.normal(size=m) * 3
             lo, hi = -np.abs(rng.normal(size=m)), np.abs(rng.normal(size=m))
-            res = box_qp(jnp.asarray(H), jnp.asarray(g), lo, hi, jnp.zeros(m))
+            res = solve(jnp.asarray(H), jnp.asarray(g), lo, hi, jnp.zeros(m))
             ref = minimize(
                 lambda x, H=H, g=g: 0.5 * x @ H @ x + g @ x,
                 np.zeros(m),
@@ -143,6 +144,7 @@ def test_pendulum_swing_up_is_first_order_optimal(solver):
     assert float(jnp.max(jnp.abs(kkt_residual(s.U, g, lower=-umax, upper=umax)))) < 1e-3
 
 
+@pytest.mark.slow
 def test_vmap_over_initial_states_and_targets():
     F, l, lf, N, umax = _swing_up(N=100)
     x0s = jnp.array([[0.0, 0.0], [0.3, -0.5]])
