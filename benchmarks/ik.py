@@ -1,7 +1,7 @@
 """IK benchmarks, like with like: position IK (RRP leg) and pose IK (UR5), rbx vs peers.
 
     .venv/bin/python benchmarks/ik.py [--targets 20000] [--pose-targets 2000]
-                                      [--peer-sample 200] [--reps 3]
+                                      [--peer-sample 200] [--reps 3] [--only position|pose]
 
 One run, float64, this machine. Each table compares solvers of the same problem on the
 same targets from the same initial guesses, with the same tolerance:
@@ -12,7 +12,7 @@ same targets from the same initial guesses, with the same tolerance:
    SciPy ``least_squares`` (trust-region reflective with bounds, analytic Jacobian),
    which has no batched API: a per-target Python loop is the path a user takes.
 2. Pose IK of the UR5 (4×4 targets T(q*), q* uniform in [−π, π]⁶, start q* + N(0, 0.3²),
-   no limits, tolerance 1e-10 on the twist error): rbx ``ik_dls`` (vmapped, restarts 0)
+   no limits, tolerance 1e-10 on the twist error): rbx ``ik_dls_batch`` (restarts 0)
    and modern_robotics ``IKinSpace`` (Newton–Raphson, eomg = ev = 1e-10, 20 iterations,
    per-target Python loop, its only API).
 
@@ -168,11 +168,13 @@ def pose_table(args):
         return float(np.mean(err <= 1e-9)), float(err.max())
 
     ik = jax.jit(
-        jax.vmap(lambda t, q: K.ik_dls(UR5_S, UR5_M, t, q, tol=1e-10, max_iters=50, restarts=0))
+        lambda T_, Q_: K.ik_dls_batch(
+            UR5_S, UR5_M, T_, Q_, tol=1e-10, max_iters=50, restarts=0, batch_size=32
+        )
     )
     res, first, steady = timed(ik, T, Q0, reps=args.reps)
     ok, e = judge(np.asarray(res.q), T)
-    lines = [row("rbx `ik_dls` (pose, LM, vmapped, restarts 0)", n, first, steady, ok, e)]
+    lines = [row("rbx `ik_dls_batch` (pose, LM, batch 32, restarts 0)", n, first, steady, ok, e)]
     m = min(args.peer_sample, n)
     qs = []
     t0 = time.perf_counter()
@@ -191,20 +193,31 @@ def main():
     ap.add_argument("--pose-targets", type=int, default=2_000)
     ap.add_argument("--peer-sample", type=int, default=200)
     ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--only", choices=("position", "pose"), default=None)
     args = ap.parse_args()
     print(
         f"machine: {platform.machine()}, {os.cpu_count()} CPUs, jax {jax.__version__}, "
         f"scipy {scipy.__version__}, float64, load average {os.getloadavg()}"
     )
+    if args.only != "pose":
+        position(args)
+    if args.only != "position":
+        pose(args)
+    print(f"\nload average after: {os.getloadavg()}")
+
+
+def position(args):
     n, lines = position_table(args)
     print(f"\nPosition IK, RRP leg, {n} reachable targets (max error: ‖fk(q) − p*‖ [m])\n")
     print(HEADER)
     print("\n".join(lines))
+
+
+def pose(args):
     n, lines = pose_table(args)
     print(f"\nPose IK, UR5, {n} targets (max error: ‖log(T(q)⁻¹T*)‖)\n")
     print(HEADER)
     print("\n".join(lines))
-    print(f"\nload average after: {os.getloadavg()}")
 
 
 if __name__ == "__main__":

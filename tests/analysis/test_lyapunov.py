@@ -140,3 +140,22 @@ def test_lyapunov_sweep_experiment(tmp_path):
     small = (d["V0"] < 0.05 * 2 * 9.81) & (d["V0"] > 0.03 * 2 * 9.81)
     t_pred = (1.0 / 1.5) * np.log(d["V0"][small] / (1e-2 * 2 * 9.81))
     assert np.median(np.abs(d["t_conv"][1][small] - t_pred)) < 0.6
+
+
+def test_counterexamples_empty_batch_and_integer_states():
+    """B = 0 gives an empty result (nothing checked), not an error inside argsort/top-k; integer
+    states are converted to floats (V̇ of the damped pendulum's energy is −bθ̇² ≤ 0: none)."""
+    out = rbx.analysis.find_lyapunov_counterexamples(
+        pendulum.system, P, energy, np.zeros((0, 1)), np.zeros((0, 1))
+    )
+    assert out.n_checked == 0 and out.n_positive_samples == 0
+    assert out.q.shape == (0, 1) and out.vdot.shape == (0,)
+    q = np.arange(-3, 4).reshape(-1, 1)
+    out = rbx.analysis.find_lyapunov_counterexamples(
+        pendulum.system, P, energy, q, np.ones_like(q), tol=1e-12, ascent_steps=2
+    )
+    assert out.n_checked == 7 and out.q.shape == (0, 1)
+    with pytest.raises(ValueError, match="shape"):
+        rbx.analysis.find_lyapunov_counterexamples(
+            pendulum.system, P, energy, np.zeros((0,)), np.zeros((0,))
+        )

@@ -46,6 +46,11 @@ class Case(NamedTuple):
     differentiable: bool = True  # False: integer/bool or NumPy outputs (values only)
 
 
+def V(fn, xs, **kw):
+    """One case for a batch of singular points: fn vmapped over their stack (one compile)."""
+    return Case(jax.vmap(fn), np.stack([np.asarray(x, float) for x in xs]), **kw)
+
+
 def _rot(axis, angle):
     return np.asarray(K.axis_angle_to_matrix(np.asarray(axis, float), angle))
 
@@ -79,10 +84,10 @@ def _cases():
     c = {}
     c["hat"] = [Case(K.hat, np.zeros(3)), Case(K.hat, np.zeros(6))]
     c["vee"] = [Case(K.vee, np.zeros((3, 3))), Case(K.vee, np.eye(4))]
-    c["exp_so3"] = [Case(K.exp_so3, w) for w in OMEGAS]
-    c["log_so3"] = [Case(K.log_so3, R) for R in ROTS]
-    c["exp_se3"] = [Case(K.exp_se3, v) for v in TWISTS]
-    c["log_se3"] = [Case(K.log_se3, np.eye(4)), Case(K.log_se3, T_PI)]
+    c["exp_so3"] = [V(K.exp_so3, OMEGAS)]
+    c["log_so3"] = [V(K.log_so3, ROTS)]
+    c["exp_se3"] = [V(K.exp_se3, TWISTS)]
+    c["log_se3"] = [V(K.log_se3, [np.eye(4), T_PI])]
     c["make_transform"] = [Case(lambda R: K.make_transform(R, np.zeros(3)), np.eye(3))]
     c["inverse_transform"] = [Case(K.inverse_transform, np.eye(4)), Case(K.inverse_transform, T_PI)]
     c["adjoint"] = [Case(K.adjoint, np.eye(4))]
@@ -92,47 +97,34 @@ def _cases():
     c["helical_screw"] = [Case(lambda h: K.helical_screw([0, 0, 1.0], np.zeros(3), h), 0.0)]
     c["prismatic_screw"] = [Case(K.prismatic_screw, np.array([0, 0, 1.0]))]
     c["body_screws"] = [Case(lambda M: K.body_screws(UR5_SCREWS, M), np.eye(4))]
-    c["fk_space"] = [Case(lambda q: K.fk_space(UR5_SCREWS, UR5_HOME, q), q) for q in Q_UR5]
+    c["fk_space"] = [V(lambda q: K.fk_space(UR5_SCREWS, UR5_HOME, q), Q_UR5)]
     B = np.asarray(K.body_screws(UR5_SCREWS, UR5_HOME))
-    c["fk_body"] = [Case(lambda q: K.fk_body(B, UR5_HOME, q), q) for q in Q_UR5]
-    c["jacobian_space"] = [Case(lambda q: K.jacobian_space(UR5_SCREWS, q), q) for q in Q_UR5]
-    c["jacobian_body"] = [Case(lambda q: K.jacobian_body(B, q), q) for q in Q_UR5]
+    c["fk_body"] = [V(lambda q: K.fk_body(B, UR5_HOME, q), Q_UR5)]
+    c["jacobian_space"] = [V(lambda q: K.jacobian_space(UR5_SCREWS, q), Q_UR5)]
+    c["jacobian_body"] = [V(lambda q: K.jacobian_body(B, q), Q_UR5)]
     for name in ("point_position", "geometric_jacobian", "analytic_jacobian"):
         fn = getattr(K, name)
-        c[name] = [Case(lambda q, fn=fn: fn(rrp_leg.screws, rrp_leg.M_home, q), q) for q in Q_LEG]
+        c[name] = [V(lambda q, fn=fn: fn(rrp_leg.screws, rrp_leg.M_home, q), Q_LEG)]
     # rotations
-    c["matrix_to_quat"] = [Case(K.matrix_to_quat, R) for R in ROTS]
-    c["matrix_to_rpy"] = [Case(K.matrix_to_rpy, R) for R in ROTS]
-    c["matrix_to_axis_angle"] = [Case(K.matrix_to_axis_angle, R) for R in ROTS]
-    c["quat_to_matrix"] = [Case(K.quat_to_matrix, q) for q in (Q_ID, Q_PI)]
-    c["quat_to_rpy"] = [Case(K.quat_to_rpy, q) for q in (Q_ID, Q_PI, np.r_[0.5, 0.5, 0.5, 0.5])]
-    c["quat_to_axis_angle"] = [Case(K.quat_to_axis_angle, q) for q in (Q_ID, -Q_ID, Q_PI)]
-    c["quat_canonical"] = [Case(K.quat_canonical, q) for q in (Q_ID, -Q_ID, Q_PI)]
+    c["matrix_to_quat"] = [V(K.matrix_to_quat, ROTS)]
+    c["matrix_to_rpy"] = [V(K.matrix_to_rpy, ROTS)]
+    c["matrix_to_axis_angle"] = [V(K.matrix_to_axis_angle, ROTS)]
+    c["quat_to_matrix"] = [V(K.quat_to_matrix, (Q_ID, Q_PI))]
+    c["quat_to_rpy"] = [V(K.quat_to_rpy, (Q_ID, Q_PI, np.r_[0.5, 0.5, 0.5, 0.5]))]
+    c["quat_to_axis_angle"] = [V(K.quat_to_axis_angle, (Q_ID, -Q_ID, Q_PI))]
+    c["quat_canonical"] = [V(K.quat_canonical, (Q_ID, -Q_ID, Q_PI))]
     c["quat_conjugate"] = [Case(K.quat_conjugate, Q_ID)]
-    c["quat_multiply"] = [Case(lambda q: K.quat_multiply(q, q), q) for q in (Q_ID, Q_PI)]
-    c["quat_distance"] = [
-        Case(lambda q: K.quat_distance(q, Q_ID), Q_ID),  # a = b
-        Case(lambda q: K.quat_distance(q, Q_ID), -Q_ID),  # a = −b
-        Case(lambda q: K.quat_distance(q, Q_ID), Q_PI),  # θ = π
-    ]
+    c["quat_multiply"] = [V(lambda q: K.quat_multiply(q, q), (Q_ID, Q_PI))]
+    c["quat_distance"] = [V(lambda q: K.quat_distance(q, Q_ID), (Q_ID, -Q_ID, Q_PI))]  # a = ±b, π
     c["quat_allclose"] = [Case(lambda q: K.quat_allclose(q, -q), Q_ID, differentiable=False)]
-    c["rpy_to_matrix"] = [
-        Case(K.rpy_to_matrix, np.array([0.7, PI / 2, 0.2])),
-        Case(K.rpy_to_matrix, np.zeros(3)),
-    ]
-    c["rpy_to_quat"] = [
-        Case(K.rpy_to_quat, np.array([0.7, PI / 2, 0.2])),
-        Case(K.rpy_to_quat, np.array([PI, 0, 0])),
-    ]
+    RPYS = (np.array([0.7, PI / 2, 0.2]), np.zeros(3), np.array([PI, 0, 0]))
+    c["rpy_to_matrix"] = [V(K.rpy_to_matrix, RPYS)]
+    c["rpy_to_quat"] = [V(K.rpy_to_quat, RPYS)]
     c["is_gimbal_locked"] = [
         Case(K.is_gimbal_locked, np.array([0, PI / 2, 0]), differentiable=False)
     ]
-    c["axis_angle_to_matrix"] = [
-        Case(lambda t: K.axis_angle_to_matrix([0, 0, 1.0], t), t) for t in (0.0, PI)
-    ]
-    c["axis_angle_to_quat"] = [
-        Case(lambda t: K.axis_angle_to_quat([0, 0, 1.0], t), t) for t in (0.0, PI)
-    ]
+    c["axis_angle_to_matrix"] = [V(lambda t: K.axis_angle_to_matrix([0, 0, 1.0], t), (0, PI))]
+    c["axis_angle_to_quat"] = [V(lambda t: K.axis_angle_to_quat([0, 0, 1.0], t), (0, PI))]
     # units
     for name in (
         "degrees_to_radians",
@@ -144,12 +136,16 @@ def _cases():
     ):
         c[name] = [Case(getattr(K, name), 0.0)]
     c["pose_to_inches_rpy_degrees"] = [
-        Case(lambda q: K.pose_to_inches_rpy_degrees(np.zeros(3), q), q)
-        for q in (Q_ID, np.asarray(K.matrix_to_quat(LOCK_EXACT)))
+        V(
+            lambda q: K.pose_to_inches_rpy_degrees(np.zeros(3), q),
+            (Q_ID, np.asarray(K.matrix_to_quat(LOCK_EXACT))),
+        )
     ]
     c["pose_from_inches_rpy_degrees"] = [
-        Case(lambda r: K.pose_from_inches_rpy_degrees(np.zeros(3), r), r)
-        for r in (np.zeros(3), np.array([10.0, 90.0, -20.0]))
+        V(
+            lambda r: K.pose_from_inches_rpy_degrees(np.zeros(3), r),
+            (np.zeros(3), np.array([10.0, 90.0, -20.0])),
+        )
     ]
     # IK
     c["ik_dls"] = [
@@ -251,40 +247,40 @@ def _cases():
         Case(counterexamples, np.zeros((0, 2)), differentiable=False),
     ]
     # the RRP leg
-    c["fk"] = [Case(rrp_leg.fk, q) for q in Q_LEG]
-    c["fk_pose"] = [Case(rrp_leg.fk_pose, q) for q in Q_LEG]
-    c["jacobian"] = [Case(rrp_leg.jacobian, q) for q in Q_LEG]
-    c["space_jacobian"] = [Case(rrp_leg.space_jacobian, q) for q in Q_LEG]
+    c["fk"] = [V(rrp_leg.fk, Q_LEG)]
+    c["fk_pose"] = [V(rrp_leg.fk_pose, Q_LEG)]
+    c["jacobian"] = [V(rrp_leg.jacobian, Q_LEG)]
+    c["space_jacobian"] = [V(rrp_leg.space_jacobian, Q_LEG)]
     key = jax.random.PRNGKey(0)
     c["sample_joints"] = [Case(lambda hi: rrp_leg.sample_joints(key, 3, lower=LO, upper=hi), HI)]
     c["sample_workspace"] = [
         Case(lambda hi: rrp_leg.sample_workspace(key, 3, lower=LO, upper=hi), HI)
     ]
-    c["classify_target"] = [Case(rrp_leg.classify_target, p, differentiable=False) for p in P_LEG]
-    c["ik_analytic"] = [Case(lambda p: rrp_leg.ik_analytic(p)[0], p) for p in P_LEG] + [
-        Case(lambda p: rrp_leg.ik_analytic(p, lower=LO, upper=HI)[0], p) for p in P_LEG
+    c["classify_target"] = [V(rrp_leg.classify_target, P_LEG, differentiable=False)]
+    c["ik_analytic"] = [
+        V(lambda p: rrp_leg.ik_analytic(p)[0], P_LEG),
+        V(lambda p: rrp_leg.ik_analytic(p, lower=LO, upper=HI)[0], P_LEG),
     ]
     # the slider-crank: q1 = 0, π (B on AC), l1 = l2 (q3 = 0), reach boundaries of q3
     Q1 = (0.0, PI)
     for name in ("inverse_position", "points", "velocity_ratio"):
         fn = getattr(slider_crank, name)
-        c[name] = [Case(lambda q, fn=fn, p=p: fn(p, q), q) for p in (SC, EQ) for q in Q1]
+        c[name] = [V(lambda q, fn=fn, p=p: fn(p, q), Q1) for p in (SC, EQ)]
     c["constraint"] = [Case(lambda q: slider_crank.constraint(EQ, q), q_sing)]
     c["forward_position"] = [
-        Case(lambda q3, p=p: slider_crank.forward_position(p, q3)[0], q3)
-        for p, q3 in ((SC, 1.6), (SC, 0.4), (EQ, 0.0), (EQ, 1.0), (SC, 2.0))
+        V(lambda q3: slider_crank.forward_position(SC, q3)[0], (1.6, 0.4, 2.0)),
+        V(lambda q3: slider_crank.forward_position(EQ, q3)[0], (0.0, 1.0)),
     ]
     for name in ("crank_speed", "max_crank_speed"):
         fn = getattr(slider_crank, name)
-        c[name] = [Case(lambda q, fn=fn: fn(SC, q, 0.2), q, unbounded=True) for q in Q1] + [
-            Case(lambda v, fn=fn: fn(SC, 0.0, v), 0.0, unbounded=True)
+        c[name] = [
+            V(lambda q, fn=fn: fn(SC, q, 0.2), Q1, unbounded=True),
+            Case(lambda v, fn=fn: fn(SC, 0.0, v), 0.0, unbounded=True),
         ]
     c["joint_torque"] = [
-        Case(lambda q, p=p: slider_crank.joint_torque(p, q, 10.0), q) for p in (SC, EQ) for q in Q1
+        V(lambda q, p=p: slider_crank.joint_torque(p, q, 10.0), Q1) for p in (SC, EQ)
     ]
-    c["is_singular"] = [
-        Case(lambda q: slider_crank.is_singular(SC, q), q, differentiable=False) for q in Q1
-    ]
+    c["is_singular"] = [V(lambda q: slider_crank.is_singular(SC, q), Q1, differentiable=False)]
     c["solve_position"] = [
         Case(lambda q: slider_crank.solve_position(EQ, q, free=(1,)).q, q_sing, reverse=False),
         Case(
@@ -347,7 +343,8 @@ def test_finite_values_and_derivatives_at_singular_points(name, i):
     if not case.differentiable:
         return
     f = lambda x_: _float_leaves(case.f(x_))  # noqa: E731
-    modes = [jax.jacfwd] + ([jax.jacrev] if case.reverse else [])
-    for mode in modes:
-        for d in jax.tree_util.tree_leaves(jax.jit(mode(f))(x)):
-            assert np.all(np.isfinite(np.asarray(d))), (name, mode.__name__, d)
+    modes = (jax.jacfwd, jax.jacrev) if case.reverse else (jax.jacfwd,)
+    derivatives = jax.jit(lambda x_: [mode(f)(x_) for mode in modes])(x)  # one compile
+    for mode, d in zip(modes, derivatives, strict=True):
+        for leaf in jax.tree_util.tree_leaves(d):
+            assert np.all(np.isfinite(np.asarray(leaf))), (name, mode.__name__, leaf)
