@@ -1,0 +1,216 @@
+"""Acrobot (joint 2 driven) and pendubot (joint 1 driven) swing-up of the 2R arm.
+
+For each initial state of a grid around the hanging configuration, iLQR
+(vmapped over the grid, warm-started from the nominal solution) designs a
+torque-limited swing-up; TVLQR follows it to the horizon T, then a
+discrete LQR about the upright (the TVLQR recursion on the fixed upright,
+whose first gain is the infinite-horizon gain) holds it; the TVLQR's final
+cost is that LQR's cost-to-go, so its gains blend into the LQR's at T (with
+Q_f = Q the switch saturated the input and the acrobot fell). Success: inside
+the upright box (each |q_i − q_i*| < tol_angle mod 2π, |q̇_i| < tol_velocity)
+during the whole final dwell of the closed-loop simulation (RK4 at sim_dt).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.tree_util import Partial
+
+import rbx
+from rbx import control
+from rbx.run import option
+from rbx.systems import planar_2r
+
+from ._plotting import plt
+
+UP = np.array([np.pi / 2, 0.0, 0.0, 0.0])  # angles from +x, gravity −y
+DOWN = np.array([-np.pi / 2, 0.0, 0.0, 0.0])
+ACTUATION = {"acrobot": np.array([[0.0], [1.0]]), "pendubot": np.array([[1.0], [0.0]])}
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    variant: str = option("acrobot", choices=tuple(ACTUATION), doc="which joint is driven")
+    damping: float = option(0.01, ge=0, doc="viscous damping of both joints [N·m·s/rad]")
+    torque_limit: float = option(6.0, gt=0, doc="|u| ≤ u_max on the driven joint [N·m]")
+    dt: float = option(0.02, gt=0, doc="control period h [s]")
+    horizon: float = option(6.0, gt=0, doc="swing-up horizon T [s]")
+    iterations: int = option(400, ge=1, doc="iLQR iteration limit")
+    q_weights: tuple[float, float, float, float] = option(
+        (1.0, 1.0, 0.05, 0.05), ge=0, doc="running state weights"
+    )
+    r_weight: float = option(0.05, gt=0, doc="running input weight")
+    qf_weights: tuple[float, float, float, float] = option(
+        (200.0, 200.0, 20.0, 20.0), ge=0, doc="terminal weights"
+    )
+    tv_q: tuple[float, float, float, float] = option(
+        (10.0, 10.0, 1.0, 1.0), gt=0, doc="TVLQR / LQR state weights"
+    )
+    tv_r: float = option(1.0, gt=0, doc="TVLQR / LQR input weight")
+    grid: int = option(5, ge=1, doc="initial states per axis of the success map")
+    spread: float = option(0.3, ge=0, doc="half-width of the grid in q1 and q2 [rad]")
+    sim_dt: float = option(0.005, gt=0, doc="closed-loop RK4 step [s]")
+    dwell: float = option(2.0, gt=0, doc="success: final time inside the upright box [s]")
+    tol_angle: float = option(0.1, gt=0, doc="upright box half-width in angles [rad]")
+    tol_velocity: float = option(0.5, gt=0, doc="upright box half-width in velocities [rad/s]")
+
+    @property
+    def steps(self) -> int:
+        return max(1, int(round(self.horizon / self.dt)))
+
+
+def _controller(K, X, U, h, T, K_top, umax, B, params, state, t):
+    x = jnp.concatenate([state.q, state.qd])
+    k = jnp.clip(jnp.floor(t / h + 1e-9).astype(int), 0, U.shape[0] - 1)
+    err = jnp.concatenate([rbx.core.wrap_angle(state.q - UP[:2]), state.qd])
+    u = jnp.where(t < T, U[k] - K[k] @ (x - X[k]), -K_top @ err)
+    return B @ jnp.clip(u, -umax, umax)
+
+
+class TrajoptArmResult(NamedTuple):
+    x0: np.ndarray  # (G, 4) initial states
+    X: np.ndarray  # (G, N+1, 4) designs
+    U: np.ndarray  # (G, N, 1)
+    converged: np.ndarray  # (G,)
+    t: np.ndarray  # closed-loop times
+    q: np.ndarray  # (G, T, 2)
+    tau: np.ndarray  # (G, T, 2)
+    success: np.ndarray  # (G,)
+
+
+def _problem(cfg: Config):
+    p = planar_2r.Params(damping=(cfg.damping, cfg.damping))
+    B = jnp.asarray(ACTUATION[cfg.variant])
+    F = control.rk4_dynamics(planar_2r.system, p, dt=cfg.dt, actuation=B)
+    h = cfg.dt
+    l = control.quadratic_cost(
+        Q=jnp.asarray(cfg.q_weights) * h, R=jnp.array([cfg.r_weight]) * h, x_ref=UP
+    )
+    lf = control.terminal_quadratic_cost(Q=jnp.asarray(cfg.qf_weights), x_ref=UP)
+    return p, B, F, l, lf
+
+
+def initial_states(cfg: Config) -> np.ndarray:
+    g = np.linspace(-cfg.spread, cfg.spread, cfg.grid)
+    Q1, Q2 = np.meshgrid(g, g, indexing="ij")
+    x0 = np.tile(DOWN, (Q1.size, 1))
+    x0[:, 0] += Q1.ravel()
+    x0[:, 1] += Q2.ravel()
+    return x0
+
+
+def compute(cfg: Config, *, log=print) -> TrajoptArmResult:
+    p, B, F, l, lf = _problem(cfg)
+    u = cfg.torque_limit
+    Q, R = jnp.asarray(cfg.tv_q), jnp.array([cfg.tv_r])
+    solve = lambda x0, U0: control.ilqr(
+        F, l, lf, x0, U0, lower=-u, upper=u, max_iterations=cfg.iterations
+    )
+    nominal = jax.jit(solve)(
+        jnp.asarray(DOWN) + jnp.array([1e-3, 0, 0, 0]), jnp.zeros((cfg.steps, 1))
+    )
+    log(
+        f"{cfg.variant}: nominal J = {float(nominal.cost):.3f}, {int(nominal.iterations)} "
+        f"iterations, final state {np.round(np.asarray(nominal.X[-1]), 4)}"
+    )
+    x0 = initial_states(cfg)
+    sols = jax.jit(jax.vmap(solve, (0, None)))(jnp.asarray(x0), nominal.U)
+    top = control.tvlqr(F, jnp.tile(jnp.asarray(UP), (401, 1)), jnp.zeros((400, 1)), Q, R, Q)
+    sim_steps = int(round((cfg.horizon + cfg.dwell + 1.0) / cfg.sim_dt))
+
+    def closed(X, U, x_init):
+        d = control.tvlqr(F, X, U, Q, R, top.P[0])  # ends in the LQR's cost-to-go
+        ctrl = Partial(_controller, d.K, d.X, d.U, cfg.dt, cfg.horizon, top.K[0], u, B)
+        return rbx.simulate(
+            planar_2r.system,
+            p,
+            x_init[:2],
+            x_init[2:],
+            dt=cfg.sim_dt,
+            steps=sim_steps,
+            controller=ctrl,
+            save_every=4,
+        )
+
+    tr = jax.jit(jax.vmap(closed))(sols.X, sols.U, jnp.asarray(x0))
+    t, q, qd = np.asarray(tr.t[0]), np.asarray(tr.q), np.asarray(tr.qd)
+    err = np.abs(np.asarray(rbx.core.wrap_angle(jnp.asarray(q) - UP[:2])))
+    inside = np.all(err < cfg.tol_angle, axis=-1) & np.all(np.abs(qd) < cfg.tol_velocity, -1)
+    success = np.all(inside[:, t >= t[-1] - cfg.dwell], axis=1)
+    log(f"{cfg.variant}: success over {len(x0)} initial states {success.mean():.3f}")
+    return TrajoptArmResult(
+        x0,
+        np.asarray(sols.X),
+        np.asarray(sols.U),
+        np.asarray(sols.converged),
+        t,
+        q,
+        np.asarray(tr.tau),
+        success,
+    )
+
+
+def summarize(r: TrajoptArmResult, cfg: Config) -> dict:
+    centre = len(r.x0) // 2
+    return {
+        "variant": cfg.variant,
+        "success_fraction": float(r.success.mean()),
+        "nominal_start_success": bool(r.success[centre]),
+        "ilqr_converged_fraction": float(r.converged.mean()),
+        "peak_input": float(np.max(np.abs(r.U))),
+        "torque_limit": cfg.torque_limit,
+    }
+
+
+def _trajectory_figure(r: TrajoptArmResult, cfg: Config):
+    c = len(r.x0) // 2
+    j = 1 if cfg.variant == "acrobot" else 0
+    fig, ax = plt.subplots(1, 3, figsize=(14, 4))
+    ax[0].plot(r.t, r.q[c, :, 0], label="q1")
+    ax[0].plot(r.t, r.q[c, :, 1], label="q2")
+    ax[0].axvline(cfg.horizon, color="tab:green", lw=0.8, label="TVLQR → LQR")
+    ax[0].axhline(UP[0], color="k", lw=0.8, ls=":")
+    ax[0].set_xlabel("t [s]")
+    ax[0].set_ylabel("angle [rad]")
+    ax[0].legend(fontsize=8)
+    ax[0].set_title(f"{cfg.variant}: closed loop from the hanging state")
+    ax[1].plot(r.t, r.tau[c, :, j], label=f"τ{j + 1}")
+    for s in (1, -1):
+        ax[1].axhline(s * cfg.torque_limit, color="k", ls="--", lw=0.8)
+    ax[1].set_xlabel("t [s]")
+    ax[1].set_ylabel("τ [N·m] (limit dashed)")
+    ax[2].plot(r.X[c, :, 0], r.X[c, :, 2], label="iLQR design")
+    ax[2].set_xlabel("q1 [rad]")
+    ax[2].set_ylabel("q̇1 [rad/s]")
+    ax[2].set_title("Phase plot (joint 1)")
+    return fig
+
+
+def _map_figure(r: TrajoptArmResult, cfg: Config):
+    fig, ax = plt.subplots(figsize=(5.5, 4.5))
+    g = np.linspace(-cfg.spread, cfg.spread, cfg.grid)
+    ax.imshow(
+        r.success.reshape(cfg.grid, cfg.grid).T.astype(float),
+        origin="lower",
+        extent=[g[0], g[-1], g[0], g[-1]],
+        cmap="RdYlGn",
+        vmin=0,
+        vmax=1,
+    )
+    ax.set_xlabel("q1 − q1,down [rad]")
+    ax.set_ylabel("q2 [rad]")
+    ax.set_title(f"{cfg.variant}: success {r.success.mean():.0%} (green)")
+    return fig
+
+
+def run(cfg: Config, run: rbx.run.Run) -> dict:
+    r = compute(cfg, log=run.log)
+    run.save_arrays(f"trajopt_{cfg.variant}.npz", x0=r.x0, X=r.X, U=r.U, success=r.success)
+    run.save_figure(_trajectory_figure(r, cfg), f"{cfg.variant}_trajectory.png")
+    run.save_figure(_map_figure(r, cfg), f"{cfg.variant}_success_map.png")
+    return summarize(r, cfg)
