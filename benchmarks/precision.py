@@ -46,7 +46,7 @@ def flat_metrics(metrics: dict) -> dict:
         elif isinstance(obj, list):
             for i, v in enumerate(obj):
                 walk(v, f"{key}[{i}]")
-        elif not TIMING.search(key):
+        elif not TIMING.search(key) and key != "float32_warning":
             out[key] = obj
 
     walk(metrics, "")

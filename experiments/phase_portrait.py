@@ -27,11 +27,12 @@ from rbx.run import ConfigError, option
 from ._plotting import PI, break_wraps, pi_ticks, plt, trajectory_color
 from ._systems import SystemConfig
 
-# Measured by benchmarks/precision.py against float64 (pendulum_phase_portrait).
+# Measured by benchmarks/precision.py against float64 (pendulum_phase_portrait,
+# planar_2r_phase_portrait).
 FLOAT32_CAVEAT = (
-    "float32 energy drift of the undamped samples is 4.7e-4 J against 1.4e-5 J in float64 "
-    "(float32 rounding), and cells on basin boundaries may differ (b = 0.1: 2 of 38,801 cells "
-    "unsettled against 4)"
+    "float32 energy drift of the undamped samples is float32 rounding (pendulum 4.7e-4 J, "
+    "2R arm 7.1e-4 J, against 1.4e-5 J and 7.4e-6 J in float64), and cells on basin "
+    "boundaries may settle elsewhere (2R arm: a basin fraction 1.6 % apart)"
 )
 
 UNSETTLED = np.iinfo(np.int32).min
