@@ -13,6 +13,7 @@ from ._kinematics import link_jacobian as link_jacobian
 from ._kinematics import link_jacobians as link_jacobians
 from ._kinematics import link_pose as link_pose
 from ._kinematics import link_poses as link_poses
+from ._mjcf import load_mjcf as load_mjcf
 from ._model import JointLimits as JointLimits
 from ._model import Robot as Robot
 from ._model import RobotParams as RobotParams
