@@ -28,6 +28,12 @@ from rbx.systems import pendulum
 from ._plotting import PI, pi_ticks, plt
 from ._systems import SystemConfig
 
+# Measured by benchmarks/precision.py against float64 (pendulum_lyapunov_sweep).
+FLOAT32_CAVEAT = (
+    "float32 V along trajectories rises by up to 1.9e-6 J per step from rounding (0 to 5e-16 J "
+    "in float64) and the rate check against the analytic V̇ sits at 1.5e-5 W (3e-14 W)"
+)
+
 BUILTIN_CANDIDATES = ("energy", "kinetic", "quadratic")
 
 
