@@ -109,7 +109,7 @@ def test_corrupt_and_truncated_chunks_are_detected_and_recomputed(tmp_path, refe
         _sweep(rbx.sim.SweepStore(path, stop=StopAfter(path, 4)))
     files = _chunks(rbx.sim.SweepStore(path))
     raw = bytearray(files[0].read_bytes())
-    raw[-20] ^= 0xFF  # one flipped byte inside the array data
+    raw[len(raw) // 2] ^= 0xFF  # one flipped byte in the middle of the file (array data)
     files[0].write_bytes(bytes(raw))
     files[1].write_bytes(files[1].read_bytes()[:100])  # truncated
     lines = []
