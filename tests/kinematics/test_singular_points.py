@@ -150,9 +150,9 @@ def _cases():
     # IK
     c["ik_dls"] = [
         Case(jax.vmap(lambda p: _leg_ik(p).q), np.stack(P_LEG), reverse=False),
-        Case(
-            lambda q: K.ik_dls(UR5_SCREWS, UR5_HOME, UR5_HOME, q, restarts=0).q,
-            np.zeros(6),
+        Case(  # pose target at a configuration where the 6×3 Jacobian has rank 3
+            lambda q: K.ik_dls(rrp_leg.screws, rrp_leg.M_home, np.eye(4), q, restarts=0).q,
+            np.zeros(3),
             reverse=False,
         ),
     ]
