@@ -61,14 +61,14 @@ def test_implicit_derivative_matches_resolving(ur5):
     twist = jnp.array([0.1, -0.2, 0.3, 0.02, 0.01, -0.03])
     dT = T @ rr_hat(twist)  # T* moved along a body twist
     d = jax.jvp(lambda T_: rr.solve_ik(ur5, T_, "tool0", starts=q_star[None]).q, (T,), (dT,))[1]
-    eps = 1e-5
+    eps = 1e-4  # the re-solves stop at 1e-10: their noise in the quotient is ~1e-10/eps
     Tp = T @ jax.scipy.linalg.expm(eps * rr_hat(twist))
     Tm = T @ jax.scipy.linalg.expm(-eps * rr_hat(twist))
     fd = (
         rr.solve_ik(ur5, Tp, "tool0", starts=q_star[None]).q
         - rr.solve_ik(ur5, Tm, "tool0", starts=q_star[None]).q
     ) / (2 * eps)
-    np.testing.assert_allclose(d, fd, atol=1e-5)
+    np.testing.assert_allclose(d, fd, atol=3e-6)
 
 
 def test_redundant_derivative_moves_the_pose_with_the_target(panda_arm):

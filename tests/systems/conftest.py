@@ -232,3 +232,24 @@ register("planar_2r_rotor_friction", *_arm_with_actuators())
 def pytest_generate_tests(metafunc):
     if "case" in metafunc.fixturenames:
         metafunc.parametrize("case", CASES, ids=[c.name for c in CASES])
+
+
+def _register_robots():
+    """Shipped URDF robots (rbx.robots): link-twist energies on the generic engine path."""
+    import pathlib
+
+    import rbx.robots
+
+    data = pathlib.Path(__file__).resolve().parents[2] / "data" / "robots"
+    # The UR5 and Panda are checked against Pinocchio and MuJoCo in tests/robots; their
+    # third-order derivatives here (Ṁ, C) would cost minutes of compile time in CI.
+    for name, path in [
+        ("urdf_double_pendulum", data / "double_pendulum" / "double_pendulum_simple.urdf"),
+    ]:
+        robot = rbx.robots.load_urdf(path)
+        lo = np.where(np.isfinite(robot.limits.lower), robot.limits.lower, -np.pi)
+        hi = np.where(np.isfinite(robot.limits.upper), robot.limits.upper, np.pi)
+        register(name, robot.system, robot.params, sample=box_states(lo, hi), tol=10.0)
+
+
+_register_robots()
