@@ -240,6 +240,8 @@ def bench_robot(label, text, mimic, args, n_dev):
         "M: rbx recursive (CRBA)": lambda q, qd, t: rr.crba(robot, P, q),
         "M: rbx Lagrangian": lambda q, qd, t: rbx.mass_matrix(robot.system, P, q),
     }
+    if not args.lagrangian:
+        fns = {k: v for k, v in fns.items() if "Lagrangian" not in k}
     contenders, per_state = {}, {}
     print(f"\n{label}: n = {n}, {N} states", flush=True)
     for k, fn in fns.items():
@@ -287,6 +289,9 @@ def main(argv=None):
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--no-cpp", dest="cpp", action="store_false")
     ap.add_argument("--no-mjx", dest="mjx", action="store_false")
+    ap.add_argument(
+        "--no-lagrangian", dest="lagrangian", action="store_false", help="skip its long compiles"
+    )
     ap.add_argument("--robots", nargs="*", default=None)
     args = ap.parse_args(argv)
     if args.states % (CHUNK * jax.device_count()):
