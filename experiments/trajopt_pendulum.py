@@ -46,7 +46,7 @@ class Config:
     )
     torque_limit: float = option(1.5, gt=0, doc="operating limit u_max [N·m]")
     design_margin: float = option(
-        0.85, gt=0, le=1, doc="designs use |u| ≤ margin · u_max, leaving authority to TVLQR"
+        0.75, gt=0, le=1, doc="designs use |u| ≤ margin · u_max, leaving authority to TVLQR"
     )
     dt: float = option(0.02, gt=0, doc="control period h of the designs [s]")
     horizon: float = option(4.0, gt=0, doc="swing-up horizon T [s]")
