@@ -130,7 +130,7 @@ def export_model(model, path):
         axis = getattr(j, "axis", np.zeros(3))
         I = inertia.inertia
         vals = [
-            model.parents[i],
+            str(model.parents[i]),
             j.shortname(),
             *np.ravel(axis),
             *np.ravel(X.rotation),
