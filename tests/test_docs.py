@@ -1,4 +1,4 @@
-"""Every Python block of the README and of the worked-examples page runs and its asserts hold."""
+"""Every Python block of the README and of the docs pages runs and its asserts hold."""
 
 import pathlib
 import re
@@ -6,13 +6,7 @@ import re
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-PAGES = [
-    "README.md",
-    "docs/coursework.md",
-    "docs/engine.md",
-    "docs/simulation.md",
-    "docs/actuation_and_control.md",
-]
+PAGES = ["README.md", *sorted(f"docs/{p.name}" for p in (ROOT / "docs").glob("*.md"))]
 
 
 def _blocks():

@@ -7,7 +7,7 @@ import pytest
 
 EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
 KINDS = sorted(p.stem for p in EXPERIMENTS.glob("*.py") if not p.name.startswith("_"))
-THIN = ["arm_tracking", "lyapunov_sweep", "motor_curves", "phase_portrait", "simulate", "swing_up"]
+THIN = KINDS  # every experiment kind follows the contract
 
 
 def _tree(name):
