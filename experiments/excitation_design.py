@@ -3,20 +3,18 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import matplotlib
 import numpy as np
 
 import rbx
 from rbx.run import option
 from rbx.systems import pendulum, planar_2r
 
+from ._plotting import plt
 from ._systems import SystemConfig
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
 
 # Measured by benchmarks/precision.py against float64 (configs/excitation_design.toml).
 FLOAT32_CAVEAT = (
@@ -43,20 +41,32 @@ class Config:
     monte_carlo: int = option(200, ge=10, doc="noise draws for the empirical std check")
 
 
-def run(cfg: Config, run: rbx.run.Run) -> dict:
-    system = cfg.system.system
-    base = cfg.system.build_params()
-    n = system.n_q
-    if cfg.system.kind == "pendulum":
-        param = pendulum.parameterization(base)
-    else:
-        param = planar_2r.parameterization(base)
-    theta = jnp.asarray(param.initial, run.dtype)
-    lim = lambda v: np.broadcast_to(np.asarray(v, float), (n,))
-    qmax, qdmax, taumax = lim(cfg.q_limit), lim(cfg.qd_limit), lim(cfg.tau_limit)
-    q_limits = np.stack([-qmax, qmax], 1)
-    t = jnp.arange(cfg.n_samples, dtype=run.dtype) / (cfg.n_samples * cfg.base_frequency)
-    # hand-picked sine q = A sin(2π f t) (a Fourier series with one harmonic)
+class ExcitationResult(NamedTuple):
+    """What :func:`compute` returns.
+
+    Attributes:
+        names: parameter names (P,); theta: the prior guess θ (P,).
+        t: sample times over one period (S,) [s].
+        limits: (|q|, |q̇|, |τ|) limits per joint, each (n,).
+        loss: Adam loss history (steps,).
+        trajectories: ``{"sine" | "optimised": (q, q̇, τ)}``, each (S, n).
+        scores: ``{"sine" | "optimised": metrics dict}`` (log det, condition
+            number, worst limit violation, predicted and Monte-Carlo stds).
+        torque_noise: σ_τ [N·m].
+    """
+
+    names: tuple[str, ...]
+    theta: np.ndarray
+    t: np.ndarray
+    limits: tuple[np.ndarray, np.ndarray, np.ndarray]
+    loss: np.ndarray
+    trajectories: dict
+    scores: dict
+    torque_noise: float
+
+
+def _sine(cfg: Config, n: int):
+    """The hand-picked q = A sin(2π f t), a Fourier series with one harmonic."""
     k_sine = cfg.sine_frequency / cfg.base_frequency
     if abs(k_sine - round(k_sine)) > 1e-9 or round(k_sine) > cfg.harmonics:
         raise rbx.run.ConfigError(
@@ -64,10 +74,64 @@ def run(cfg: Config, run: rbx.run.Run) -> dict:
         )
     a = np.zeros((n, cfg.harmonics))
     a[:, int(round(k_sine)) - 1] = cfg.sine_amplitude * 2 * np.pi * cfg.sine_frequency
-    sine = rbx.identification.FourierCoefficients(
+    return rbx.identification.FourierCoefficients(
         jnp.zeros(n), jnp.asarray(a), jnp.zeros((n, cfg.harmonics))
     )
-    key = jax.random.PRNGKey(run.seed)
+
+
+def _score(cfg: Config, system, param, theta, c, t, q_limits, qdmax, taumax, seed):
+    """Fisher metrics, predicted std and Monte-Carlo LS std of one excitation ``c``."""
+    q, qd, qdd = rbx.identification.fourier_trajectory(c, t, base_frequency=cfg.base_frequency)
+    m = rbx.identification.excitation_metrics(
+        system, param, theta, q, qd, qdd, q_limits=q_limits, qd_max=qdmax, tau_max=taumax
+    )
+    F = rbx.identification.information_matrix(
+        system, param, theta, q, qd, qdd, sigma=cfg.torque_noise
+    )
+    se = np.sqrt(np.diag(np.linalg.pinv(np.asarray(F))))
+    # Monte Carlo: linear LS on noisy torques, empirical std per parameter
+    Y = np.asarray(rbx.identification.regressor(system, param, theta, q, qd, qdd)).reshape(
+        -1, len(theta)
+    )
+    tau = np.asarray(rbx.identification.predicted_torque(system, param, theta, q, qd, qdd)).reshape(
+        -1
+    )
+    t0 = tau - Y @ np.asarray(theta)
+    rng = np.random.default_rng(seed)
+    est = np.array(
+        [
+            np.linalg.lstsq(
+                Y, tau + cfg.torque_noise * rng.normal(size=tau.shape) - t0, rcond=None
+            )[0]
+            for _ in range(cfg.monte_carlo)
+        ]
+    )
+    score = dict(
+        logdet=float(m.logdet),
+        condition_number=float(m.condition_number),
+        max_violation=float(m.max_violation),
+        predicted_std=dict(zip(param.names, map(float, se), strict=False)),
+        empirical_std=dict(zip(param.names, map(float, est.std(0)), strict=False)),
+    )
+    return score, (np.asarray(q), np.asarray(qd), tau.reshape(-1, system.n_q))
+
+
+def compute(cfg: Config, *, dtype="float64", seed: int = 0) -> ExcitationResult:
+    """Optimise the excitation from a perturbed sine and score both against the sine."""
+    system = cfg.system.system
+    base = cfg.system.build_params()
+    n = system.n_q
+    if cfg.system.kind == "pendulum":
+        param = pendulum.parameterization(base)
+    else:
+        param = planar_2r.parameterization(base)
+    theta = jnp.asarray(param.initial, dtype)
+    lim = lambda v: np.broadcast_to(np.asarray(v, float), (n,))
+    qmax, qdmax, taumax = lim(cfg.q_limit), lim(cfg.qd_limit), lim(cfg.tau_limit)
+    q_limits = np.stack([-qmax, qmax], 1)
+    t = jnp.arange(cfg.n_samples, dtype=dtype) / (cfg.n_samples * cfg.base_frequency)
+    sine = _sine(cfg, n)
+    key = jax.random.PRNGKey(seed)
     init = sine._replace(b=0.3 * jax.random.normal(key, (n, cfg.harmonics)), a=sine.a * 0.8)
     best, hist = rbx.identification.design_excitation(
         system,
@@ -83,82 +147,88 @@ def run(cfg: Config, run: rbx.run.Run) -> dict:
         steps=cfg.steps,
         learning_rate=cfg.learning_rate,
     )
-    out, trajs = {}, {}
+    scores, trajs = {}, {}
     for name, c in (("sine", sine), ("optimised", best)):
-        q, qd, qdd = rbx.identification.fourier_trajectory(c, t, base_frequency=cfg.base_frequency)
-        m = rbx.identification.excitation_metrics(
-            system, param, theta, q, qd, qdd, q_limits=q_limits, qd_max=qdmax, tau_max=taumax
+        scores[name], trajs[name] = _score(
+            cfg, system, param, theta, c, t, q_limits, qdmax, taumax, seed
         )
-        F = rbx.identification.information_matrix(
-            system, param, theta, q, qd, qdd, sigma=cfg.torque_noise
-        )
-        se = np.sqrt(np.diag(np.linalg.pinv(np.asarray(F))))
-        # Monte Carlo: linear LS on noisy torques, empirical std per parameter
-        Y = np.asarray(rbx.identification.regressor(system, param, theta, q, qd, qdd)).reshape(
-            -1, len(theta)
-        )
-        tau = np.asarray(
-            rbx.identification.predicted_torque(system, param, theta, q, qd, qdd)
-        ).reshape(-1)
-        t0 = tau - Y @ np.asarray(theta)
-        rng = np.random.default_rng(run.seed)
-        est = np.array(
-            [
-                np.linalg.lstsq(
-                    Y, tau + cfg.torque_noise * rng.normal(size=tau.shape) - t0, rcond=None
-                )[0]
-                for _ in range(cfg.monte_carlo)
-            ]
-        )
-        out[name] = dict(
-            logdet=float(m.logdet),
-            condition_number=float(m.condition_number),
-            max_violation=float(m.max_violation),
-            predicted_std=dict(zip(param.names, map(float, se), strict=False)),
-            empirical_std=dict(zip(param.names, map(float, est.std(0)), strict=False)),
-        )
-        trajs[name] = (np.asarray(q), np.asarray(qd), tau.reshape(-1, n))
+    return ExcitationResult(
+        names=tuple(param.names),
+        theta=np.asarray(theta),
+        t=np.asarray(t),
+        limits=(qmax, qdmax, taumax),
+        loss=np.asarray(hist),
+        trajectories=trajs,
+        scores=scores,
+        torque_noise=cfg.torque_noise,
+    )
+
+
+def summarize(r: ExcitationResult) -> dict:
+    """Per excitation: log det, condition number, violation, stds; and the log det gain."""
+    out = {name: dict(score) for name, score in r.scores.items()}
     out["logdet_gain"] = out["optimised"]["logdet"] - out["sine"]["logdet"]
+    return out
+
+
+def _trajectory_figure(r: ExcitationResult):
+    n = r.trajectories["sine"][0].shape[1]
+    gain = r.scores["optimised"]["logdet"] - r.scores["sine"]["logdet"]
     fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
-    for name, (q, qd, tau) in trajs.items():
+    for name, (q, qd, tau) in r.trajectories.items():
         for ax, x, lab in zip(
             axes, (q, qd, tau), ("q [rad]", "q̇ [rad/s]", "τ [N·m]"), strict=False
         ):
-            ax.plot(np.asarray(t), x[:, 0], label=name)
+            ax.plot(r.t, x[:, 0], label=name)
             ax.set_ylabel(lab + ("" if n == 1 else ", joint 1"))
-    for ax, L in zip(axes, (qmax[0], qdmax[0], taumax[0]), strict=False):
+    for ax, L in zip(axes, (lim[0] for lim in r.limits), strict=False):
         ax.axhline(L, color="k", ls=":", lw=0.8)
         ax.axhline(-L, color="k", ls=":", lw=0.8)
         ax.grid(alpha=0.3)
     axes[0].legend()
     axes[0].set_title(
-        f"excitation: log det gain {out['logdet_gain']:.2f}, cond "
-        f"{out['sine']['condition_number']:.3g} → {out['optimised']['condition_number']:.3g}"
+        f"excitation: log det gain {gain:.2f}, cond "
+        f"{r.scores['sine']['condition_number']:.3g} → "
+        f"{r.scores['optimised']['condition_number']:.3g}"
     )
     axes[-1].set_xlabel("time [s]")
-    run.save_figure(fig, "excitation.png")
+    return fig
+
+
+def _uncertainty_figure(r: ExcitationResult):
     fig, ax = plt.subplots(figsize=(7, 3.5))
-    x = np.arange(len(param.names))
+    x = np.arange(len(r.names))
     for j, name in enumerate(("sine", "optimised")):
         ax.bar(
             x + 0.4 * j,
             [
-                out[name]["empirical_std"][p] / abs(float(th))
-                for p, th in zip(param.names, theta, strict=False)
+                r.scores[name]["empirical_std"][p] / abs(float(th))
+                for p, th in zip(r.names, r.theta, strict=False)
             ],
             0.4,
             label=f"{name} (Monte Carlo)",
         )
     ax.set_yscale("log")
-    ax.set_xticks(x + 0.2, param.names)
+    ax.set_xticks(x + 0.2, r.names)
     ax.set_ylabel("relative std of LS estimate")
-    ax.set_title(f"parameter uncertainty, σ_τ = {cfg.torque_noise} N·m")
+    ax.set_title(f"parameter uncertainty, σ_τ = {r.torque_noise} N·m")
     ax.legend()
-    run.save_figure(fig, "uncertainty.png")
+    return fig
+
+
+def figures(r: ExcitationResult, run: rbx.run.Run):
+    """excitation.png (q, q̇, τ against the limits) and uncertainty.png (LS std per parameter)."""
+    run.save_figure(_trajectory_figure(r), "excitation.png")
+    run.save_figure(_uncertainty_figure(r), "uncertainty.png")
+
+
+def run(cfg: Config, run: rbx.run.Run) -> dict:
+    r = compute(cfg, dtype=run.dtype, seed=run.seed)
+    figures(r, run)
     run.save_arrays(
         "trajectories.npz",
-        t=np.asarray(t),
-        **{f"{k}_q": v[0] for k, v in trajs.items()},
-        loss=np.asarray(hist),
+        t=r.t,
+        **{f"{k}_q": v[0] for k, v in r.trajectories.items()},
+        loss=r.loss,
     )
-    return out
+    return summarize(r)

@@ -73,6 +73,16 @@ def _controller(K, X, U, h, T, K_top, umax, B, params, state, t):
 
 
 class TrajoptArmResult(NamedTuple):
+    """What :func:`compute` returns: the designs, the closed loops and their success.
+
+    G = grid² initial states, N = horizon / dt design steps, T closed-loop samples.
+    """
+
+    variant: str  # "acrobot" | "pendubot"
+    torque_limit: float  # u_max [N·m]
+    horizon: float  # T [s], where TVLQR hands over to LQR
+    spread: float  # half-width of the initial-state grid [rad]
+    grid: int  # initial states per axis
     x0: np.ndarray  # (G, 4) initial states
     X: np.ndarray  # (G, N+1, 4) designs
     U: np.ndarray  # (G, N, 1)
@@ -144,6 +154,11 @@ def compute(cfg: Config, *, log=print) -> TrajoptArmResult:
     success = np.all(inside[:, t >= t[-1] - cfg.dwell], axis=1)
     log(f"{cfg.variant}: success over {len(x0)} initial states {success.mean():.3f}")
     return TrajoptArmResult(
+        cfg.variant,
+        cfg.torque_limit,
+        cfg.horizon,
+        cfg.spread,
+        cfg.grid,
         x0,
         np.asarray(sols.X),
         np.asarray(sols.U),
@@ -155,33 +170,34 @@ def compute(cfg: Config, *, log=print) -> TrajoptArmResult:
     )
 
 
-def summarize(r: TrajoptArmResult, cfg: Config) -> dict:
+def summarize(r: TrajoptArmResult) -> dict:
+    """Success fraction over the grid, at the centre, iLQR convergence and peak input."""
     centre = len(r.x0) // 2
     return {
-        "variant": cfg.variant,
+        "variant": r.variant,
         "success_fraction": float(r.success.mean()),
         "nominal_start_success": bool(r.success[centre]),
         "ilqr_converged_fraction": float(r.converged.mean()),
         "peak_input": float(np.max(np.abs(r.U))),
-        "torque_limit": cfg.torque_limit,
+        "torque_limit": r.torque_limit,
     }
 
 
-def _trajectory_figure(r: TrajoptArmResult, cfg: Config):
+def _trajectory_figure(r: TrajoptArmResult):
     c = len(r.x0) // 2
-    j = 1 if cfg.variant == "acrobot" else 0
+    j = 1 if r.variant == "acrobot" else 0
     fig, ax = plt.subplots(1, 3, figsize=(14, 4))
     ax[0].plot(r.t, r.q[c, :, 0], label="q1")
     ax[0].plot(r.t, r.q[c, :, 1], label="q2")
-    ax[0].axvline(cfg.horizon, color="tab:green", lw=0.8, label="TVLQR → LQR")
+    ax[0].axvline(r.horizon, color="tab:green", lw=0.8, label="TVLQR → LQR")
     ax[0].axhline(UP[0], color="k", lw=0.8, ls=":")
     ax[0].set_xlabel("t [s]")
     ax[0].set_ylabel("angle [rad]")
     ax[0].legend(fontsize=8)
-    ax[0].set_title(f"{cfg.variant}: closed loop from the hanging state")
+    ax[0].set_title(f"{r.variant}: closed loop from the hanging state")
     ax[1].plot(r.t, r.tau[c, :, j], label=f"τ{j + 1}")
     for s in (1, -1):
-        ax[1].axhline(s * cfg.torque_limit, color="k", ls="--", lw=0.8)
+        ax[1].axhline(s * r.torque_limit, color="k", ls="--", lw=0.8)
     ax[1].set_xlabel("t [s]")
     ax[1].set_ylabel("τ [N·m] (limit dashed)")
     ax[2].plot(r.X[c, :, 0], r.X[c, :, 2], label="iLQR design")
@@ -191,11 +207,11 @@ def _trajectory_figure(r: TrajoptArmResult, cfg: Config):
     return fig
 
 
-def _map_figure(r: TrajoptArmResult, cfg: Config):
+def _map_figure(r: TrajoptArmResult):
     fig, ax = plt.subplots(figsize=(5.5, 4.5))
-    g = np.linspace(-cfg.spread, cfg.spread, cfg.grid)
+    g = np.linspace(-r.spread, r.spread, r.grid)
     ax.imshow(
-        r.success.reshape(cfg.grid, cfg.grid).T.astype(float),
+        r.success.reshape(r.grid, r.grid).T.astype(float),
         origin="lower",
         extent=[g[0], g[-1], g[0], g[-1]],
         cmap="RdYlGn",
@@ -204,13 +220,18 @@ def _map_figure(r: TrajoptArmResult, cfg: Config):
     )
     ax.set_xlabel("q1 − q1,down [rad]")
     ax.set_ylabel("q2 [rad]")
-    ax.set_title(f"{cfg.variant}: success {r.success.mean():.0%} (green)")
+    ax.set_title(f"{r.variant}: success {r.success.mean():.0%} (green)")
     return fig
+
+
+def figures(r: TrajoptArmResult, run: rbx.run.Run):
+    """<variant>_trajectory.png (centre start) and <variant>_success_map.png (the grid)."""
+    run.save_figure(_trajectory_figure(r), f"{r.variant}_trajectory.png")
+    run.save_figure(_map_figure(r), f"{r.variant}_success_map.png")
 
 
 def run(cfg: Config, run: rbx.run.Run) -> dict:
     r = compute(cfg, log=run.log)
     run.save_arrays(f"trajopt_{cfg.variant}.npz", x0=r.x0, X=r.X, U=r.U, success=r.success)
-    run.save_figure(_trajectory_figure(r, cfg), f"{cfg.variant}_trajectory.png")
-    run.save_figure(_map_figure(r, cfg), f"{cfg.variant}_success_map.png")
-    return summarize(r, cfg)
+    figures(r, run)
+    return summarize(r)

@@ -32,6 +32,12 @@ from rbx.systems import pendulum
 
 from ._plotting import plt
 
+# Measured by benchmarks/precision.py against float64 (configs/trajopt_pendulum.toml).
+FLOAT32_CAVEAT = (
+    "float32 iLQR stops at KKT residual 2.1 (1e-5 in float64) "
+    "and the collocation defect is 10x larger"
+)
+
 
 @dataclasses.dataclass(frozen=True)
 class Config:
