@@ -74,12 +74,14 @@ def _pin_v(cmap, model, v):
 
 def _pinocchio_reference(robot, model, q, qd, qdd):
     data = model.createData()
+    mimic = len(robot.bodies) - 1 != robot.n_q  # Pinocchio's aba has no mimic joints
     cmap = _coordinate_map(robot, model)
     iv = [c[1] for c in cmap]
     frames = [model.getFrameId(name) for name in robot.link_names]
-    mimic = len(robot.bodies) - 1 != robot.n_q  # Pinocchio's aba has no mimic joints
     ref = {k: [] for k in ("M", "h", "G", "fd", "id", "poses", "Js", "Jb")}
     for x, xd, xdd in zip(q, qd, qdd, strict=True):
+        if mimic:  # Pinocchio 4.1's crba on a mimic model leaves stale entries in a reused Data
+            data = model.createData()
         qp, vp, ap = _pin_q(cmap, model, x), _pin_v(cmap, model, xd), _pin_v(cmap, model, xdd)
         M = pin.crba(model, data, qp)
         M = np.triu(M) + np.triu(M, 1).T
@@ -188,8 +190,6 @@ def test_shipped_masses_and_sizes():
         assert robot.n_q == n
         assert float(jnp.sum(robot.params.mass)) == pytest.approx(mass, abs=0.006)
         model = pin.buildModelFromUrdf(str(SHIPPED[name]), mimic=True)
-        data = model.createData()
-        assert float(jnp.sum(robot.params.mass)) == pytest.approx(
-            pin.computeTotalMass(model, data), abs=1e-12
-        )
+        total = sum(model.inertias[i].mass for i in range(model.njoints))  # the base's too
+        assert float(jnp.sum(robot.params.mass)) == pytest.approx(total, abs=1e-12)
     assert rr.load_urdf(SHIPPED["panda"], mimic=False).n_q == 9
