@@ -32,6 +32,14 @@ UP = np.array([np.pi / 2, 0.0, 0.0, 0.0])  # angles from +x, gravity −y
 DOWN = np.array([-np.pi / 2, 0.0, 0.0, 0.0])
 ACTUATION = {"acrobot": np.array([[0.0], [1.0]]), "pendubot": np.array([[1.0], [0.0]])}
 
+# Measured by benchmarks/precision.py against float64 (configs/trajopt_acrobot.toml and
+# configs/trajopt_pendubot.toml, 25 starts each).
+FLOAT32_CAVEAT = (
+    "float32 changes which grid starts swing up: success 0.72 vs 0.68 (acrobot) and "
+    "0.32 vs 0.36 (pendubot, whose centre start then succeeds), iLQR converged "
+    "0.36 vs 0.24 and 0.52 vs 0.48"
+)
+
 
 @dataclasses.dataclass(frozen=True)
 class Config:
