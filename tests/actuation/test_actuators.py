@@ -50,7 +50,7 @@ def test_torque_speed_line_and_gearbox_identities():
     tm = 0.8 * (1 - N * qd / 500.0)
     ref = [gear_reference(MOTOR, a, v) for a, v in zip(tm, qd, strict=True)]
     np.testing.assert_allclose(line, ref, rtol=1e-14)
-    # at the output: stall torque × N·η, no-load speed ÷ N (ERRATA Ex 9.2)
+    # at the output: stall torque × N·η, no-load speed ÷ N (coursework Ex 9.2, corrected)
     assert float(rbx.actuation.output_stall_torque(MOTOR)) == pytest.approx(
         0.8 * 12 * 0.85, rel=1e-15
     )

@@ -1,7 +1,7 @@
 """Engine vs closed forms written out here, and vs a sympy Euler–Lagrange derivation.
 
 Pendulum (θ = 0 hanging, inertia J about the pivot independent of m·l) and the
-coursework's 2R arm (Exercise 5, with the errata's corrections: Christoffel C,
+coursework's 2R arm (Exercise 5, with its corrections: Christoffel C,
 G1 = g (mx1 + m2 l1) cos q1 + g mx2 cos(q1 + q2)), at many random states
 (vmapped), to 1e-12.
 """
@@ -98,7 +98,7 @@ ARM = planar_2r.Params(
 
 
 def arm_closed_form(p, q, qd, qdd):
-    """Exercise 5 closed forms (corrected per ERRATA), numpy, batched over rows."""
+    """Exercise 5 closed forms (corrected), numpy, batched over rows."""
     q1, q2 = q[:, 0], q[:, 1]
     w1, w2 = qd[:, 0], qd[:, 1]
     c2, s2 = np.cos(q2), np.sin(q2)
@@ -152,7 +152,7 @@ def test_arm_closed_form():
 
 
 def test_arm_report_coriolis_factorisation_is_not_christoffel():
-    """ERRATA Ex 5.1: [[0, −h(2q̇1+q̇2)], [h q̇1, 0]] gives C q̇ but is not the engine's C."""
+    """Coursework Ex 5.1: [[0, −h(2q̇1+q̇2)], [h q̇1, 0]] gives C q̇ but is not the engine's C."""
     q, qd, qdd = _arm_states(2)
     C = _engine(planar_2r.system, ARM, q, qd, qdd)[1]
     h = ARM.mx2 * ARM.l1 * np.sin(np.asarray(q[:, 1]))

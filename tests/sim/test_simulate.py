@@ -20,7 +20,7 @@ def pendulum_rhs(t, x):
 
 
 def arm_rhs(t, x):
-    """Closed-form 2R forward dynamics (ERRATA-corrected), numpy."""
+    """Closed-form 2R forward dynamics (the coursework's, corrected), numpy."""
     q1, q2, w1, w2 = x
     p = ARM
     c2, s2 = np.cos(q2), np.sin(q2)
