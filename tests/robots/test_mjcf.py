@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import mujoco  # the test extra installs it; never skipped
 import numpy as np
 import pytest
 from _robot_models import SHIPPED, UNSEEN, random_states
 from test_vs_mujoco import _mujoco_model
 
 import rbx.robots as rr
-
-mujoco = pytest.importorskip("mujoco")
 
 
 def _mjcf_file(tmp_path, name):

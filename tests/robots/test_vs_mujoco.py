@@ -12,13 +12,12 @@ import xml.etree.ElementTree as ET
 
 import jax
 import jax.numpy as jnp
+import mujoco  # the test extra installs it; never skipped
 import numpy as np
 import pytest
 from _robot_models import SHIPPED, UNSEEN, random_states
 
 import rbx.robots as rr
-
-mujoco = pytest.importorskip("mujoco")
 
 N_STATES = 200
 TOL = 1e-10

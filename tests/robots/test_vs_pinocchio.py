@@ -15,13 +15,12 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pinocchio as pin  # the test extra installs it; never skipped
 import pytest
 from _robot_models import SHIPPED, UNSEEN, random_states
 
 import rbx
 import rbx.robots as rr
-
-pin = pytest.importorskip("pinocchio")
 
 N_STATES = 1000
 TOL = 1e-10
