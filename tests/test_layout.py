@@ -120,3 +120,11 @@ def test_no_name_under_two_public_paths():
             seen.setdefault(name, []).append("rbx")
     dup = {k: v for k, v in seen.items() if len(v) > 1}
     assert not dup, dup
+
+
+def test_every_experiment_module_is_registered():
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    registered = project["entry-points"]["rbx.experiments"]
+    modules = {p.stem for p in (ROOT / "experiments").glob("*.py") if not p.name.startswith("_")}
+    assert set(registered) == modules
+    assert all(v == f"rbx_experiments.{k}" for k, v in registered.items())
