@@ -144,13 +144,16 @@ def forward_dynamics(system: System, params: PyTree, q: Array, qd: Array, tau: A
 
     M and the bias C q̇ + G are derived in one forward-mode pass and the system
     is solved by Cholesky (square-root-free L D Lᵀ, unrolled, for n ≤ 6; LAPACK
-    beyond); no inverse is formed.
+    beyond); no inverse is formed. A system that carries its own exact route
+    (``System.forward_dynamics``, e.g. a robot's recursive algorithm) uses it.
 
     Args:
         q, qd: state, shape ``(n,)``.
         tau: applied generalized force, shape ``(n,)`` (a scalar broadcasts).
     """
     tau = jnp.broadcast_to(jnp.asarray(tau, dtype=qd.dtype), qd.shape)
+    if system.forward_dynamics is not None:
+        return system.forward_dynamics(params, q, qd, tau).astype(qd.dtype)
     Q = generalized_force(system, params, q, qd)
     if _unrolled(q):
         M = _mass_entries(system, params, q)
@@ -163,6 +166,8 @@ def forward_dynamics(system: System, params: PyTree, q: Array, qd: Array, tau: A
 
 def inverse_dynamics(system: System, params: PyTree, q: Array, qd: Array, qdd: Array) -> Array:
     """Generalized force τ = M q̈ + C q̇ + G − Q_nc that produces ``qdd``, shape ``(n,)``."""
+    if system.inverse_dynamics is not None:
+        return system.inverse_dynamics(params, q, qd, qdd).astype(qd.dtype)
     Q = generalized_force(system, params, q, qd)
     if _unrolled(q):
         n = q.shape[-1]

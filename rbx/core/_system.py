@@ -36,6 +36,17 @@ class System:
             non-conservative generalized force (damping, friction) [N·m or N];
             ``None`` means zero.
         name: a short human-readable name.
+        forward_dynamics: optional ``q̈(params, q, qd, tau) -> (n,)``, the same
+            accelerations computed by another exact route (a recursive
+            algorithm, say). When given, :func:`rbx.forward_dynamics` — and so
+            every rollout, sweep and trajectory optimiser — calls it instead of
+            solving the derived M q̈ = τ + Q_nc − C q̇ − G. The energies stay
+            the definition: M, C and G are still derived from them, and the
+            route must agree with them (a robot's recursive path is tested
+            against its Lagrangian one).
+        inverse_dynamics: optional ``τ(params, q, qd, qdd) -> (n,)`` returning
+            M q̈ + C q̇ + G − Q_nc by another exact route, used by
+            :func:`rbx.inverse_dynamics` likewise.
     """
 
     kinetic_energy: Callable[[PyTree, Array, Array], Array]
@@ -44,6 +55,8 @@ class System:
     coordinate_names: tuple[str, ...] = ()
     generalized_force: Callable[[PyTree, Array, Array], Array] | None = None
     name: str = "system"
+    forward_dynamics: Callable[[PyTree, Array, Array, Array], Array] | None = None
+    inverse_dynamics: Callable[[PyTree, Array, Array, Array], Array] | None = None
 
     def __post_init__(self):
         if not isinstance(self.n_q, int) or self.n_q < 1:

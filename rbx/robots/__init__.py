@@ -6,6 +6,28 @@ from the link twists, so the whole engine (``rbx.mass_matrix``,
 ``rbx.forward_dynamics``, ``rbx.simulate``, ...) works on it unchanged.
 """
 
+from ._identification import BaseParameters as BaseParameters
+from ._identification import RobotExcitation as RobotExcitation
+from ._identification import RobotFit as RobotFit
+from ._identification import base_least_squares as base_least_squares
+from ._identification import base_parameters as base_parameters
+from ._identification import base_parameters_from_regressor as base_parameters_from_regressor
+from ._identification import design_robot_excitation as design_robot_excitation
+from ._identification import excitation_score as excitation_score
+from ._identification import fit_inertial_parameters as fit_inertial_parameters
+from ._identification import inertial_from_log_cholesky as inertial_from_log_cholesky
+from ._identification import inertial_parameters as inertial_parameters
+from ._identification import is_physically_consistent as is_physically_consistent
+from ._identification import joint_parameters as joint_parameters
+from ._identification import log_cholesky_from_inertial as log_cholesky_from_inertial
+from ._identification import motor_torque as motor_torque
+from ._identification import parameter_names as parameter_names
+from ._identification import parameter_vector as parameter_vector
+from ._identification import params_from_vector as params_from_vector
+from ._identification import pseudo_inertia as pseudo_inertia
+from ._identification import stacked_regressor as stacked_regressor
+from ._identification import torque_regressor as torque_regressor
+from ._identification import with_inertial_parameters as with_inertial_parameters
 from ._ik import RobotIKResult as RobotIKResult
 from ._ik import default_starts as default_starts
 from ._ik import solve_ik as solve_ik
@@ -13,6 +35,7 @@ from ._kinematics import link_jacobian as link_jacobian
 from ._kinematics import link_jacobians as link_jacobians
 from ._kinematics import link_pose as link_pose
 from ._kinematics import link_poses as link_poses
+from ._looped import UNROLLED_MAX_BODIES as UNROLLED_MAX_BODIES
 from ._mjcf import load_mjcf as load_mjcf
 from ._model import JointLimits as JointLimits
 from ._model import Robot as Robot

@@ -24,6 +24,7 @@ import numpy as np
 
 from ..core._trig import sincos
 from . import _scalar as s
+from ._looped import looped_link_jacobians, looped_link_poses, uses_loops
 from ._model import PRISMATIC, Robot, RobotParams
 
 FRAMES = ("space", "body")
@@ -120,13 +121,17 @@ def _link_pose_tuples(robot: Robot, R, p, link: int):
     return Rl, pl
 
 
-def link_poses(robot: Robot, params: RobotParams, q) -> jnp.ndarray:
+def link_poses(robot: Robot, params: RobotParams, q, *, method: str = "auto") -> jnp.ndarray:
     """World pose of every link frame, shape ``(L, 4, 4)`` in ``robot.link_names`` order.
 
     Args:
         q: coordinates, shape ``(n,)`` [rad or m]. ``params`` is unused (the
             geometry is static) and kept for a uniform signature.
+        method: ``"unrolled"``, ``"looped"`` (one ``lax.scan`` over the bodies)
+            or ``"auto"``, as in :func:`rbx.robots.crba`.
     """
+    if uses_loops(robot, method):
+        return looped_link_poses(robot, params, q)
     del params
     q = jnp.asarray(q)
     R, p, _ = body_frames(robot, q)
@@ -203,8 +208,11 @@ def link_jacobian(robot: Robot, params: RobotParams, q, link, *, frame: str = "s
     return _stack_jacobian(_jacobian_tuples(robot, R, p, S, i, frame), q.dtype)
 
 
-def link_jacobians(robot: Robot, params: RobotParams, q, *, frame: str = "space"):
-    """Jacobians of every link, shape ``(L, 6, n)`` (see :func:`link_jacobian`)."""
+def link_jacobians(robot: Robot, params: RobotParams, q, *, frame: str = "space", method="auto"):
+    """Jacobians of every link, shape ``(L, 6, n)`` (see :func:`link_jacobian`);
+    ``method`` as in :func:`link_poses`."""
+    if uses_loops(robot, method):
+        return looped_link_jacobians(robot, params, q, frame=frame)
     del params
     q = jnp.asarray(q)
     R, p, axis = body_frames(robot, q)

@@ -11,7 +11,9 @@ that origin,
 (a_j: armature of moving joint j, θ̇ = E q̇). The non-conservative force is
 viscous damping and Coulomb friction at every moving joint, mapped onto the
 coordinates by the mimic matrix: Q = Eᵀ (−d ⊙ θ̇ − f ⊙ sign θ̇).
-The rest — M, C, G, forward and inverse dynamics — the engine derives.
+The rest — M, C, G, forward and inverse dynamics — the engine derives
+(``robot.system`` also carries the recursive route to q̈ and τ, see
+:mod:`rbx.robots._system`).
 """
 
 from __future__ import annotations
@@ -19,7 +21,6 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from ..core._system import System
 from . import _scalar as s
 from ._model import PRISMATIC, Robot, RobotParams, body_inertias
 
@@ -98,15 +99,3 @@ def joint_friction_force(robot: Robot, params: RobotParams, q, qd):
         tau = -params.damping[j] * r - params.friction[j] * jnp.sign(r)
         Q[body.coordinate] = s.add(Q[body.coordinate], s.mul(s.const(body.multiplier), tau))
     return jnp.stack([jnp.asarray(x, jnp.result_type(qd)) * jnp.ones((), qd.dtype) for x in Q])
-
-
-def robot_system(robot: Robot) -> System:
-    """The ``rbx.System`` of a robot over its coordinates q (names: ``robot.joint_names``)."""
-    return System(
-        kinetic_energy=lambda params, q, qd: kinetic_energy(robot, params, q, qd),
-        potential_energy=lambda params, q: potential_energy(robot, params, q),
-        n_q=robot.n_q,
-        coordinate_names=robot.joint_names,
-        generalized_force=lambda params, q, qd: joint_friction_force(robot, params, q, qd),
-        name=robot.name,
-    )

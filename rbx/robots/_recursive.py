@@ -16,6 +16,11 @@ the origin),
 - **Forward dynamics**: M q̈ = τ + Q_nc − h(q, q̇) with h the RNEA at q̈ = 0,
   solved by an unrolled square-root-free Cholesky.
 
+Beyond a handful of bodies the unrolled graph costs more to compile than it
+saves; ``method="looped"`` (the default there) runs the same recursions, and
+the O(n) articulated-body algorithm, as ``lax.scan`` loops
+(:mod:`rbx.robots._looped`).
+
 Every quantity is a tuple of scalars (one batch array per scalar under
 ``vmap``), with the model's zeros and ones folded at trace time. Mimic
 joints enter through E (θ = E q + θ₀), so they are exact.
@@ -29,6 +34,12 @@ from ..core._linalg import ldl_solve_scalars
 from . import _scalar as s
 from ._kinematics import body_frames, screw_axes
 from ._lagrangian import joint_friction_force
+from ._looped import (
+    looped_forward_dynamics,
+    looped_inverse_dynamics,
+    looped_mass_matrix,
+    uses_loops,
+)
 from ._model import Robot, RobotParams, body_inertias
 
 _ZERO3 = (0.0, 0.0, 0.0)
@@ -174,31 +185,49 @@ def _stack(entries, like):
     return jnp.stack([jnp.asarray(x, like.dtype) + z for x in entries])
 
 
-def crba(robot: Robot, params: RobotParams, q):
-    """Mass matrix M(q) by the composite-rigid-body algorithm, shape ``(n, n)``."""
+def crba(robot: Robot, params: RobotParams, q, *, method: str = "auto"):
+    """Mass matrix M(q) by the composite-rigid-body algorithm, shape ``(n, n)``.
+
+    ``method``: ``"unrolled"`` (every body's arithmetic written out as scalars:
+    fastest for a few joints), ``"looped"`` (one ``lax.scan`` over the bodies:
+    compile time independent of their number, see :mod:`rbx.robots._looped`) or
+    ``"auto"`` (unrolled up to ``UNROLLED_MAX_BODIES`` moving bodies).
+    """
     q = jnp.asarray(q)
+    if uses_loops(robot, method):
+        return looped_mass_matrix(robot, params, q)
     M = _mass_entries(robot, params, q)
     return jnp.stack([_stack(row, q) for row in M])
 
 
-def rnea(robot: Robot, params: RobotParams, q, qd, qdd):
+def rnea(robot: Robot, params: RobotParams, q, qd, qdd, *, method: str = "auto"):
     """Rigid-body inverse dynamics τ = M q̈ + C q̇ + G by Newton–Euler, shape ``(n,)``.
 
     Joint damping and friction are not included (as in Pinocchio's ``rnea``);
-    ``rbx.inverse_dynamics`` on ``robot.system`` returns τ − Q_nc.
+    ``rbx.inverse_dynamics`` on ``robot.system`` returns τ − Q_nc. ``method`` as
+    in :func:`crba`.
     """
     q = jnp.asarray(q)
+    if uses_loops(robot, method):
+        return looped_inverse_dynamics(robot, params, q, qd, qdd)
     return _stack(_rnea_entries(robot, params, q, jnp.asarray(qd), jnp.asarray(qdd)), q)
 
 
-def recursive_forward_dynamics(robot: Robot, params: RobotParams, q, qd, tau):
-    """Joint accelerations q̈ from M q̈ = τ + Q_nc − h (CRBA + RNEA + unrolled Cholesky), ``(n,)``.
+def recursive_forward_dynamics(robot: Robot, params: RobotParams, q, qd, tau, *, method="auto"):
+    """Joint accelerations q̈ from M q̈ = τ + Q_nc − h, shape ``(n,)``.
 
-    The same equation as ``rbx.forward_dynamics(robot.system, params, q, qd, tau)``,
+    The same equation as ``rbx.forward_dynamics`` on the robot's energies,
     computed recursively; Q_nc is the joint damping and Coulomb friction.
+    ``method="unrolled"``: CRBA + Newton–Euler + an unrolled Cholesky, written
+    out as scalars; ``"looped"``: the O(n) articulated-body algorithm in
+    ``lax.scan`` loops (the looped CRBA and a Cholesky solve when mimic joints
+    couple bodies); ``"auto"``: unrolled up to ``UNROLLED_MAX_BODIES``
+    moving bodies.
     """
     q, qd = jnp.asarray(q), jnp.asarray(qd)
     tau = jnp.broadcast_to(jnp.asarray(tau, qd.dtype), qd.shape)
+    if uses_loops(robot, method):
+        return looped_forward_dynamics(robot, params, q, qd, tau)
     M = _mass_entries(robot, params, q)
     h = _rnea_entries(robot, params, q, qd, None)
     Q = joint_friction_force(robot, params, q, qd)

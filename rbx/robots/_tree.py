@@ -209,7 +209,7 @@ def build_robot(name: str, links: list[LinkSpec], joints: list[JointSpec], *, dt
     )
     if not coords:
         raise ModelError(f"model {name!r} has no moving joints")
-    from ._lagrangian import robot_system  # local: the system closes over the finished tree
+    from ._system import robot_system  # local: the system closes over the finished tree
 
     robot = Robot(
         name=name,

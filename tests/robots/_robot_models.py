@@ -120,7 +120,49 @@ BRANCHED_MIMIC = urdf(
     ],
 )
 
-UNSEEN = {"skew_chain": SKEW_CHAIN, "branched_mimic": BRANCHED_MIMIC}
+
+
+def random_chain(n, *, seed=0, prismatic_every=7):
+    """A serial chain of ``n`` moving joints with random unit axes, random rpy
+    origins, random (valid) inertias rotated off the link axes, and every
+    ``prismatic_every``-th joint prismatic (so some sit mid-chain)."""
+    rng = np.random.default_rng(seed)
+    parts = ['<link name="base"/>']
+    for i in range(n):
+        A = rng.normal(size=(3, 3))
+        Q, _ = np.linalg.qr(A)
+        d0, d1 = rng.uniform(0.01, 0.05, 2)
+        d = np.array([d0, d1, rng.uniform(abs(d0 - d1) + 1e-3, d0 + d1 - 1e-3)])  # triangle
+        I = Q @ np.diag(d) @ Q.T
+        rpy = " ".join(f"{x:.6f}" for x in rng.uniform(-0.6, 0.6, 3))
+        com = " ".join(f"{x:.6f}" for x in rng.uniform(-0.05, 0.15, 3))
+        Ivals = (I[0, 0], I[0, 1], I[0, 2], I[1, 1], I[1, 2], I[2, 2])
+        parts.append(link(f"l{i}", rng.uniform(0.3, 2.0), xyz=com, rpy=rpy, I=Ivals))
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        kind = "prismatic" if (i + 1) % prismatic_every == 0 else "revolute"
+        parent = "base" if i == 0 else f"l{i - 1}"
+        xyz = " ".join(f"{x:.6f}" for x in rng.uniform(-0.1, 0.25, 3))
+        rpy_j = " ".join(f"{x:.6f}" for x in rng.uniform(-1.0, 1.0, 3))
+        parts.append(
+            joint(
+                f"j{i}",
+                kind,
+                parent,
+                f"l{i}",
+                xyz=xyz,
+                rpy=rpy_j,
+                axis=" ".join(f"{x:.12f}" for x in axis),
+            )
+        )
+    return urdf(f"chain{n}", parts)
+
+
+UNSEEN = {
+    "skew_chain": SKEW_CHAIN,
+    "branched_mimic": BRANCHED_MIMIC,
+    "chain30": random_chain(30, seed=30),
+}
 
 
 def random_states(robot, n, seed):

@@ -4,10 +4,12 @@ Pinocchio (``buildModelFromUrdf`` / ``buildModelFromXML`` on the same text)
 is an independent implementation: M (crba), C q̇ + G and G (rnea), forward
 dynamics (aba, or M⁻¹(τ − h) for mimic models), inverse dynamics (rnea),
 and every link's pose and space/body Jacobian. Coordinates are mapped by
-joint name; a continuous joint is (cos θ, sin θ) in Pinocchio's q. Both rbx
-paths are checked: the autodiff Lagrangian (``rbx.mass_matrix`` etc. on
-``robot.system``) and the recursive one (``rbx.robots.crba``/``rnea``/
-``recursive_forward_dynamics``).
+joint name; a continuous joint is (cos θ, sin θ) in Pinocchio's q. Every rbx
+path is checked: the autodiff Lagrangian (``rbx.mass_matrix`` etc. on the
+energies of ``robot.system``), the recursive one unrolled and looped
+(``rbx.robots.crba``/``rnea``/``recursive_forward_dynamics`` with
+``method="unrolled"`` / ``"looped"``: the articulated-body algorithm), and
+``robot.system``'s own forward and inverse dynamics (the recursive shortcut).
 """
 
 from __future__ import annotations
@@ -33,7 +35,11 @@ CASES = [
     ("solo12", False),
     ("skew_chain", False),
     ("branched_mimic", True),
+    ("chain30", False),  # 30 random axes and origins, prismatic joints mid-chain
 ]
+# The unrolled path compiles in time that grows quickly with the number of
+# bodies; it is checked where ``method="auto"`` would choose it, and a little beyond.
+UNROLLED_CASES = [c for c in CASES if c[0] not in ("solo12", "chain30") and c != ("panda", False)]
 
 
 def _load(name, mimic):
@@ -103,29 +109,33 @@ def _pinocchio_reference(robot, model, q, qd, qdd):
     return {k: np.stack(v) for k, v in ref.items()}
 
 
-def _recursive_and_kinematics(robot):
-    """Recursive dynamics and every link's pose and Jacobians: one jitted, vmapped call."""
+def _recursive(robot, method, *, kinematics):
+    """Recursive dynamics (and, with ``kinematics``, every link's pose and Jacobians):
+    one jitted, vmapped call."""
     P = robot.params
 
     def one(q, qd, qdd):
         z = jnp.zeros_like(qd)
-        return {
-            "poses": rr.link_poses(robot, P, q),
-            "Js": rr.link_jacobians(robot, P, q, frame="space"),
-            "Jb": rr.link_jacobians(robot, P, q, frame="body"),
-            "M": rr.crba(robot, P, q),
-            "h": rr.rnea(robot, P, q, qd, z),
-            "G": rr.rnea(robot, P, q, z, z),
-            "fd": rr.recursive_forward_dynamics(robot, P, q, qd, qdd),
-            "id": rr.rnea(robot, P, q, qd, qdd),
+        out = {
+            "M": rr.crba(robot, P, q, method=method),
+            "h": rr.rnea(robot, P, q, qd, z, method=method),
+            "G": rr.rnea(robot, P, q, z, z, method=method),
+            "fd": rr.recursive_forward_dynamics(robot, P, q, qd, qdd, method=method),
+            "id": rr.rnea(robot, P, q, qd, qdd, method=method),
         }
+        if kinematics:
+            out["poses"] = rr.link_poses(robot, P, q, method=method)
+            out["Js"] = rr.link_jacobians(robot, P, q, frame="space", method=method)
+            out["Jb"] = rr.link_jacobians(robot, P, q, frame="body", method=method)
+        return out
 
     return jax.jit(jax.vmap(one))
 
 
 def _lagrangian(robot, keys):
-    """The engine on ``robot.system`` (autodiff of the link-twist energies)."""
-    sys_, P = robot.system, robot.params
+    """The engine on the robot's energies alone (autodiff of the link-twist energies)."""
+    sys_ = robot.system.replace(forward_dynamics=None, inverse_dynamics=None)
+    P = robot.params
     fns = {
         "M": lambda q, qd, qdd: rbx.mass_matrix(sys_, P, q),
         "h": lambda q, qd, qdd: rbx.bias_force(sys_, P, q, qd),
@@ -151,28 +161,58 @@ def _rigid(robot):
     return robot.replace(params=robot.params.replace(damping=z, friction=z, armature=z))
 
 
+_CACHE = {}
+
+
+def _compared(name, mimic):
+    """(name, robot, states, Pinocchio's reference) per case, computed once."""
+    if (name, mimic) not in _CACHE:
+        robot, model = _load(name, mimic)
+        robot = _rigid(robot)
+        assert model.nv == robot.n_q
+        states = random_states(robot, N_STATES, seed=sum(map(ord, name)))
+        _CACHE[name, mimic] = name, robot, states, _pinocchio_reference(robot, model, *states)
+    return _CACHE[name, mimic]
+
+
 @pytest.fixture(scope="module", params=CASES, ids=[f"{n}-mimic{m}" for n, m in CASES])
 def compared(request):
-    """(name, robot, states, Pinocchio's reference) per case, computed once."""
-    name, mimic = request.param
-    robot, model = _load(name, mimic)
-    robot = _rigid(robot)
-    assert model.nv == robot.n_q
-    states = random_states(robot, N_STATES, seed=sum(map(ord, name)))
-    return name, robot, states, _pinocchio_reference(robot, model, *states)
+    return _compared(*request.param)
+
+
+def test_looped_dynamics_and_kinematics_match_pinocchio(compared):
+    name, robot, states, ref = compared
+    got = _recursive(robot, "looped", kinematics=True)(*states)
+    _assert_close(name, "looped/kinematics", got, ref)
 
 
 @pytest.mark.slow
-def test_recursive_dynamics_and_kinematics_match_pinocchio(compared):
+@pytest.mark.parametrize("case", UNROLLED_CASES, ids=[f"{n}-mimic{m}" for n, m in UNROLLED_CASES])
+def test_unrolled_dynamics_and_kinematics_match_pinocchio(case):
+    name, robot, states, ref = _compared(*case)
+    got = _recursive(robot, "unrolled", kinematics=True)(*states)
+    _assert_close(name, "unrolled/kinematics", got, ref)
+
+
+def test_robot_system_takes_the_recursive_route(compared):
+    """``rbx.forward_dynamics`` / ``inverse_dynamics`` on ``robot.system`` (whose
+    shortcut is the recursive path) against Pinocchio's aba and rnea."""
     name, robot, states, ref = compared
-    _assert_close(name, "recursive/kinematics", _recursive_and_kinematics(robot)(*states), ref)
+    sys_, P = robot.system, robot.params
+    fd = jax.jit(jax.vmap(lambda q, qd, t: rbx.forward_dynamics(sys_, P, q, qd, t)))
+    iv = jax.jit(jax.vmap(lambda q, qd, a: rbx.inverse_dynamics(sys_, P, q, qd, a)))
+    _assert_close(name, "system", {"fd": fd(*states), "id": iv(*states)}, ref)
 
 
 @pytest.mark.slow
 def test_lagrangian_matches_pinocchio(compared):
-    """M, C q̇ + G and G from the energies by autodiff; FD and ID too on the two arms."""
+    """M, C q̇ + G and G from the energies by autodiff on every tree up to 12 joints;
+    the engine's FD and ID on them too on the UR5."""
     name, robot, states, ref = compared
-    keys = ("M", "h", "G", "fd", "id") if name in ("ur5", "panda") else ("M", "h", "G")
+    if name == "chain30":  # 30 joints: the Lagrangian's compile grows as n³ (docs/robots.md)
+        keys = ("G",)
+    else:
+        keys = ("M", "h", "G", "fd", "id") if name == "ur5" else ("M", "h", "G")
     _assert_close(name, "lagrangian", _lagrangian(robot, keys)(*states), ref)
 
 

@@ -1,0 +1,360 @@
+"""Recursive dynamics looped inside XLA: O(n) articulated-body forward dynamics.
+
+The unrolled recursions of :mod:`rbx.robots._recursive` write every body's
+arithmetic into the graph, which is fastest for a handful of joints but
+compiles in time that grows quickly with the number of bodies. Here each
+pass is one ``lax.scan`` over the bodies in depth-first order (parents
+before children); the parent's quantities are read from, and sums scattered
+into, arrays indexed by body, so the compiled program has the same size for
+any tree. Everything is in world coordinates with the conventions of
+:mod:`rbx.robots._recursive`: twists V = (ω, v) with v the velocity of the
+point at the world origin, S_b the world screw axis of body b, the spatial
+inertia about the world origin
+
+    𝕀 = [[I_O, [h]×], [[h]×ᵀ, m 𝟙]]   (h the first moment, I_O about the origin),
+
+motion cross product (ω, v) × (ω', v') = (ω × ω', ω × v' + v × ω') and force
+cross product (ω, v) ×* (n, f) = (ω × n + v × f, ω × f).
+
+**Articulated-body algorithm** (Featherstone), with θ̇_b, θ̈_b the joint rates
+and a_b the rotor inertia (armature):
+
+1. out, V_b = V_p + S_b θ̇_b, c_b = V_b × S_b θ̇_b, 𝕀ᴬ_b = 𝕀_b,
+   pᴬ_b = V_b ×* 𝕀_b V_b;
+2. in, U_b = 𝕀ᴬ_b S_b, D_b = S_b·U_b + a_b, u_b = τ_b − S_b·pᴬ_b, then
+   𝕀ᴬ_p += 𝕀ᴬ_b − U_b U_bᵀ / D_b and pᴬ_p += pᴬ_b + (𝕀ᴬ_b − U_b U_bᵀ/D_b) c_b + U_b u_b / D_b;
+3. out, A'_b = A_p + c_b, θ̈_b = (u_b − U_b·A'_b) / D_b, A_b = A'_b + S_b θ̈_b,
+
+with A_base = (0, −g) (gravity as a base acceleration). Cost O(n) in the
+number of bodies. A mimic joint couples two bodies' accelerations, which the
+articulated-body recursion cannot express; for such robots
+:func:`looped_forward_dynamics` solves M q̈ = τ + Q − h with M from the
+looped composite-rigid-body algorithm and h from the looped Newton–Euler pass
+(exact, O(n²) + O(n³) for the solve).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..core._trig import sincos
+from ._lagrangian import joint_friction_force
+from ._model import PRISMATIC, Robot, RobotParams, body_inertias
+
+METHODS = ("auto", "unrolled", "looped")
+UNROLLED_MAX_BODIES = 7  # "auto" unrolls up to this many moving bodies
+
+
+def uses_loops(robot: Robot, method: str) -> bool:
+    """Whether ``method`` resolves to the looped path (``"auto"``: beyond
+    ``UNROLLED_MAX_BODIES`` moving bodies, where unrolling stops paying)."""
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if method == "auto":
+        return len(robot.bodies) - 1 > UNROLLED_MAX_BODIES
+    return method == "looped"
+
+
+def _skew(v):
+    z = jnp.zeros_like(v[..., 0])
+    return jnp.stack(
+        [
+            jnp.stack([z, -v[..., 2], v[..., 1]], -1),
+            jnp.stack([v[..., 2], z, -v[..., 0]], -1),
+            jnp.stack([-v[..., 1], v[..., 0], z], -1),
+        ],
+        -2,
+    )
+
+
+def _mcross(V, W):
+    """Motion cross product V × W of 6-vectors (ω, v)."""
+    w, v = V[:3], V[3:]
+    w2, v2 = W[:3], W[3:]
+    return jnp.concatenate([jnp.cross(w, w2), jnp.cross(w, v2) + jnp.cross(v, w2)])
+
+
+def _fcross(V, F):
+    """Force cross product V ×* F of a twist (ω, v) and a wrench (n, f)."""
+    w, v = V[:3], V[3:]
+    n, f = F[:3], F[3:]
+    return jnp.concatenate([jnp.cross(w, n) + jnp.cross(v, f), jnp.cross(w, f)])
+
+
+def _zero_like(q):
+    """A zero that depends on q, so that loop carries built from it vary like q
+    (under ``shard_map`` a constant initial carry would not)."""
+    return 0.0 * q[0]
+
+
+def _static_tree(robot: Robot, dtype):
+    """Per-body constants, stacked over the moving bodies (NumPy → arrays of ``dtype``)."""
+    bodies = robot.bodies[1:]
+    return {
+        "parent": np.array([b.parent for b in bodies], np.int32),
+        "R0": jnp.asarray(np.stack([b.origin[:3, :3] for b in bodies]), dtype),
+        "p0": jnp.asarray(np.stack([b.origin[:3, 3] for b in bodies]), dtype),
+        "axis": jnp.asarray(np.stack([b.axis for b in bodies]), dtype),
+        "revolute": jnp.asarray([b.kind != PRISMATIC for b in bodies], dtype),
+    }
+
+
+def _joint_values(robot: Robot, x):
+    """θ-like quantity per moving body from coordinates: mult · x[coord] (no offset)."""
+    coord = np.array([b.coordinate for b in robot.bodies[1:]])
+    mult = np.array([b.multiplier for b in robot.bodies[1:]])
+    return x[coord] * jnp.asarray(mult, x.dtype)
+
+
+def _to_coordinates(robot: Robot, y):
+    """Eᵀ y: sum each moving body's value onto its coordinate, times its multiplier."""
+    coord = np.array([b.coordinate for b in robot.bodies[1:]])
+    mult = jnp.asarray([b.multiplier for b in robot.bodies[1:]], y.dtype)
+    return jnp.zeros(robot.n_q, y.dtype).at[coord].add(mult * y)
+
+
+def _world_inertia(m, h, I, R, p):
+    """The 6×6 spatial inertia about the world origin of a body at pose (R, p).
+
+    I_Oʷ = R I_O Rᵀ + m (|p|² 𝟙 − p pᵀ) + 2 (p·h_w) 𝟙 − p h_wᵀ − h_w pᵀ, h_w = R h,
+    first moment m p + h_w.
+    """
+    hw = R @ h
+    eye = jnp.eye(3, dtype=R.dtype)
+    Iw = R @ I @ R.T + (m * (p @ p) + 2.0 * (p @ hw)) * eye
+    Iw = Iw - m * jnp.outer(p, p) - jnp.outer(p, hw) - jnp.outer(hw, p)
+    X = _skew(m * p + hw)
+    return jnp.block([[Iw, X], [X.T, m * eye]])
+
+
+def _kinematic_pass(robot: Robot, params: RobotParams, q, qd):
+    """Scan 1: world poses, screw axes, twists, velocity-product accelerations c_b and
+    world inertias of every moving body (stacked over bodies, body b at index b − 1)."""
+    dt = q.dtype
+    tree = _static_tree(robot, dt)
+    nb = len(robot.bodies)
+    mass, h, I = body_inertias(robot, params)
+    offset = jnp.asarray([b.offset for b in robot.bodies[1:]], dt)
+    theta = _joint_values(robot, q) + offset
+    rate = _joint_values(robot, qd)
+    s, c = sincos(theta)
+    xs = (tree["parent"], tree["R0"], tree["p0"], tree["axis"], tree["revolute"])
+    xs = xs + (theta, rate, s, c, mass[1:], h[1:], I[1:], jnp.arange(1, nb))
+    z = _zero_like(q)
+    init = (
+        (jnp.zeros((nb, 3, 3), dt) + z).at[0].set(jnp.eye(3, dtype=dt)),
+        jnp.zeros((nb, 3), dt) + z,
+        jnp.zeros((nb, 6), dt) + z,
+    )
+
+    def step(carry, x):
+        Rs, ps, Vs = carry
+        par, R0, p0, a, rev, th, rd, sn, cs, m, hb, Ib, b = x
+        Ro = Rs[par] @ R0
+        po = ps[par] + Rs[par] @ p0
+        aw = Ro @ a
+        K = _skew(a)
+        Rj = jnp.eye(3, dtype=dt) + rev * (sn * K + (1.0 - cs) * (K @ K))
+        R = Ro @ Rj
+        p = po + (1.0 - rev) * th * aw
+        S = jnp.concatenate([rev * aw, rev * jnp.cross(p, aw) + (1.0 - rev) * aw])
+        V = Vs[par] + S * rd
+        cvel = _mcross(V, S * rd)
+        In = _world_inertia(m, hb, Ib, R, p)
+        carry = (Rs.at[b].set(R), ps.at[b].set(p), Vs.at[b].set(V))
+        return carry, (S, V, cvel, In)
+
+    (Rs, ps, _), out = jax.lax.scan(step, init, xs)
+    return tree, out, (Rs, ps)
+
+
+def _armature(robot: Robot, params: RobotParams):
+    return params.armature.astype(params.mass.dtype)
+
+
+def _aba(robot: Robot, params: RobotParams, q, qd, tau_theta):
+    """The articulated-body algorithm (module docstring) for robots without mimic joints."""
+    dt = q.dtype
+    tree, (S, V, cvel, In), _ = _kinematic_pass(robot, params, q, qd)
+    nb = len(robot.bodies)
+    pA0 = jax.vmap(lambda V, In: _fcross(V, In @ V))(V, In)
+    arm = _armature(robot, params)
+    parent = tree["parent"]
+    IA = jnp.zeros((nb, 6, 6), dt).at[1:].set(In)
+    pA = jnp.zeros((nb, 6), dt).at[1:].set(pA0)
+
+    def inward(carry, x):
+        IA, pA = carry
+        b, par, Sb, cb, ab, tb = x
+        Ib, pb = IA[b], pA[b]
+        U = Ib @ Sb
+        D = Sb @ U + ab
+        u = tb - Sb @ pb
+        Ia = Ib - jnp.outer(U, U) / D
+        pa = pb + Ia @ cb + U * (u / D)
+        # the base (index 0) collects the root bodies' terms, never read back
+        return (IA.at[par].add(Ia), pA.at[par].add(pa)), (U, D, u)
+
+    bodies = jnp.arange(1, nb)
+    xs = (bodies, parent, S, cvel, arm, tau_theta)
+    _, (U, D, u) = jax.lax.scan(inward, (IA, pA), xs, reverse=True)
+    A0 = (jnp.zeros((nb, 6), dt) + _zero_like(q)).at[0, 3:].set(-params.gravity.astype(dt))
+
+    def outward(A, x):
+        b, par, Sb, cb, Ub, Db, ub = x
+        Ap = A[par] + cb
+        acc = (ub - Ub @ Ap) / Db
+        return A.at[b].set(Ap + Sb * acc), acc
+
+    _, acc = jax.lax.scan(outward, A0, (bodies, parent, S, cvel, U, D, u))
+    return acc
+
+
+def _rnea_theta(robot: Robot, params: RobotParams, q, qd, qdd, *, gravity=True):
+    """Looped Newton–Euler: joint-space forces S_b·F_b (+ a_b θ̈_b) per moving body."""
+    dt = q.dtype
+    tree, (S, V, cvel, In), _ = _kinematic_pass(robot, params, q, qd)
+    nb = len(robot.bodies)
+    acc = _joint_values(robot, qdd)
+    parent = tree["parent"]
+    g = params.gravity.astype(dt) if gravity else jnp.zeros(3, dt)
+    A0 = (jnp.zeros((nb, 6), dt) + _zero_like(q)).at[0, 3:].set(-g)
+    bodies = jnp.arange(1, nb)
+
+    def outward(A, x):
+        b, par, Sb, cb, Vb, Ib, ab = x
+        Ab = A[par] + cb + Sb * ab
+        F = Ib @ Ab + _fcross(Vb, Ib @ Vb)
+        return A.at[b].set(Ab), F
+
+    _, F = jax.lax.scan(outward, A0, (bodies, parent, S, cvel, V, In, acc))
+    Fs = jnp.zeros((nb, 6), dt).at[1:].set(F)
+
+    def inward(Fs, x):
+        b, par, Sb = x
+        Fb = Fs[b]
+        return Fs.at[par].add(Fb), Sb @ Fb
+
+    _, t = jax.lax.scan(inward, Fs, (bodies, parent, S), reverse=True)
+    return t + _armature(robot, params) * acc
+
+
+def _ancestor_mask(robot: Robot) -> np.ndarray:
+    """A[i, j] = 1 when moving body j + 1 is body i + 1 or one of its ancestors."""
+    nm = len(robot.bodies) - 1
+    A = np.zeros((nm, nm))
+    for i in range(nm):
+        b = i + 1
+        while b > 0:
+            A[i, b - 1] = 1.0
+            b = robot.bodies[b].parent
+    return A
+
+
+def _crba_theta(robot: Robot, params: RobotParams, q):
+    """Looped composite-rigid-body algorithm over the moving bodies, ``(n_m, n_m)``:
+    M_θ[i, j] = S_j · 𝕀ᶜ_i S_i for j an ancestor of i (or i), symmetric."""
+    dt = q.dtype
+    tree, (S, _, _, In), _ = _kinematic_pass(robot, params, q, jnp.zeros_like(q))
+    nb = len(robot.bodies)
+    Ic = jnp.zeros((nb, 6, 6), dt).at[1:].set(In)
+
+    def inward(Ic, x):
+        b, par = x
+        return Ic.at[par].add(Ic[b]), Ic[b]
+
+    _, Ic = jax.lax.scan(inward, Ic, (jnp.arange(1, nb), tree["parent"]), reverse=True)
+    F = jnp.einsum("bij,bj->bi", Ic, S)
+    A = jnp.asarray(_ancestor_mask(robot), dt)
+    G = (F @ S.T) * A  # G[i, j] = S_j · F_i on and below the diagonal of the tree order
+    lower = G + G.T - jnp.diag(jnp.diag(G))
+    return lower + jnp.diag(_armature(robot, params))
+
+
+def _mimic_matrix(robot: Robot, dtype):
+    return jnp.asarray(robot.mimic_matrix(), dtype)
+
+
+def looped_mass_matrix(robot: Robot, params: RobotParams, q):
+    """M(q) by the looped composite-rigid-body algorithm, shape ``(n, n)``: M = Eᵀ M_θ E."""
+    q = jnp.asarray(q)
+    E = _mimic_matrix(robot, q.dtype)
+    return E.T @ _crba_theta(robot, params, q) @ E
+
+
+def looped_inverse_dynamics(robot: Robot, params: RobotParams, q, qd, qdd):
+    """Rigid-body τ = M q̈ + C q̇ + G by the looped Newton–Euler passes, shape ``(n,)``
+    (no joint damping or friction, as :func:`rbx.robots.rnea`)."""
+    q, qd, qdd = jnp.asarray(q), jnp.asarray(qd), jnp.asarray(qdd)
+    return _to_coordinates(robot, _rnea_theta(robot, params, q, qd, qdd))
+
+
+def has_mimic(robot: Robot) -> bool:
+    return (
+        any(b.multiplier != 1.0 or b.offset != 0.0 for b in robot.bodies[1:])
+        or len({b.coordinate for b in robot.bodies[1:]}) != len(robot.bodies) - 1
+    )
+
+
+def looped_forward_dynamics(robot: Robot, params: RobotParams, q, qd, tau):
+    """Joint accelerations q̈ from M q̈ = τ + Q_nc − h(q, q̇), shape ``(n,)``.
+
+    The articulated-body algorithm (module docstring) when every moving joint
+    owns its coordinate; with mimic joints, the looped CRBA and Newton–Euler
+    passes and a Cholesky solve. Q_nc is the joint damping and Coulomb friction.
+    """
+    q, qd = jnp.asarray(q), jnp.asarray(qd)
+    tau = jnp.broadcast_to(jnp.asarray(tau, qd.dtype), qd.shape)
+    Q = joint_friction_force(robot, params, q, qd)
+    if not has_mimic(robot):
+        order = np.array([b.coordinate for b in robot.bodies[1:]])
+        acc = _aba(robot, params, q, qd, (tau + Q)[order])
+        return jnp.zeros_like(qd).at[order].set(acc)
+    M = looped_mass_matrix(robot, params, q)
+    h = _to_coordinates(robot, _rnea_theta(robot, params, q, qd, jnp.zeros_like(qd)))
+    L = jnp.linalg.cholesky(M)
+    return jax.scipy.linalg.cho_solve((L, True), tau + Q - h)
+
+
+def _link_frames(robot: Robot, Rs, ps):
+    """World (R, p) of every link from its body's pose and the fixed body → link offset."""
+    off = np.asarray(robot.link_offset)
+    b = np.asarray(robot.link_body)
+    R = jnp.einsum("lij,ljk->lik", Rs[b], jnp.asarray(off[:, :3, :3], Rs.dtype))
+    p = ps[b] + jnp.einsum("lij,lj->li", Rs[b], jnp.asarray(off[:, :3, 3], ps.dtype))
+    return R, p
+
+
+def looped_link_poses(robot: Robot, params: RobotParams, q):
+    """World pose of every link, ``(L, 4, 4)``, from one looped kinematic pass."""
+    q = jnp.asarray(q)
+    _, _, (Rs, ps) = _kinematic_pass(robot, params, q, jnp.zeros_like(q))
+    R, p = _link_frames(robot, Rs, ps)
+    L = len(robot.link_names)
+    bottom = jnp.broadcast_to(jnp.asarray([0, 0, 0, 1], q.dtype), (L, 1, 4))
+    return jnp.concatenate([jnp.concatenate([R, p[:, :, None]], -1), bottom], -2)
+
+
+def looped_link_jacobians(robot: Robot, params: RobotParams, q, *, frame: str = "space"):
+    """Jacobians of every link, ``(L, 6, n)``, rows (ω, v): J_s = Σ over the link's
+    ancestor bodies of S_b into column coordinate(b) × multiplier(b); the body
+    Jacobian J_b = Ad_{T⁻¹} J_s in the link's frame."""
+    if frame not in ("space", "body"):
+        raise ValueError(f"frame must be one of ('space', 'body'), got {frame!r}")
+    q = jnp.asarray(q)
+    _, (S, _, _, _), (Rs, ps) = _kinematic_pass(robot, params, q, jnp.zeros_like(q))
+    A = _ancestor_mask(robot)  # (n_m, n_m): body i+1 is below body j+1
+    lb = np.asarray(robot.link_body)
+    mask = np.zeros((len(lb), A.shape[1]))
+    mask[lb > 0] = A[lb[lb > 0] - 1]
+    cols = jnp.asarray(mask, q.dtype)[:, :, None] * S[None]  # (L, n_m, 6)
+    J = jnp.einsum("lbr,bk->lrk", cols, _mimic_matrix(robot, q.dtype))
+    if frame == "space":
+        return J
+    R, p = _link_frames(robot, Rs, ps)
+    w, v = J[:, :3], J[:, 3:]
+    v = v + jnp.cross(w, p[:, :, None], axisa=1, axisb=1, axisc=1)
+    Rt = jnp.swapaxes(R, -1, -2)
+    return jnp.concatenate([Rt @ w, Rt @ v], axis=1)
