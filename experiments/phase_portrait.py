@@ -1,4 +1,4 @@
-"""Phase portraits with basins of attraction (pendulum, or one joint of the 2R arm).
+"""Phase portraits with basins of attraction (pendulum, one joint of the 2R arm or of a robot).
 
 A start is assigned to the basin of the hanging equilibrium q* + 2πk (k
 counted on the drawn joint) when its energy T + V at the horizon is below the
@@ -7,6 +7,11 @@ increases along the damped flow, so it can no longer leave that well. Starts
 still above the barrier at the horizon are "unsettled". Viscous damping and
 Coulomb friction both keep the energy non-increasing; a constant torque
 offset does not (its work is unbounded), so it is rejected.
+
+A ``[robot]`` table replaces ``[system]`` by a URDF robot with one or two
+free joints, the others locked at given angles (``_robots.locked_system``);
+the barrier's candidate equilibria q* + π·c must then be equilibria (true for
+joints with parallel horizontal axes, a planar chain), which is checked.
 """
 
 from __future__ import annotations
@@ -22,9 +27,10 @@ import numpy as np
 from matplotlib.colors import BoundaryNorm, ListedColormap
 
 import rbx
-from rbx.run import ConfigError, option
+from rbx.run import ConfigError, from_dict, option, to_dict
 
 from ._plotting import PI, break_wraps, pi_ticks, plt, trajectory_color
+from ._robots import LockedRobotConfig
 from ._systems import SystemConfig
 
 # Measured by benchmarks/precision.py against float64 (pendulum_phase_portrait,
@@ -42,6 +48,9 @@ UNSETTLED = np.iinfo(np.int32).min
 @dataclasses.dataclass(frozen=True)
 class Config:
     system: SystemConfig = option(SystemConfig(), doc="[system] kind and params")
+    robot: dict | None = option(
+        None, doc="[robot] name, joints, hold: a URDF robot, 1–2 joints free (replaces [system])"
+    )
     damping: tuple[float, ...] = option(
         (0.1, 0.5), ge=0, doc="viscous damping values, one panel each (2R: every joint) [N·m·s/rad]"
     )
@@ -71,21 +80,21 @@ class Config:
     chunk_size: int = option(65536, ge=1, doc="rollouts per compiled chunk")
 
     def __post_init__(self):
+        if self.robot is not None:  # validated here so that errors name robot.<key>
+            object.__setattr__(self, "robot", to_dict(self.locked))
         if self.q_range_pi[1] <= self.q_range_pi[0]:
             raise ConfigError("q_range_pi: hi must exceed lo")
         if self.qd_range[1] <= self.qd_range[0]:
             raise ConfigError("qd_range: hi must exceed lo")
         if not self.damping:
             raise ConfigError("damping: give at least one value")
-        n = self.system.system.n_q
+        n = self.model_system.n_q
         if self.joint > n:
-            raise ConfigError(f"joint = {self.joint}: {self.system.kind} has {n} joint(s)")
+            raise ConfigError(f"joint = {self.joint}: {self.kind} has {n} free joint(s)")
         for key in ("other_q", "other_qd"):
             v = getattr(self, key)
             if v is not None and len(v) != n - 1:
-                raise ConfigError(
-                    f"{key} = {list(v)}: need {n - 1} value(s) for {self.system.kind}"
-                )
+                raise ConfigError(f"{key} = {list(v)}: need {n - 1} value(s) for {self.kind}")
         if self.system.params.get("torque_offset", 0.0) != 0.0:
             raise ConfigError(
                 f"system.params.torque_offset = {self.system.params['torque_offset']}: "
@@ -96,6 +105,27 @@ class Config:
     @property
     def steps(self) -> int:
         return max(1, round(self.duration / self.dt))
+
+    @property
+    def kind(self) -> str:
+        """``"robot"`` with a ``[robot]`` table, else the ``[system]`` kind."""
+        return "robot" if self.robot is not None else self.system.kind
+
+    @property
+    def locked(self) -> LockedRobotConfig | None:
+        """The parsed ``[robot]`` table (None without one)."""
+        if self.robot is None:
+            return None
+        return from_dict(LockedRobotConfig, self.robot, prefix="robot.")
+
+    @property
+    def model_system(self) -> rbx.System:
+        return self.locked.system if self.robot is not None else self.system.system
+
+    def build_params(self):
+        if self.robot is not None:
+            return self.locked.robot.params
+        return self.system.build_params()
 
 
 class Plane(NamedTuple):
@@ -140,6 +170,7 @@ class PortraitResult(NamedTuple):
             (1, B_e, S, n); e_idx: which samples; E_und, E_dmp: their energies.
         field_q, field_v, field: vector field q̈_j on the plane, (P, nf_q, nf_v).
         separatrix_rate: √(mgl/J) of the pendulum (None for other systems).
+        trajectory_samples: samples drawn per trajectory; coordinate_names: of q.
     """
 
     kind: str
@@ -168,6 +199,7 @@ class PortraitResult(NamedTuple):
     field: np.ndarray
     separatrix_rate: float | None
     trajectory_samples: int
+    coordinate_names: tuple = ()
 
 
 # ------------------------------------------------------------------ compute
@@ -182,6 +214,8 @@ def damping_batch(kind: str, values, n: int) -> dict:
 def _with_damping(kind: str, params, b):
     if kind == "pendulum":
         return params.replace(damping=b)
+    if kind == "robot":
+        return params.replace(damping=jnp.full_like(params.damping, b))
     return params.replace(damping=tuple([b] * len(np.atleast_1d(params.damping))))
 
 
@@ -208,12 +242,38 @@ def _vector_field(cfg, system, base, plane, dtype):
     fq, fv, fq0, fqd0 = plane.states(*cfg.field_grid, dtype)
     out = []
     for b in cfg.damping:
-        p = _with_damping(cfg.system.kind, base, b)
+        p = _with_damping(cfg.kind, base, b)
         acc = jax.vmap(
             lambda q, qd, p=p: rbx.forward_dynamics(system, p, q, qd, jnp.zeros_like(qd))
         )
         out.append(np.asarray(acc(jnp.asarray(fq0), jnp.asarray(fqd0)))[:, plane.j])
     return fq, fv, np.stack(out).reshape(len(cfg.damping), *cfg.field_grid)
+
+
+def _check_barrier_equilibria(system, params, q_min):
+    """ConfigError unless every q* + π·c (the barrier's candidates) is an equilibrium, ∇V = 0."""
+    n = system.n_q
+    grad = jax.jit(jax.vmap(jax.grad(lambda q: system.potential_energy(params, q))))
+    combos = np.asarray(np.meshgrid(*[[0.0, 1.0]] * n, indexing="ij")).reshape(n, -1).T
+    g = np.abs(np.asarray(grad(jnp.asarray(q_min + PI * combos))))
+    scale = float(np.max(np.abs(np.asarray(grad(jnp.asarray(q_min + 0.5 * combos))))))
+    if np.max(g) > 1e-8 * max(scale, 1.0):
+        raise ConfigError(
+            f"robot.joints: the configurations q* + π·c (q* = {np.round(q_min, 4).tolist()}) "
+            f"are not all equilibria (max |∇V| = {np.max(g):.3g} N·m): the free joints do not "
+            "form a planar chain under gravity, so the energy barrier is not defined"
+        )
+
+
+def _model(cfg: Config, dtype):
+    """(system, params, kind, stable equilibrium q*, absolute barrier energy [J])."""
+    system, base, kind = cfg.model_system, cfg.build_params(), cfg.kind
+    if kind == "robot":
+        base = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), base)
+    q_min = rbx.analysis.stable_equilibrium(system, base)
+    if kind == "robot":
+        _check_barrier_equilibria(system, base, q_min)
+    return system, base, kind, q_min, rbx.analysis.energy_barrier(system, base, q_min)
 
 
 def compute(cfg: Config, *, dtype="float64", progress=None, log=None, store=None) -> PortraitResult:
@@ -225,12 +285,11 @@ def compute(cfg: Config, *, dtype="float64", progress=None, log=None, store=None
     (:meth:`rbx.run.Run.sweep_store`).
     """
     dtype = np.dtype(dtype)
-    system, base, kind = cfg.system.system, cfg.system.build_params(), cfg.system.kind
+    system, base, kind, q_min, barrier = _model(cfg, dtype)
     n = system.n_q
-    q_min = rbx.analysis.stable_equilibrium(system, base)
-    barrier = rbx.analysis.energy_barrier(system, base, q_min)
     plane = _plane(cfg, n, q_min)
-    batch = damping_batch(kind, cfg.damping, n)
+    n_damp = int(np.size(base.damping))  # every damped joint (a robot's locked ones too)
+    batch = damping_batch(kind, cfg.damping, n_damp)
     sweep = dict(dt=cfg.dt, steps=cfg.steps, method=cfg.method, params_batch=batch)
 
     qs, vs, q0, qd0 = plane.states(*cfg.basin_grid, dtype)
@@ -251,7 +310,7 @@ def compute(cfg: Config, *, dtype="float64", progress=None, log=None, store=None
     _, _, tq0, tqd0 = plane.states(*cfg.trajectory_grid, dtype, centres=True)
     traj = rbx.sweep(system, base, tq0, tqd0, save_every=cfg.save_every, **sweep).trajectory
     e_idx = np.linspace(0, tq0.shape[0] - 1, cfg.energy_samples).round().astype(int)
-    sweep0 = {**sweep, "params_batch": damping_batch(kind, [0.0], n)}
+    sweep0 = {**sweep, "params_batch": damping_batch(kind, [0.0], n_damp)}
     traj0 = rbx.sweep(
         system, base, tq0[e_idx], tqd0[e_idx], save_every=cfg.save_every, **sweep0
     ).trajectory
@@ -290,6 +349,7 @@ def compute(cfg: Config, *, dtype="float64", progress=None, log=None, store=None
         field=field,
         separatrix_rate=rate,
         trajectory_samples=n_draw,
+        coordinate_names=system.coordinate_names,
     )
 
 
@@ -406,6 +466,13 @@ def _portrait_figure(r: PortraitResult, wrap: bool):
     )
     if r.kind == "pendulum":
         what, sub = "Damped pendulum", ""
+    elif r.kind == "robot":
+        what = f"{r.name}: {r.coordinate_names[pl.j]} plane"
+        held = ", ".join(
+            f"{r.coordinate_names[i]}({q:.2f}, {v:.2f})"
+            for i, q, v in zip(pl.others, pl.oq, pl.oqd, strict=True)
+        )
+        sub = f"\nstarts of the other free joint (q, q̇): {held}" if held else ""
     else:
         what = f"2R arm, joint {pl.j + 1} plane"
         sub = f" (other joint starts at q={pl.oq.round(3).tolist()}, q̇={pl.oqd.tolist()})"

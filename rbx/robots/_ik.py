@@ -13,7 +13,12 @@ Convergence is judged on the pose itself: ‖p(q) − p*‖ ≤ ``position_tol``
 and the rotation angle of R(q)ᵀR* ≤ ``rotation_tol`` [rad].
 
 Of several starts per target the converged one with the smallest error is
-returned; ``status`` says honestly how it ended (``IKStatus``). The solution's
+returned; ``status`` says honestly how it ended (``IKStatus``): a start that
+stalls above tolerance is a LOCAL_MINIMUM (the target may still be reachable);
+UNREACHABLE is reported only when the target position lies outside a ball that
+contains the link's position for every configuration within the limits
+(:func:`rbx.kinematics.reach_ball` of the link's chain), so it is proven out of
+reach; a target or start that is not finite is INVALID_INPUT. The solution's
 derivative with respect to the target is defined by the implicit-function
 theorem at T(q*) = T*: J_b(q*) dq = vee(T*⁻¹ dT*), solved in the least-squares,
 minimum-norm sense over the joints that are not at a limit.
@@ -21,13 +26,14 @@ minimum-norm sense over the joints that are not at a limit.
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..kinematics._ik import IKStatus
+from ..kinematics._ik import IKStatus, reach_ball
 from ..kinematics._lie import inverse_transform, log_se3, log_so3
 from ._kinematics import (
     _jacobian_tuples,
@@ -37,7 +43,7 @@ from ._kinematics import (
     body_frames,
     screw_axes,
 )
-from ._model import Robot
+from ._model import PRISMATIC, Robot
 
 
 class RobotIKResult(NamedTuple):
@@ -45,8 +51,10 @@ class RobotIKResult(NamedTuple):
 
     Attributes:
         q: joint coordinates, shape ``(n,)``.
-        status: :class:`rbx.kinematics.IKStatus` (int32): CONVERGED, MAX_ITERS or
-            UNREACHABLE (stalled at a stationary point above tolerance).
+        status: :class:`rbx.kinematics.IKStatus` (int32): CONVERGED, MAX_ITERS,
+            LOCAL_MINIMUM (stalled at a stationary point above tolerance),
+            UNREACHABLE (outside the link's reach ball, proven out of reach) or
+            INVALID_INPUT (a non-finite target or start).
         position_error: ‖p(q) − p*‖ [m].
         rotation_error: rotation angle of R(q)ᵀ R* [rad].
         iterations: iterations used by the returned start.
@@ -111,9 +119,65 @@ def _solve_one(robot, link, target, q0, lo, hi, max_iters, position_tol, rotatio
     q, r, J, T, lam, it, conv, stall = jax.lax.while_loop(cond, body, init)
     dp, dr = _errors(T, target)
     status = jnp.where(
-        conv, IKStatus.CONVERGED, jnp.where(stall, IKStatus.UNREACHABLE, IKStatus.MAX_ITERS)
+        conv, IKStatus.CONVERGED, jnp.where(stall, IKStatus.LOCAL_MINIMUM, IKStatus.MAX_ITERS)
     )
     return q, status.astype(jnp.int32), dp, dr, it
+
+
+@functools.lru_cache(maxsize=64)
+def link_reach_ball(robot: Robot, link: int):
+    """(centre ``(3,)`` [m], radius [m]) of a ball holding the link's origin for every q in limits.
+
+    The chain from the base to the link as a product of exponentials at q = 0,
+    p(q) = Π_b exp([S_b] δ_b) M p₀ with δ_b = multiplier_b · q_k (each body's
+    motion from its pose at q = 0, δ_b ∈ multiplier_b · [lower_k, upper_k]),
+    bounded by :func:`rbx.kinematics.reach_ball` (infinite with an unlimited
+    prismatic joint on the chain). Computed on the host (also while tracing), cached.
+    """
+    return _reach_ball(robot, link)
+
+
+def _reach_ball(robot: Robot, link: int):
+    R, p, screws = [np.eye(3)], [np.zeros(3)], [None]
+    for body in robot.bodies[1:]:  # body poses and world screw axes at q = 0 (NumPy)
+        Ro = R[body.parent] @ body.origin[:3, :3]
+        po = p[body.parent] + R[body.parent] @ body.origin[:3, 3]
+        a = np.asarray(body.axis, float)
+        aw = Ro @ a
+        if body.kind == PRISMATIC:
+            R.append(Ro)
+            p.append(po + body.offset * aw)
+            screws.append(np.concatenate([np.zeros(3), aw]))
+        else:
+            K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+            c, sn = np.cos(body.offset), np.sin(body.offset)
+            R.append(Ro @ (c * np.eye(3) + sn * K + (1 - c) * np.outer(a, a)))
+            p.append(po)
+            screws.append(np.concatenate([aw, np.cross(po, aw)]))
+    path, b = [], robot.link_body[link]
+    while b > 0:
+        path.append(b)
+        b = robot.bodies[b].parent
+    path.reverse()
+    b, off = robot.link_body[link], np.asarray(robot.link_offset[link])
+    M = np.eye(4)
+    M[:3, :3], M[:3, 3] = R[b] @ off[:3, :3], p[b] + R[b] @ off[:3, 3]
+    if not path:  # a link welded to the base never moves
+        return M[:3, 3], 0.0
+    k = np.asarray([robot.bodies[b].coordinate for b in path])
+    mult = np.asarray([robot.bodies[b].multiplier for b in path])
+    with np.errstate(invalid="ignore"):  # 0 · inf of a zero multiplier
+        ends = np.nan_to_num(
+            mult[:, None] * np.stack([robot.limits.lower[k], robot.limits.upper[k]], 1)
+        )
+    with jax.ensure_compile_time_eval():
+        centre, radius = reach_ball(
+            jnp.asarray(np.stack([screws[b] for b in path]), jnp.float64),
+            jnp.asarray(M, jnp.float64),
+            lower=jnp.asarray(ends.min(1), jnp.float64),
+            upper=jnp.asarray(ends.max(1), jnp.float64),
+        )
+    return np.asarray(centre, float), float(radius)
 
 
 def default_starts(robot: Robot, count: int, *, seed: int = 0, dtype=jnp.float64) -> jax.Array:
@@ -137,10 +201,18 @@ def _solve_multi(robot, link, target, starts, max_iters, position_tol, rotation_
     )
     q, status, dp, dr, it = jax.vmap(solve)(starts)
     score = jnp.where(status == IKStatus.CONVERGED, 0.0, 1.0) * 1e6 + dp + dr
-    best = jnp.argmin(score)
-    return RobotIKResult(
-        q[best], status[best], dp[best], dr[best], it[best], best.astype(jnp.int32)
+    best = jnp.argmin(jnp.where(jnp.isnan(score), jnp.inf, score))
+    centre, radius = link_reach_ball(robot, link)
+    gap = jnp.linalg.norm(target[:3, 3] - jnp.asarray(centre, target.dtype))
+    out_of_reach = gap > radius + position_tol
+    finite = jnp.all(jnp.isfinite(target)) & jnp.all(jnp.isfinite(starts[best]))
+    status = jnp.where(
+        status[best] == IKStatus.CONVERGED,
+        IKStatus.CONVERGED,
+        jnp.where(out_of_reach, IKStatus.UNREACHABLE, status[best]),
     )
+    status = jnp.where(finite, status, IKStatus.INVALID_INPUT).astype(jnp.int32)
+    return RobotIKResult(q[best], status, dp[best], dr[best], it[best], best.astype(jnp.int32))
 
 
 def solve_ik(

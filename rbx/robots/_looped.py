@@ -44,17 +44,27 @@ from ._lagrangian import joint_friction_force
 from ._model import PRISMATIC, Robot, RobotParams, body_inertias
 
 METHODS = ("auto", "unrolled", "looped")
-UNROLLED_MAX_BODIES = 7  # "auto" unrolls up to this many moving bodies
+UNROLLED_MAX_BODIES = 7  # "auto" unrolls M, τ and kinematics up to this many moving bodies
+ABA_MIN_BODIES = 4  # "auto" forward dynamics loops (articulated bodies) from this many
 
 
-def uses_loops(robot: Robot, method: str) -> bool:
-    """Whether ``method`` resolves to the looped path (``"auto"``: beyond
-    ``UNROLLED_MAX_BODIES`` moving bodies, where unrolling stops paying)."""
+def uses_loops(robot: Robot, method: str, *, forward: bool = False) -> bool:
+    """Whether ``method`` resolves to the looped path.
+
+    ``"auto"``: loop beyond ``UNROLLED_MAX_BODIES`` moving bodies, where the
+    unrolled graph stops paying for its compile time; for forward dynamics
+    (``forward=True``) also from ``ABA_MIN_BODIES`` bodies when no mimic joint
+    couples them, where the O(n) articulated-body loop beats CRBA + Cholesky
+    (measured in ``benchmarks/robot_scaling.py``).
+    """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    if method == "auto":
-        return len(robot.bodies) - 1 > UNROLLED_MAX_BODIES
-    return method == "looped"
+    if method != "auto":
+        return method == "looped"
+    nb = len(robot.bodies) - 1
+    if forward and not has_mimic(robot) and nb >= ABA_MIN_BODIES:
+        return True
+    return nb > UNROLLED_MAX_BODIES
 
 
 def _skew(v):
@@ -358,3 +368,4 @@ def looped_link_jacobians(robot: Robot, params: RobotParams, q, *, frame: str = 
     v = v + jnp.cross(w, p[:, :, None], axisa=1, axisb=1, axisc=1)
     Rt = jnp.swapaxes(R, -1, -2)
     return jnp.concatenate([Rt @ w, Rt @ v], axis=1)
+

@@ -221,12 +221,12 @@ def recursive_forward_dynamics(robot: Robot, params: RobotParams, q, qd, tau, *,
     ``method="unrolled"``: CRBA + Newton–Euler + an unrolled Cholesky, written
     out as scalars; ``"looped"``: the O(n) articulated-body algorithm in
     ``lax.scan`` loops (the looped CRBA and a Cholesky solve when mimic joints
-    couple bodies); ``"auto"``: unrolled up to ``UNROLLED_MAX_BODIES``
-    moving bodies.
+    couple bodies); ``"auto"``: looped from ``ABA_MIN_BODIES`` moving bodies
+    without mimic joints, and beyond ``UNROLLED_MAX_BODIES`` in any case.
     """
     q, qd = jnp.asarray(q), jnp.asarray(qd)
     tau = jnp.broadcast_to(jnp.asarray(tau, qd.dtype), qd.shape)
-    if uses_loops(robot, method):
+    if uses_loops(robot, method, forward=True):
         return looped_forward_dynamics(robot, params, q, qd, tau)
     M = _mass_entries(robot, params, q)
     h = _rnea_entries(robot, params, q, qd, None)
