@@ -125,7 +125,8 @@ def bench_size(n, args):
         us["M Pinocchio, C++ loop (1 core)"] = 1e6 * cpp["crba"] / N
     line = "  ".join(f"{k} {v:.3g} µs" for k, v in sorted(us.items()))
     print(f"n = {n:2d}: {line}", flush=True)
-    print("        first call: " + "  ".join(f"{k} {v:.1f} s" for k, v in first.items()), flush=True)
+    firsts = "  ".join(f"{k} {v:.1f} s" for k, v in first.items())
+    print(f"        first call: {firsts}", flush=True)
     return us, first
 
 

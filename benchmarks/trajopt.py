@@ -1,15 +1,30 @@
 """Trajectory optimisation: rbx iLQR (jit, vmap) against crocoddyl's Box-DDP, same problems.
 
-    .venv-bench/bin/python benchmarks/trajopt.py [--batch 1000] [--croc-batch 1000] [--max-iter 300]
+    /tmp/venv-croc/bin/python benchmarks/trajopt.py [--batch 1000] [--croc-batch 20] \
+        [--max-iter 300] [--only pendulum|acrobot]
 
-crocoddyl runs in its own virtual environment: the crocoddyl 3.2.1 wheel on
-PyPI is not binary-compatible with Pinocchio 4.1 (the test extra's ``pin``):
-its action models return uninitialised accelerations there. Set it up with
+crocoddyl runs in its own virtual environment, never in the project's: the
+crocoddyl 3.2.1 wheel on PyPI is not binary-compatible with Pinocchio 4.1 (the
+test extra's ``pin``): its action models return uninitialised accelerations
+there. Set it up (from the repository root) with
 
-    python -m venv .venv-bench
-    .venv-bench/bin/pip install "crocoddyl==3.2.0" "pin==3.9.0" "cmeel-urdfdom<5" \
-        "cmeel-tinyxml2<11" "jax==0.10.2" "optax==0.2.9" matplotlib
-    .venv-bench/bin/pip install --no-deps -e . Problems, horizon 5 s at 100 Hz (N = 500),
+    python3.11 -m venv /tmp/venv-croc
+    /tmp/venv-croc/bin/pip install "crocoddyl==3.2.0" "pin==3.9.0" "cmeel-urdfdom<5" \
+        "cmeel-tinyxml2<11" numpy "jax==0.10.2" "optax==0.2.9" matplotlib
+    /tmp/venv-croc/bin/pip install --no-deps -e .
+
+Before timing anything the script checks crocoddyl's accelerations against
+``rbx.forward_dynamics`` at random states (an incompatible wheel fails
+there, loudly). crocoddyl's model is its C++ ``DifferentialActionModelFreeFwdDynamics``
+on a Pinocchio model, integrated by ``IntegratedActionModelRK`` (RK4), with
+C++ cost residuals: no Python in its inner loop. Its solve time is checked
+against its own work: the script prints the time per iteration next to the
+time of one ``problem.calc`` (forward pass) and ``problem.calcDiff``
+(derivatives) over the N nodes. The crocoddyl batch is a Python loop over
+``--croc-batch`` problems (its throughput, problems/s, is what is compared;
+1 000 of them would take hours), rbx's is one ``vmap`` over ``--batch``.
+
+Problems, horizon 5 s at 100 Hz (N = 500),
 RK4 with zero-order-hold input in both libraries, float64:
 
 * pendulum: point mass 0.546 kg at 0.5 m (m g l = 2.68 N·m), |τ| ≤ 1.5 N·m, from rest hanging;
@@ -57,14 +72,14 @@ def problems():
     """(name, rbx system, params, actuation, x0, target, Q, R, Qf, umax, crocoddyl offset)."""
     pend = pendulum.Params(mass=0.546, length=0.5)
     # URDF: link 1 (0.2 kg, c = 0.05 m, I_xx = 1.77083e-4), link 2 (0.3 kg, c = 0.1 m,
-    # I_xx = 1.01563e-3) at 0.1 m; about the joint axes zz = I_xx + m c².
+    # I_xx = 1.015625e-3) at 0.1 m; about the joint axes zz = I_xx + m c².
     arm = planar_2r.Params(
         l1=0.1,
         m2=0.3,
         mx1=0.2 * 0.05,
         mx2=0.3 * 0.1,
         zz1=1.77083e-4 + 0.2 * 0.05**2,
-        zz2=1.01563e-3 + 0.3 * 0.1**2,
+        zz2=1.015625e-3 + 0.3 * 0.1**2,
     )
     # rbx's 2R angle from +x (gravity −y) is the URDF's angle (links along +z, gravity −z) + π/2
     return [
@@ -160,6 +175,39 @@ def croc_problem(name, x0, target, Q, R, Qf, umax, offset):
     return problem, nu
 
 
+def check_accelerations(problem, system, params, actuation, offset, nu, seed=0):
+    """max |q̈_croc − q̈_rbx| at random states and inputs; raises above 1e-8 (relative)."""
+    dam = problem.runningModels[0].differential
+    data = dam.createData()
+    rng = np.random.default_rng(seed)
+    n = system.n_q
+    B = np.eye(n) if actuation is None else np.asarray(actuation)
+    worst = 0.0
+    for _ in range(5):
+        q, qd, u = rng.normal(size=n), rng.normal(size=n), rng.normal(size=B.shape[1])
+        xc = np.r_[q - np.r_[offset, np.zeros(n - 1)], qd]
+        dam.calc(data, xc, np.r_[np.zeros(nu - B.shape[1]), u])
+        ref = np.asarray(rbx.forward_dynamics(system, params, q, qd, jnp.asarray(B @ u)))
+        worst = max(worst, float(np.max(np.abs(data.xout - ref)) / (1 + np.max(np.abs(ref)))))
+    if not worst < 1e-8:
+        raise SystemExit(f"crocoddyl's accelerations differ from rbx's by {worst:.1e} (wheel?)")
+    return worst
+
+
+def croc_profile(problem, nu, x0c, reps=5):
+    """Seconds of one problem.calc (rollout cost) and one problem.calcDiff over the N nodes."""
+    us = [np.zeros(nu)] * N
+    problem.x0 = x0c
+    xs = problem.rollout(us)
+    out = []
+    for fn in (problem.calc, problem.calcDiff):
+        t = time.perf_counter()
+        for _ in range(reps):
+            fn(xs, us)
+        out.append((time.perf_counter() - t) / reps)
+    return out
+
+
 def croc_solve(problem, nu, x0c, max_iter):
     import crocoddyl
 
@@ -179,7 +227,7 @@ def timed(fn, *args, reps=3):
         t = time.perf_counter()
         out = jax.block_until_ready(fn(*args))
         times.append(time.perf_counter() - t)
-    return out, first, float(np.median(times))
+    return out, first, float(np.median(times)) if times else float("nan")
 
 
 def batch_states(x0, count, seed=0):
@@ -204,6 +252,8 @@ def run_problem(spec, args):
     problem, nu = croc_problem(name, x0, target, Q, R, Qf, umax, offset)
     x0c = x0 - np.r_[offset, np.zeros(len(x0) - 1)]
     print(f"\n== {name}: N = {N}, h = {H} s, |u| <= {umax}   load {os.getloadavg()}")
+    err = check_accelerations(problem, system, params, act, offset, nu)
+    print(f"crocoddyl vs rbx accelerations: max relative difference {err:.1e}")
     sol, first, _ = timed(solve, jnp.asarray(x0), reps=0)
     t_rbx, t_croc = [], []
     for _ in range(args.reps):  # interleaved
@@ -227,7 +277,13 @@ def run_problem(spec, args):
     )
     print(
         f"single  crocoddyl: {tc * 1e3:9.1f} ms  iterations {solver.iter}  "
-        f"J_croc {solver.cost:.6f}  J_rbx(U_croc) {j_rc:.6f}   ratio rbx/croc {tr / tc:.2f}"
+        f"J_croc {solver.cost:.6f}  J_rbx(U_croc) {j_rc:.6f}   time croc/rbx {tc / tr:.1f}"
+    )
+    t_calc, t_diff = croc_profile(problem, nu, x0c)
+    print(
+        f"        crocoddyl: {tc / max(solver.iter, 1) * 1e3:.2f} ms per iteration; one calc "
+        f"{t_calc * 1e3:.2f} ms and one calcDiff {t_diff * 1e3:.2f} ms over the {N} nodes "
+        f"({t_calc / N * 1e6:.1f} + {t_diff / N * 1e6:.1f} µs per node)"
     )
     X0 = batch_states(x0, args.batch)
     t = time.perf_counter()
@@ -261,7 +317,7 @@ def run_problem(spec, args):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batch", type=int, default=1000)
-    ap.add_argument("--croc-batch", type=int, default=1000)
+    ap.add_argument("--croc-batch", type=int, default=20)
     ap.add_argument("--max-iter", type=int, default=300)
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--only", choices=["pendulum", "acrobot"], default=None)

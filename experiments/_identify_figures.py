@@ -129,9 +129,12 @@ def torque_decomposition_figure(r):
     theta = r.equation_error["+".join(use)].estimate.theta
     fit = r.fits[("identified", "+".join(use))].estimate.theta
     ident = r.variants["identified"].param
+    held = r.variants["identified"].fixed
     for i, n in enumerate(param.names):  # the output-error values where the model has them
         if n in ident.names:
             theta = theta.at[i].set(fit[ident.names.index(n)])
+        elif n in held:
+            theta = theta.at[i].set(held[n])
     d = rbx.identification.differentiate(
         r.tests[test], window=r.cfg.filter_window, order=r.cfg.filter_order
     )

@@ -27,14 +27,31 @@ FLOAT32_CAVEAT = (
 )
 
 
-def _check_variant(spec: str, key: str) -> tuple[str, ...]:
-    parts = () if spec == "base" else tuple(spec.split("+"))
+def _check_variant(spec: str, key: str) -> tuple[tuple[str, ...], dict]:
+    """``"delay+lag"`` → (effects, {}); ``"gain|ml=0.273"`` → (("gain",), {"ml": 0.273})."""
+    effects, _, held = spec.partition("|")
+    parts = () if effects == "base" else tuple(effects.split("+"))
     bad = [p for p in parts if p not in EFFECTS]
     if bad or len(set(parts)) != len(parts):
         raise rbx.run.ConfigError(
-            f"{key}: {spec!r} is not 'base' or effects joined by '+' (each once) from {EFFECTS}"
+            f"{key}: {spec!r} is not 'base' or effects joined by '+' (each once) from {EFFECTS},"
+            " optionally followed by '|name=value,...' (parameters held fixed)"
         )
-    return parts
+    fixed = {}
+    for item in filter(None, held.split(",")):
+        name, eq, value = (x.strip() for x in item.partition("="))
+        try:
+            v = float(value)
+        except ValueError:
+            eq = ""
+        if not eq or not name or name in fixed or not np.isfinite(v):
+            raise rbx.run.ConfigError(
+                f"{key}: {item!r} in {spec!r} is not name=value (a finite number, each name once)"
+            )
+        fixed[name] = v
+    if held and not fixed:
+        raise rbx.run.ConfigError(f"{key}: nothing after '|' in {spec!r} (expected name=value)")
+    return parts, fixed
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,8 +69,11 @@ class Config:
     references: dict = option({}, doc="reference parameter sets: name -> {param: value, ...}")
     # model: actuator and sensor effects, and the variants compared
     effects: tuple[str, ...] = option((), doc=f"effects of the identified model, from {EFFECTS}")
+    fixed: dict = option({}, doc="identified model's parameters held, not fitted: name -> value")
     model_selection: tuple[str, ...] = option(
-        (), doc="model variants compared: 'base' or effects joined by '+', e.g. 'delay+lag'"
+        (),
+        doc="model variants compared: 'base' or effects joined by '+', e.g. 'delay+lag', "
+        "optionally with held parameters, e.g. 'gain|ml=0.273'",
     )
     delay_history: float = option(0.05, gt=0, le=1.0, doc="torque kept before a window [s]")
     # synthetic data
@@ -100,6 +120,9 @@ class Config:
             _check_variant(v, f"model_selection[{i}]")
         if self.effects:
             _check_variant("+".join(self.effects), "effects")
+        for k, v in self.fixed.items():
+            if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v):
+                raise rbx.run.ConfigError(f"fixed.{k}: must be a finite number, got {v!r}")
         for k, v in self.recording_weights.items():
             if not isinstance(v, int | float) or not (np.isfinite(v) and v >= 0):
                 raise rbx.run.ConfigError(
@@ -242,12 +265,32 @@ def _folds(cfg: Config, train: dict, tests: dict) -> dict[str, tuple[str, ...]]:
 
 
 class Variant(NamedTuple):
-    """A model variant: its effects and the parameterisation θ = (system, effects)."""
+    """A model variant: its effects, its held parameters and θ = (system, effects) of the
+    free ones (``n_system`` system entries first)."""
 
     name: str
     effects: tuple[str, ...]
     param: rbx.identification.Parameterization
     n_system: int
+    fixed: dict = {}
+
+
+def _held(variant: Variant, fixed: dict, key: str) -> Variant:
+    """The variant with the entries of ``fixed`` held at their values (config key ``key``)."""
+    if not fixed:
+        return variant
+    names = variant.param.names
+    for k in fixed:
+        if k not in names:
+            raise rbx.run.ConfigError(
+                f"{key}: unknown parameter {k!r}; allowed: {', '.join(names)}"
+            )
+    try:
+        param = rbx.identification.fix_parameters(variant.param, fixed)
+    except ValueError as e:
+        raise rbx.run.ConfigError(f"{key}: {e}") from e
+    n_sys = sum(n not in fixed for n in names[: variant.n_system])
+    return variant._replace(param=param, n_system=n_sys, fixed=dict(fixed))
 
 
 def _variant(cfg: Config, model: Model, name: str, effects, recordings) -> Variant:
@@ -277,10 +320,15 @@ def _variant(cfg: Config, model: Model, name: str, effects, recordings) -> Varia
 
 
 def _variants(cfg: Config, model: Model, recordings) -> dict[str, Variant]:
-    out = {"identified": _variant(cfg, model, "identified", cfg.effects, recordings)}
+    ident = _variant(cfg, model, "identified", cfg.effects, recordings)
+    for k, v in cfg.fixed.items():  # each on its own first, so an error names its key
+        _held(ident, {k: v}, f"fixed.{k}")
+    out = {"identified": _held(ident, cfg.fixed, "fixed")}
     for i, spec in enumerate(cfg.model_selection):
-        effects = _check_variant(spec, f"model_selection[{i}]")
-        out[f"variant:{spec}"] = _variant(cfg, model, f"variant:{spec}", effects, recordings)
+        key = f"model_selection[{i}]"
+        effects, fixed = _check_variant(spec, key)
+        v = _variant(cfg, model, f"variant:{spec}", effects, recordings)
+        out[v.name] = _held(v, fixed, key)
     return out
 
 
@@ -609,6 +657,19 @@ def _rmse(pred, windows, per_window=False):
         return float(np.sqrt(np.sum(np.where(m > 0, se, 0.0)) / (n * m.sum())))
 
 
+def _worst_window(pred, windows) -> dict:
+    """The held-out window of largest error: its start [s], RMSE [rad] and share of Σ e²."""
+    w = rbx.identification.complete_windows(windows)
+    m = np.asarray(w.mask)[:, 1:]
+    se = np.sum((pred[:, 1:] - np.asarray(w.q)[:, 1:]) ** 2, axis=2)
+    with np.errstate(invalid="ignore", over="ignore"):
+        per = np.sum(np.where(m > 0, se, 0.0), 1)  # Σ_k e² of each window
+        i = int(np.nanargmax(np.where(np.isfinite(per), per, np.inf)))
+        share = float(per[i] / np.sum(per)) if np.all(np.isfinite(per)) else 1.0
+    rmse = _rmse(pred, windows, per_window=True)
+    return dict(start_time=float(np.asarray(w.t)[i, 0]), rmse=float(rmse[i]), share=share)
+
+
 def estimate_table(names, est) -> dict:
     lo, hi = rbx.identification.confidence_interval(est)
     return {
@@ -629,6 +690,10 @@ def _criteria(cfg, r: IdentifyResult, fit: Fit) -> dict:
     return rbx.identification.information_criteria(fit.estimate, n_extra=n_extra)
 
 
+def _named(names, theta) -> dict:
+    return dict(zip(names, map(float, np.asarray(theta)), strict=True))
+
+
 def _model_selection(r: IdentifyResult) -> dict:
     out = {}
     for name, v in r.variants.items():
@@ -639,12 +704,17 @@ def _model_selection(r: IdentifyResult) -> dict:
         }
         row = dict(
             effects=list(v.effects),
+            fixed=dict(v.fixed),
             n_parameters=v.param.size,
             heldout_rmse=held,
             heldout_median_window_rmse=med,
             mean_heldout_rmse=float(np.mean(list(held.values()))),
             criteria_by_fold={
                 t: _criteria(r.cfg, r, r.fits[(name, "+".join(u))]) for t, u in r.folds.items()
+            },
+            estimate_by_fold={
+                t: _named(v.param.names, r.fits[(name, "+".join(u))].estimate.theta)
+                for t, u in r.folds.items()
             },
         )
         if r.joint:
@@ -687,6 +757,7 @@ def summarize(r: IdentifyResult) -> dict:
         mode=cfg.mode,
         parameter_names=list(names),
         effects=list(cfg.effects),
+        fixed=dict(ident.fixed),
         fit_time_s=r.fit_time,
         folds={t: _fold_summary(r, t, u) for t, u in r.folds.items()},
         correlation=np.asarray(est0.correlation).tolist(),
@@ -708,6 +779,10 @@ def summarize(r: IdentifyResult) -> dict:
     if cfg.mode == "recordings":
         metrics["heldout_rmse"] = heldout
         metrics["heldout_median_window_rmse"] = median
+        metrics["heldout_worst_window"] = {
+            t: {k: _worst_window(p, r.eval_windows[t]) for k, p in pr.items()}
+            for t, pr in r.predictions.items()
+        }
         metrics["references"] = {
             k: dict(zip(r.model.param.names, map(float, th), strict=True))
             for k, th in r.references.items()

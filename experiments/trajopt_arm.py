@@ -1,8 +1,10 @@
 """Acrobot (joint 2 driven) and pendubot (joint 1 driven) swing-up of the 2R arm.
 
 For each initial state of a grid around the hanging configuration, iLQR
-(vmapped over the grid, warm-started from the nominal solution) designs a
-torque-limited swing-up; TVLQR follows it to the horizon T, then a
+(vmapped over the grid, warm-started from the nominal solution, then
+``neighbour_passes`` times re-solved from the cheapest neighbouring design,
+keeping the better) designs a torque-limited swing-up; TVLQR follows it
+(reference state interpolated between the knots) to the horizon T, then a
 discrete LQR about the upright (the TVLQR recursion on the fixed upright,
 whose first gain is the infinite-horizon gain) holds it; the TVLQR's final
 cost is that LQR's cost-to-go, so its gains blend into the LQR's at T (with
@@ -33,11 +35,11 @@ DOWN = np.array([-np.pi / 2, 0.0, 0.0, 0.0])
 ACTUATION = {"acrobot": np.array([[0.0], [1.0]]), "pendubot": np.array([[1.0], [0.0]])}
 
 # Measured by benchmarks/precision.py against float64 (configs/trajopt_acrobot.toml and
-# configs/trajopt_pendubot.toml, 25 starts each).
+# configs/trajopt_pendubot.toml, 25 starts each), with the knot-reference TVLQR and
+# without the neighbour pass; the figures of the current controller are not measured.
 FLOAT32_CAVEAT = (
-    "float32 changes which grid starts swing up: success 0.72 vs 0.68 (acrobot) and "
-    "0.32 vs 0.36 (pendubot, whose centre start then succeeds), iLQR converged "
-    "0.36 vs 0.24 and 0.52 vs 0.48"
+    "float32 changes which grid starts swing up and which iLQR designs converge "
+    "(with the knot-reference TVLQR: success 0.72 vs 0.68 acrobot, 0.32 vs 0.36 pendubot)"
 )
 
 
@@ -46,9 +48,15 @@ class Config:
     variant: str = option("acrobot", choices=tuple(ACTUATION), doc="which joint is driven")
     damping: float = option(0.01, ge=0, doc="viscous damping of both joints [N·m·s/rad]")
     torque_limit: float = option(6.0, gt=0, doc="|u| ≤ u_max on the driven joint [N·m]")
+    design_margin: float = option(
+        1.0, gt=0, le=1, doc="designs use |u| ≤ margin · u_max, leaving authority to TVLQR"
+    )
     dt: float = option(0.02, gt=0, doc="control period h [s]")
     horizon: float = option(6.0, gt=0, doc="swing-up horizon T [s]")
     iterations: int = option(400, ge=1, doc="iLQR iteration limit")
+    neighbour_passes: int = option(
+        1, ge=0, doc="re-solves of the grid, each start from its best neighbour's design"
+    )
     q_weights: tuple[float, float, float, float] = option(
         (1.0, 1.0, 0.05, 0.05), ge=0, doc="running state weights"
     )
@@ -72,11 +80,11 @@ class Config:
         return max(1, int(round(self.horizon / self.dt)))
 
 
-def _controller(K, X, U, h, T, K_top, umax, B, params, state, t):
+def _controller(design, h, T, K_top, umax, B, params, state, t):
+    """TVLQR along the design (reference state interpolated between knots) until T, then LQR."""
     x = jnp.concatenate([state.q, state.qd])
-    k = jnp.clip(jnp.floor(t / h + 1e-9).astype(int), 0, U.shape[0] - 1)
     err = jnp.concatenate([rbx.core.wrap_angle(state.q - UP[:2]), state.qd])
-    u = jnp.where(t < T, U[k] - K[k] @ (x - X[k]), -K_top @ err)
+    u = jnp.where(t < T, control.tvlqr_feedback(design, t, x, dt=h), -K_top @ err)
     return B @ jnp.clip(u, -umax, umax)
 
 
@@ -122,12 +130,36 @@ def initial_states(cfg: Config) -> np.ndarray:
     return x0
 
 
+def _from_best_neighbour(cfg: Config, batch, x0, sols):
+    """Re-solve each start warm-started from the cheapest design among its grid neighbours
+    (8-neighbourhood, itself excluded); keep whichever of the two designs costs less.
+
+    iLQR from one shared warm start lands in different local minima across the
+    grid; a neighbour's better swing-up is a good initial guess for its
+    neighbours. Returns the merged solutions and how many starts improved."""
+    g = cfg.grid
+    cost = np.asarray(sols.cost).reshape(g, g)
+    src = np.empty(g * g, int)
+    for i in range(g):
+        for j in range(g):
+            best, best_cost = i * g + j, np.inf
+            for a in range(max(i - 1, 0), min(i + 2, g)):
+                for b in range(max(j - 1, 0), min(j + 2, g)):
+                    if (a, b) != (i, j) and cost[a, b] < best_cost:
+                        best, best_cost = a * g + b, cost[a, b]
+            src[i * g + j] = best
+    new = batch(jnp.asarray(x0), sols.U[src])
+    better = np.asarray(new.cost < sols.cost)
+    pick = lambda a, b: jnp.where(better.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
+    return jax.tree.map(pick, new, sols), int(better.sum())
+
+
 def compute(cfg: Config, *, log=print) -> TrajoptArmResult:
     p, B, F, l, lf = _problem(cfg)
-    u = cfg.torque_limit
+    u, ud = cfg.torque_limit, cfg.design_margin * cfg.torque_limit
     Q, R = jnp.asarray(cfg.tv_q), jnp.array([cfg.tv_r])
     solve = lambda x0, U0: control.ilqr(
-        F, l, lf, x0, U0, lower=-u, upper=u, max_iterations=cfg.iterations
+        F, l, lf, x0, U0, lower=-ud, upper=ud, max_iterations=cfg.iterations
     )
     nominal = jax.jit(solve)(
         jnp.asarray(DOWN) + jnp.array([1e-3, 0, 0, 0]), jnp.zeros((cfg.steps, 1))
@@ -138,12 +170,16 @@ def compute(cfg: Config, *, log=print) -> TrajoptArmResult:
     )
     x0 = initial_states(cfg)
     sols = jax.jit(jax.vmap(solve, (0, None)))(jnp.asarray(x0), nominal.U)
+    batch = jax.jit(jax.vmap(solve))
+    for p_ in range(cfg.neighbour_passes):
+        sols, better = _from_best_neighbour(cfg, batch, x0, sols)
+        log(f"{cfg.variant}: pass {p_ + 1} from the best neighbour improved {better} starts")
     top = control.tvlqr(F, jnp.tile(jnp.asarray(UP), (401, 1)), jnp.zeros((400, 1)), Q, R, Q)
     sim_steps = int(round((cfg.horizon + cfg.dwell + 1.0) / cfg.sim_dt))
 
     def closed(X, U, x_init):
         d = control.tvlqr(F, X, U, Q, R, top.P[0])  # ends in the LQR's cost-to-go
-        ctrl = Partial(_controller, d.K, d.X, d.U, cfg.dt, cfg.horizon, top.K[0], u, B)
+        ctrl = Partial(_controller, d, cfg.dt, cfg.horizon, top.K[0], u, B)
         return rbx.simulate(
             planar_2r.system,
             p,

@@ -10,8 +10,12 @@ the designs keep |u| ≤ margin · u_max so that the feedback has authority left
 Success: inside the upright box (|θ − π| mod 2π < tol_angle and |θ̇| <
 tol_velocity) during the whole final dwell. The robustness map repeats the
 closed loop for parameters drawn from a Gaussian around the identified
-values, for the nominal design and for a robust design (iLQR on the mean
-cost over an ensemble of samples).
+values, for the nominal design and for a robust design: iLQR of the
+feed-forward on the mean cost of the nominal model and of an ensemble of
+plants that track it under the nominal TVLQR gains (the feedback inside the
+robust problem), the plants spanning ±2σ of the parameter Gaussian along the
+direction to which the tracking cost is most sensitive (its gradient in the
+parameters, by autodiff through the design model's closed loop).
 """
 
 from __future__ import annotations
@@ -66,7 +70,10 @@ class Config:
     tol_angle: float = option(0.1, gt=0, doc="upright box half-width in θ [rad]")
     tol_velocity: float = option(0.5, gt=0, doc="upright box half-width in θ̇ [rad/s]")
     samples: int = option(200, ge=1, doc="parameter samples of the robustness map")
-    ensemble: int = option(8, ge=1, doc="samples in the robust design's ensemble")
+    ensemble: int = option(5, ge=1, doc="plants in the robust design's ensemble")
+    ensemble_spread: float = option(
+        2.0, ge=0, doc="the ensemble spans ±spread·σ along the most sensitive direction"
+    )
     sample_seed: int = option(0, ge=0, doc="seed of the parameter samples")
 
     @property
@@ -109,17 +116,93 @@ def costs(cfg: Config):
     return running, rate, terminal
 
 
-def _tvlqr_then_lqr(K, X, U, h, T, K_top, umax, motor, params, state, t):
-    """τ: TVLQR along (X, U) for t < T (zero-order index k = ⌊t/h⌋), then LQR at the top;
-    clipped to ±u_max and to the motor's envelope at the current speed."""
+def _tvlqr_then_lqr(design, h, T, K_top, umax, motor, params, state, t):
+    """τ: TVLQR along the design for t < T (:func:`rbx.control.tvlqr_feedback`: input of
+    period k = ⌊t/h⌋, reference state interpolated between the knots), then LQR at the
+    top; clipped to ±u_max and to the motor's envelope at the current speed."""
     x = jnp.concatenate([state.q, state.qd])
-    k = jnp.clip(jnp.floor(t / h + 1e-9).astype(int), 0, U.shape[0] - 1)
-    u_tv = U[k] - K[k] @ (x - X[k])
+    u_tv = control.tvlqr_feedback(design, t, x, dt=h)
     err = jnp.concatenate([rbx.core.wrap_angle(state.q - jnp.pi), state.qd])
     u = jnp.where(t < T, u_tv, -K_top @ err)
     u = jnp.clip(u, -umax, umax)
     lo, hi = rbx.actuation.torque_limits(motor, state.qd)
     return jnp.clip(u, lo, hi)
+
+
+def _tracking_ensemble_map(nominal, members, K, umax, z, u):
+    """Discrete map of z = (k, x̄, x⁽¹⁾, …, x⁽ᴹ⁾): the nominal model x̄ under the
+    feed-forward u, each member i under TVLQR, u⁽ⁱ⁾ = clip(u − K_k (x⁽ⁱ⁾ − x̄), ±u_max)."""
+    k = jnp.clip(jnp.round(z[0]).astype(int), 0, K.shape[0] - 1)
+    xbar, X = z[1:3], z[3:].reshape(-1, 2)
+    ui = jnp.clip(u[0] - (X - xbar) @ K[k][0], -umax, umax)
+    F, params, B, dt = members.func, *members.args
+    size = X.shape[0]
+    params = jax.tree.map(lambda a: jnp.broadcast_to(a, (size,)) if jnp.ndim(a) == 0 else a, params)
+    step = lambda p, x, v: F.base(p, B, dt, x, v[None])
+    Xn = jax.vmap(step)(params, X, ui)
+    return jnp.concatenate([z[:1] + 1.0, nominal(xbar, u), Xn.reshape(-1)])
+
+
+def _mean_running(running, z, u):
+    return jnp.mean(jax.vmap(lambda x: running(x, u))(z[1:].reshape(-1, 2)))
+
+
+def _mean_terminal(terminal, z):
+    return jnp.mean(jax.vmap(terminal)(z[1:].reshape(-1, 2)))
+
+
+def _tracking_problem(cfg: Config, design: control.TVLQR, thetas):
+    """(map, running, terminal, z₀) of the nominal model and the plants θ⁽ⁱ⁾ under TVLQR."""
+    running, _, terminal = costs(cfg)
+    F = control.rk4_dynamics(pendulum.system, design_params(cfg), dt=cfg.dt)
+    batch = design_params(cfg, tuple(thetas[:, i] for i in range(4)))
+    Fe = control.ensemble_rk4_dynamics(pendulum.system, batch, dt=cfg.dt)
+    G = Partial(_tracking_ensemble_map, F, Fe, design.K, cfg.torque_limit)
+    z0 = jnp.zeros(3 + 2 * thetas.shape[0])
+    return G, Partial(_mean_running, running), Partial(_mean_terminal, terminal), z0
+
+
+def sensitive_ensemble(cfg: Config, design: control.TVLQR) -> np.ndarray:
+    """(M, 4) plants θ̄ + s·c·σ⊙d, s ∈ linspace(−1, 1, M) (s = 1 for M = 1), c =
+    ``ensemble_spread``, along the direction d = σ⊙g/‖σ⊙g‖ of steepest ascent, in units
+    of σ, of the tracking cost of the design, g = σ⊙∂J_TVLQR/∂θ at θ̄ (autodiff through
+    the design model's closed loop, the plant under TVLQR about the nominal model).
+
+    The design model and the parameter Gaussian alone define it, not the evaluation samples.
+    """
+    mean = jnp.array([cfg.inertia, cfg.first_moment, cfg.damping, cfg.coulomb])
+    std = jnp.asarray(cfg.std)
+
+    def cost(theta):
+        G, l, lf, z0 = _tracking_problem(cfg, design, theta[None])
+        Z = control.open_loop_rollout(G, z0, design.U)
+        return control.trajectory_cost(l, lf, Z, design.U)
+
+    g = std * jax.grad(cost)(mean)
+    if not bool(jnp.linalg.norm(g) > 0):
+        raise ValueError(f"the tracking cost's parameter gradient is {g}: no sensitive direction")
+    d = std * g / jnp.linalg.norm(g)
+    s = (np.linspace(-1.0, 1.0, cfg.ensemble) if cfg.ensemble > 1 else np.ones(1))[:, None]
+    return np.maximum(np.asarray(mean + s * cfg.ensemble_spread * d), 0.0)
+
+
+def robust_design(cfg: Config, nominal: control.Solution, *, log=print):
+    """iLQR of the feed-forward on the mean cost of the nominal model and of the plants of
+    :func:`sensitive_ensemble`, each tracking the nominal model under the nominal design's
+    TVLQR gains (so the feedback is part of the robust problem). Returns (Solution on z, θ)."""
+    F = control.rk4_dynamics(pendulum.system, design_params(cfg), dt=cfg.dt)
+    design = tvlqr_design(cfg, F, nominal.X, nominal.U)
+    thetas = sensitive_ensemble(cfg, design)
+    G, l, lf, z0 = _tracking_problem(cfg, design, jnp.asarray(thetas))
+    u = cfg.design_margin * cfg.torque_limit
+    sol = control.ilqr(G, l, lf, z0, nominal.U, lower=-u, upper=u, max_iterations=400)
+    log(f"robust ensemble (J, m·l, b, F_c): {np.round(thetas, 4).tolist()}")
+    return sol, thetas
+
+
+def tvlqr_design(cfg: Config, F, X, U) -> control.TVLQR:
+    Q, R = jnp.asarray(cfg.tv_q), jnp.array([cfg.tv_r])
+    return control.tvlqr(F, X, U, Q, R, Q)
 
 
 class ClosedLoop(NamedTuple):
@@ -142,9 +225,7 @@ def closed_loop(cfg: Config, design: control.TVLQR, theta_batch: np.ndarray) -> 
     )
     ctrl = Partial(
         _tvlqr_then_lqr,
-        design.K,
-        design.X,
-        design.U,
+        design,
         cfg.dt,
         cfg.horizon,
         top.K,
@@ -179,6 +260,7 @@ class Designs(NamedTuple):
     ddp: control.Solution
     collocation: control.Collocation
     robust: control.Solution
+    ensemble: np.ndarray
     times: dict
     kkt: dict
 
@@ -224,21 +306,12 @@ def optimise(cfg: Config, log=print) -> Designs:
         f"collocation: J = {float(col.cost):.4f}, defect {float(col.defect):.1e}, "
         f"{times['collocation']:.1f} s"
     )
-    thetas = sample_theta(cfg, cfg.ensemble, cfg.sample_seed + 1)
-    batch = design_params(cfg, tuple(jnp.asarray(thetas[:, i]) for i in range(4)))
-    Fe = control.ensemble_rk4_dynamics(pendulum.system, batch, dt=cfg.dt)
-    M = cfg.ensemble
-    robust, times["robust"] = _timed(
-        control.ilqr,
-        Fe,
-        control.ensemble_cost(running, M),
-        control.ensemble_cost(terminal, M),
-        jnp.zeros(2 * M),
-        sols["ilqr"].U,
-        **box,
+    (robust, ens), times["robust"] = _timed(robust_design, cfg, sols["ilqr"], log=log)
+    log(
+        f"robust (nominal + {cfg.ensemble} tracking plants): mean J = {float(robust.cost):.4f}, "
+        f"{int(robust.iterations)} iterations, {times['robust']:.1f} s"
     )
-    log(f"robust (ensemble of {M}): mean J = {float(robust.cost):.4f}, {times['robust']:.1f} s")
-    return Designs(sols["ilqr"], sols["ddp"], col, robust, times, kkt)
+    return Designs(sols["ilqr"], sols["ddp"], col, robust, ens, times, kkt)
 
 
 class TrajoptPendulumResult(NamedTuple):
@@ -261,16 +334,13 @@ class TrajoptPendulumResult(NamedTuple):
 def compute(cfg: Config, *, log=print) -> TrajoptPendulumResult:
     d = optimise(cfg, log)
     F = control.rk4_dynamics(pendulum.system, design_params(cfg), dt=cfg.dt)
-    tv = lambda X, U: control.tvlqr(
-        F, X, U, jnp.asarray(cfg.tv_q), jnp.array([cfg.tv_r]), jnp.asarray(cfg.tv_q)
-    )
-    nominal_design = tv(d.ilqr.X, d.ilqr.U)
-    robust_design = tv(control.open_loop_rollout(F, jnp.zeros(2), d.robust.U), d.robust.U)
+    nominal_design = tvlqr_design(cfg, F, d.ilqr.X, d.ilqr.U)
+    robust = tvlqr_design(cfg, F, d.robust.X[:, 1:3], d.robust.U)
     ident = np.array([[cfg.inertia, cfg.first_moment, cfg.damping, cfg.coulomb]])
     nominal = closed_loop(cfg, nominal_design, ident)
     thetas = sample_theta(cfg, cfg.samples, cfg.sample_seed)
     map_nominal = closed_loop(cfg, nominal_design, thetas)
-    map_robust = closed_loop(cfg, robust_design, thetas)
+    map_robust = closed_loop(cfg, robust, thetas)
     log(
         f"closed loop on the identified plant: success {bool(nominal.success[0])}; "
         f"over {cfg.samples} samples: nominal design {map_nominal.success.mean():.3f}, "
@@ -292,6 +362,7 @@ def summarize(r: TrajoptPendulumResult) -> dict:
         }
         if name in d.kkt:
             out[name]["kkt_residual"] = d.kkt[name]
+    out["robust"]["ensemble_J_ml_b_Fc"] = np.asarray(d.ensemble).tolist()
     c = d.collocation
     out["collocation"] = {
         "cost": float(c.cost),
@@ -382,6 +453,7 @@ def run(cfg: Config, run: rbx.run.Run) -> dict:
         collocation_X=d.collocation.X,
         collocation_U=d.collocation.U,
         robust_U=d.robust.U,
+        robust_ensemble=d.ensemble,
         thetas=r.thetas,
         success_nominal=r.map_nominal.success,
         success_robust=r.map_robust.success,

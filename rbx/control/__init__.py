@@ -44,12 +44,17 @@ from ._lqr import solve_continuous_are as solve_continuous_are
 from ._mpc import MPCResult as MPCResult
 from ._mpc import simulate_mpc as simulate_mpc
 from ._policy import GradientGrowth as GradientGrowth
+from ._policy import HorizonDiagnostic as HorizonDiagnostic
 from ._policy import Training as Training
 from ._policy import gradient_growth as gradient_growth
+from ._policy import horizon_diagnostic as horizon_diagnostic
 from ._policy import mlp_apply as mlp_apply
 from ._policy import mlp_controller as mlp_controller
 from ._policy import mlp_init as mlp_init
+from ._policy import rollout_cost as rollout_cost
+from ._policy import train_gains as train_gains
 from ._policy import train_policy as train_policy
 from ._tvlqr import TVLQR as TVLQR
 from ._tvlqr import tvlqr as tvlqr
+from ._tvlqr import tvlqr_feedback as tvlqr_feedback
 from ._tvlqr import tvlqr_input as tvlqr_input

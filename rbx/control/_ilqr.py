@@ -11,11 +11,24 @@ Backward pass (Tassa, Mansard & Todorov 2014), from V_x = ∂ℓ_f, V_xx = ∂²
 
 The step solves the box QP min ½ δuᵀ Q̃_uu δu + Q_uᵀ δu, lo − ū ≤ δu ≤ hi − ū
 by projected Newton (:func:`box_qp`, warm-started from the last iteration's
-step) with Q̃ = Q + μ F_uᵀ F_(u,x) (regularisation of V_xx'); the gain is
-K = −Q̃_uu,FF⁻¹ Q̃_ux,F on the free rows and 0 on the clamped ones, and
+step); the gain is K = −Q̃_uu,FF⁻¹ Q̃_ux,F on the free rows and 0 on the
+clamped ones, and
 
-    V_x  = Q_x + Kᵀ Q_uu k + Kᵀ Q_u + Q_uxᵀ k
-    V_xx = Q_xx + Kᵀ Q_uu K + Kᵀ Q_ux + Q_uxᵀ K.
+    V_x  = Q_x + Kᵀ Q̂_uu k + Kᵀ Q_u + Q_uxᵀ k
+    V_xx = Q_xx + Kᵀ Q̂_uu K + Kᵀ Q_ux + Q_uxᵀ K,   ΔV₂ = Σ ½ kᵀ Q̂_uu k.
+
+Regularisation, iLQR: Q̃ = Q + μ F_uᵀ F_(u,x) (μ added to V_xx'), Q̂_uu = Q_uu
+(Tassa, Erez & Todorov 2012). DDP: Levenberg on the inputs, Q̃_uu = Q̂_uu =
+Q_uu + μ I, Q̃_ux = Q_ux. With the regularised Q_uu also in the value update
+the backward pass is the (projected) Newton step of J(U) + ½ μ ‖U − Ū‖², so
+every stage's Q̃_uu is positive definite exactly when ∇²J + μI is (the
+Q̃_uu are the pivots of its block factorisation), the step is then a descent
+direction and the expected decrease −(ΔV₁ + ΔV₂) ≥ 0. The iLQR form, used
+with DDP's indefinite Q_uu, was neither: K came from Q̃ while V_xx was
+propagated with the indefinite Q_uu, and from a cold start on the pendulum
+swing-up the iterations crept (400 iterations, KKT residual 1.3, with or
+without Coulomb friction); Gauss–Newton's Q_uu is positive semidefinite and
+does not need it.
 
 Why the box QP and not clamping: clamping the unconstrained step after the
 fact (or squashing u through tanh) leaves the feedback gain acting along
@@ -28,8 +41,8 @@ Forward pass: u_k = clip(ū_k + α k_k + K_k (x_k − x̄_k), lo_k, hi_k),
 α ∈ {1, ½, ¼, …}, accepted when the actual decrease is ≥ c · the expected
 one, −(α ΔV₁ + α² ΔV₂). Regularisation schedule of Tassa, Erez & Todorov
 2012 (μ multiplied by a growing factor on failure, shrunk on success, 0
-below μ_min). DDP differs only by the second-order dynamics terms, obtained
-as the Hessian of x ↦ V_x'·F(x, u) by autodiff.
+below μ_min). DDP differs by the second-order dynamics terms, obtained as
+the Hessian of (x, u) ↦ V_x'·F(x, u) by autodiff, and by the regularisation.
 """
 
 from __future__ import annotations
@@ -111,18 +124,26 @@ def _backward(dynamics, d, X, U, lo, hi, k_prev, mu, second_order, qp_iterations
             w = lambda x_, u_: vx @ dynamics(x_, u_)
             (hxx, hxu), (_, huu) = jax.hessian(w, argnums=(0, 1))(x, u)
             qxx, quu, qux = qxx + hxx, quu + huu, qux + hxu.T
-        quu_r = quu + mu * fu.T @ fu
-        qux_r = qux + mu * fu.T @ fx
+            # Levenberg on the inputs: the Newton step of J + ½μ‖δU‖², the
+            # regularised Q̃_uu also in the value update and in ΔV₂
+            quu_r = quu + mu * jnp.eye(quu.shape[0], dtype=quu.dtype)
+            qux_r = qux
+            quu_v = quu_r
+        else:
+            quu_r = quu + mu * fu.T @ fu
+            qux_r = qux + mu * fu.T @ fx
+            quu_v = quu
         quu_r = 0.5 * (quu_r + quu_r.T)
+        quu_v = 0.5 * (quu_v + quu_v.T)
         pd = is_positive_definite(quu_r)
         qp = box_qp(quu_r, qu, l - u, h - u, kp, max_iterations=qp_iterations)
         kk = qp.x
         KK = -small_solve(qp.H_free, jnp.where(qp.free[:, None], qux_r, 0.0))
-        vx_new = qx + KK.T @ quu @ kk + KK.T @ qu + qux.T @ kk
-        vxx_new = qxx + KK.T @ quu @ KK + KK.T @ qux + qux.T @ KK
+        vx_new = qx + KK.T @ quu_v @ kk + KK.T @ qu + qux.T @ kk
+        vxx_new = qxx + KK.T @ quu_v @ KK + KK.T @ qux + qux.T @ KK
         vxx_new = 0.5 * (vxx_new + vxx_new.T)
         ok = ok & pd & jnp.all(jnp.isfinite(vxx_new))
-        return (vx_new, vxx_new, dv1 + kk @ qu, dv2 + 0.5 * kk @ quu @ kk, ok), (kk, KK)
+        return (vx_new, vxx_new, dv1 + kk @ qu, dv2 + 0.5 * kk @ quu_v @ kk, ok), (kk, KK)
 
     zero = jnp.zeros((), X.dtype)
     init = (d.vx, d.vxx, zero, zero, jnp.asarray(True))
@@ -337,8 +358,10 @@ def ddp(dynamics, running_cost, terminal_cost, x0: Array, U0: Array, **options) 
 
     Same arguments as :func:`ilqr`. The tensor terms come from the Hessian of
     (x, u) ↦ V_x'·F(x, u) by autodiff (one Hessian-of-a-scalar per step,
-    never the (2n, 2n, 2n) tensor); Q_uu may then be indefinite far from the
-    optimum, which the regularisation schedule handles.
+    never the (2n, 2n, 2n) tensor). Q_uu may then be indefinite far from the
+    optimum; the regularisation is Levenberg's on the inputs, Q_uu + μI, used
+    in the value update as well, so that each accepted backward pass is the
+    Newton step of J + ½μ‖δU‖² and a descent direction (module docstring).
     """
     return ilqr(dynamics, running_cost, terminal_cost, x0, U0, second_order=True, **options)
 

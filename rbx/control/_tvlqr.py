@@ -74,3 +74,26 @@ def tvlqr_input(design: TVLQR, k, x: Array, *, lower=-jnp.inf, upper=jnp.inf) ->
     k = jnp.clip(k, 0, design.U.shape[0] - 1)
     u = design.U[k] - design.K[k] @ (x - design.X[k])
     return jnp.clip(u, lower, upper)
+
+
+def tvlqr_feedback(design: TVLQR, t, x: Array, *, dt, lower=-jnp.inf, upper=jnp.inf) -> Array:
+    """The design as continuous-time feedback: u(t) = clip(ū_k − K_k (x − x̄(t)), lo, hi).
+
+        k = ⌊t/h⌋,   x̄(t) = x̄_k + (t/h − k)(x̄_{k+1} − x̄_k)   (h = ``dt``)
+
+    For a controller evaluated at every integrator stage (``rbx.simulate``)
+    rather than held over the period: the input ū_k is held, the reference
+    state moves between the knots. Comparing x(t) with the knot x̄_k instead
+    reads the nominal motion over the period, (t − t_k) ẋ, as an error and
+    pushes against it (an O(h K ẋ) input bias: 0.1 rad and ~0.3 N·m within
+    one 20 ms period of a pendulum swinging at 5 rad/s). Shapes: t scalar
+    [s], x ``(2n,)``, returns ``(m,)``; t ≥ N h holds the last knot's input
+    and x̄_N.
+    """
+    N = design.U.shape[0]
+    s = jnp.asarray(t) / dt
+    k = jnp.clip(jnp.floor(s + 1e-9).astype(int), 0, N - 1)
+    a = jnp.clip(s - k, 0.0, 1.0)
+    x_ref = (1.0 - a) * design.X[k] + a * design.X[k + 1]
+    u = design.U[k] - design.K[k] @ (x - x_ref)
+    return jnp.clip(u, lower, upper)

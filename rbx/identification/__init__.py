@@ -32,6 +32,7 @@ from ._output_error import fit_output_error as fit_output_error
 from ._output_error import output_error_solver as output_error_solver
 from ._parameterization import Parameterization as Parameterization
 from ._parameterization import field_parameterization as field_parameterization
+from ._parameterization import fix_parameters as fix_parameters
 from ._shooting import shooting_predictions as shooting_predictions
 from ._shooting import shooting_rmse as shooting_rmse
 from ._shooting import simulate_window as simulate_window

@@ -122,3 +122,53 @@ def field_parameterization(
         )
     positive = positive if positive is not None else (True,) * len(fields)
     return Parameterization(tuple(fields), to_params, tuple(initial), tuple(positive))
+
+
+def fix_parameters(param: Parameterization, values: dict) -> Parameterization:
+    """The same model with some entries of θ held at known values instead of fitted.
+
+        θ_full = (θ_free, θ_fixed),   to_params(θ_free) = param.to_params(θ_full)
+
+    The free entries keep their order, initial values, constraints and scales. Fixing
+    one rigid-body parameter is what makes a torque gain identifiable (a gain scales
+    the whole equation of motion together with every other parameter).
+
+    Args:
+        param: the full parameterisation (p entries).
+        values: name → value [the entry's unit] of each held entry; a positive entry's
+            value must be > 0.
+
+    Returns:
+        A :class:`Parameterization` of the p − len(values) free entries.
+
+    Raises:
+        ValueError: an unknown name (the message lists the allowed ones), a non-finite
+            value, a positive entry held at a value ≤ 0, or no entry left free.
+    """
+    unknown = sorted(set(values) - set(param.names))
+    if unknown:
+        raise ValueError(f"unknown parameter(s) {unknown}; allowed: {list(param.names)}")
+    for n, v in values.items():
+        ok = isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v)
+        if not ok or (param.positive[param.names.index(n)] and not v > 0):
+            kind = "a finite number > 0" if param.positive[param.names.index(n)] else "finite"
+            raise ValueError(f"{n} must be {kind}, got {v!r}")
+    free = [i for i, n in enumerate(param.names) if n not in values]
+    if not free:
+        raise ValueError(f"every parameter of {list(param.names)} is fixed: nothing to fit")
+    held = [param.names.index(n) for n in values]
+    held_values = [float(values[param.names[i]]) for i in held]
+    free_idx, held_idx = np.asarray(free), np.asarray(held, int)
+
+    def to_params(theta):
+        full = jnp.zeros(param.size, theta.dtype).at[free_idx].set(theta)
+        full = full.at[held_idx].set(jnp.asarray(held_values, theta.dtype))
+        return param.to_params(full)
+
+    return Parameterization(
+        tuple(param.names[i] for i in free),
+        to_params,
+        tuple(param.initial[i] for i in free),
+        tuple(param.positive[i] for i in free),
+        tuple(param.scale[i] for i in free),
+    )

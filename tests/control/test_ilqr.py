@@ -119,8 +119,15 @@ def test_box_qp_matches_scipy():
             np.testing.assert_allclose(res.x, ref.x, atol=1e-7)
 
 
-def _swing_up(h=0.02, N=150, umax=1.5):
-    p = pendulum.Params(mass=0.766, length=0.5, inertia=0.19, damping=0.006)
+def _swing_up(h=0.02, N=150, umax=1.5, coulomb=0.0):
+    p = pendulum.Params(
+        mass=0.766,
+        length=0.5,
+        inertia=0.19,
+        damping=0.006,
+        coulomb_friction=coulomb,
+        coulomb_velocity_scale=0.05,
+    )
     F = rk4_dynamics(pendulum.system, p, dt=h)
     xr = jnp.array([jnp.pi, 0.0])
     l = quadratic_cost(Q=jnp.array([1.0, 0.1]) * h, R=jnp.array([0.1]) * h, x_ref=xr)
@@ -129,19 +136,25 @@ def _swing_up(h=0.02, N=150, umax=1.5):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("solver", [ilqr, ddp])
-def test_pendulum_swing_up_is_first_order_optimal(solver):
-    F, l, lf, N, umax = _swing_up()
+def test_ddp_from_cold_start_reaches_the_ilqr_optimum_with_friction():
+    # the identified pendulum's design problem: smooth Coulomb friction 0.164 tanh(θ̇/0.05),
+    # 5 s, |u| <= 1.125 N·m; from u = 0 the exact DDP Hessian is strongly indefinite
+    F, l, lf, N, umax = _swing_up(N=250, umax=1.125, coulomb=0.164)
     x0 = jnp.zeros(2)
-    s = solver(F, l, lf, x0, jnp.zeros((N, 1)), lower=-umax, upper=umax, max_iterations=300)
-    assert bool(s.converged)
-    assert abs(float(s.X[-1, 0]) - np.pi) < 0.02 and abs(float(s.X[-1, 1])) < 0.1
-    assert float(jnp.max(jnp.abs(s.U))) <= umax
-    assert float(jnp.max(jnp.abs(s.U))) == pytest.approx(umax)  # the limit binds
-    g = control_gradient(F, l, lf, x0, s.U)
-    # stopped by the cost test (decrease < 1e-10 (1 + J)); what remains of the
-    # projected gradient on this non-convex problem is O(1e-4) N·m per step
-    assert float(jnp.max(jnp.abs(kkt_residual(s.U, g, lower=-umax, upper=umax)))) < 1e-3
+    sols = {}
+    for name, solver in (("ilqr", ilqr), ("ddp", ddp)):
+        s = solver(F, l, lf, x0, jnp.zeros((N, 1)), lower=-umax, upper=umax, max_iterations=400)
+        assert bool(s.converged), name
+        assert abs(float(s.X[-1, 0]) - np.pi) < 0.02 and abs(float(s.X[-1, 1])) < 0.1
+        assert float(jnp.max(jnp.abs(s.U))) == pytest.approx(umax)  # the limit binds
+        g = control_gradient(F, l, lf, x0, s.U)
+        sols[name] = s, float(jnp.max(jnp.abs(kkt_residual(s.U, g, lower=-umax, upper=umax))))
+    # iLQR stops on the cost test (decrease < 1e-10 (1 + J)) with a projected gradient
+    # of O(1e-4) left (measured 6e-5); DDP's Newton steps take it to O(1e-7) (3e-7)
+    assert sols["ilqr"][1] < 1e-3
+    assert sols["ddp"][1] < 1e-5
+    J_ilqr, J_ddp = float(sols["ilqr"][0].cost), float(sols["ddp"][0].cost)
+    assert J_ddp == pytest.approx(J_ilqr, rel=1e-9)
 
 
 @pytest.mark.slow

@@ -1,10 +1,12 @@
 """TVLQR against a numpy Riccati recursion on Jacobians of scipy's integration of the pendulum."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.tree_util import Partial
 from scipy.integrate import solve_ivp
 
-from rbx.control import open_loop_rollout, rk4_dynamics, tvlqr, tvlqr_input
+from rbx.control import open_loop_rollout, rk4_dynamics, tvlqr, tvlqr_feedback, tvlqr_input
 from rbx.systems import pendulum
 
 J, ML, B_VISC, G = 0.19, 0.383, 0.03, 9.81
@@ -65,3 +67,37 @@ def test_tvlqr_upright_is_finite():
     assert np.all(np.isfinite(design.K)) and np.all(np.isfinite(design.P))
     # at the fixed upright, far from the horizon's end, K approaches the infinite-horizon gain
     assert np.allclose(design.K[0], design.K[1], rtol=1e-3)
+
+
+def _double_integrator(h, x, u):
+    """Exact zero-order-hold flow of q̈ = u over h."""
+    return jnp.array([x[0] + h * x[1] + 0.5 * h**2 * u[0], x[1] + h * u[0]])
+
+
+def test_tvlqr_feedback_interpolates_the_reference_between_knots():
+    h, n = 0.1, 8
+    F = Partial(_double_integrator, h)
+    U = jnp.asarray(np.linspace(-1.0, 2.0, n))[:, None]
+    X = open_loop_rollout(F, jnp.array([0.3, -0.2]), U)
+    design = tvlqr(F, X, U, Q, R, QF)
+    Xn, Un, K = np.asarray(X), np.asarray(U), np.asarray(design.K)
+    feedback = jax.jit(lambda t, x: tvlqr_feedback(design, t, x, dt=h))
+    for k in (0, 3, n - 1):
+        # at the knots: the discrete law
+        np.testing.assert_allclose(
+            feedback(k * h, X[k] + 0.01),
+            tvlqr_input(design, k, X[k] + 0.01),
+            atol=1e-14,
+        )
+        # on the exact motion x(t_k + τ) under the held input, the reference x̄(t) is the
+        # chord between the knots: q − q̄ = ½ u τ (τ − h), q̇ − q̄̇ = 0 (closed form)
+        for tau in (0.25 * h, 0.5 * h, 0.9 * h):
+            u, (q, qd) = Un[k, 0], Xn[k]
+            x = jnp.array([q + qd * tau + 0.5 * u * tau**2, qd + u * tau])
+            expected = u - K[k, 0, 0] * 0.5 * u * tau * (tau - h)
+            got = feedback(k * h + tau, x)
+            np.testing.assert_allclose(got, [expected], rtol=1e-12, atol=1e-14)
+    # past the horizon: the last input about the final state; the bounds clip
+    late = feedback(2 * n * h, X[-1])
+    np.testing.assert_allclose(late, U[-1], atol=1e-14)
+    assert float(tvlqr_feedback(design, 0.0, X[0] + 10.0, dt=h, lower=-0.5, upper=0.5)[0]) == -0.5

@@ -209,6 +209,32 @@ def test_synthetic_pendulum_run(tmp_path):
         assert (run / f).is_file()
 
 
+@pytest.mark.slow
+def test_torque_gain_recovered_with_one_parameter_fixed(tmp_path):
+    """solve_ivp recordings under a torque gain g = 0.8: with m·l held (``fixed``) and, in
+    a model-selection variant, with J held, the gain and the free parameters come back."""
+    g, d = 0.8, tmp_path / "recs"
+    d.mkdir()
+    files = [
+        _write(d / f"g{i}.csv", *ref.pendulum_recording(T=T, seed=s, q0=q0, gain=g))
+        for i, (T, s, q0) in enumerate([(250, 4, 0.2), (200, 5, -0.4)])
+    ]
+    extra = 'effects = ["gain"]\nfixed = { ml = 0.25 }\nmodel_selection = ["gain|J=0.14"]'
+    cfg = _config(tmp_path, files, test_files=files[1:], extra=extra)
+    _, m = _run(tmp_path, cfg)
+    assert m["fixed"] == {"ml": 0.25} and "ml" not in m["parameter_names"]
+    est = m["folds"]["g1"]["output_error"]
+    truth = {**ref.PENDULUM, "gain": g}
+    for n, e in est.items():
+        assert abs(e["value"] / truth[n] - 1) < 1e-4, (n, e, truth[n])
+    row = m["model_selection"]["variant:gain|J=0.14"]
+    assert row["fixed"] == {"J": 0.14} and row["n_parameters"] == 5
+    for n, v in row["estimate_by_fold"]["g1"].items():
+        assert abs(v / truth[n] - 1) < 1e-4, (n, v, truth[n])
+    worst = m["heldout_worst_window"]["g1"]["nominal"]  # a model far from the truth
+    assert worst["rmse"] >= m["heldout_rmse"]["g1"]["nominal"] and 0 < worst["share"] < 1
+
+
 def test_bad_recording_exits_2(tmp_path, capsys):
     bad = tmp_path / "bad.csv"
     rows = [f"{0.01 * k},0,0,0" for k in range(60)]
@@ -231,6 +257,13 @@ def test_bad_recording_exits_2(tmp_path, capsys):
         ('effects=["delay", "delay"]', "effects"),
         ("recording_weights.nope=1.0", "recording_weights"),
         ("references.published.coulomb_scale=0.0", "coulomb_scale"),
+        ("fixed.mll=0.3", "fixed.mll: unknown parameter 'mll'; allowed: J, ml, b, Fc, tau0"),
+        ("fixed.ml=0.0", "fixed.ml: ml must be a finite number > 0"),
+        (
+            'model_selection=["gain|mll=0.3"]',
+            "model_selection[0]: unknown parameter 'mll'; allowed: J, ml, b, Fc, tau0, gain",
+        ),
+        ('model_selection=["gain|ml"]', "model_selection[0]: 'ml' in 'gain|ml' is not name=value"),
     ],
 )
 def test_bad_settings_exit_2(tmp_path, capsys, setting, message):

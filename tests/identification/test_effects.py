@@ -77,6 +77,32 @@ def test_gain_with_known_first_moment():
     assert s_all[-1] / s_all[0] > 1e-4  # identifiable with ml fixed
 
 
+def test_gain_recovered_with_inertia_held_by_fix_parameters():
+    """The full model (J, m·l, b, F_c, τ₀, gain) with J held at its value: the other five,
+    the gain g = 1.3 among them, recovered from solve_ivp data."""
+    g = 1.3
+    t, q, qd, tau = ref.pendulum_recording(T=300, gain=g)
+    par = pendulum.parameterization(BASE, initial=dict(J=0.17, ml=0.3, b=0.07, Fc=0.12, tau0=-0.03))
+    opts = rbx.identification.EffectOptions(gain=True, velocity_scale=ref.VS)
+    full = rbx.identification.with_effects(par, opts, n_q=1)
+    held = rbx.identification.fix_parameters(full, {"J": ref.PENDULUM["J"]})
+    assert held.names == ("ml", "b", "Fc", "tau0", "gain")
+    w = rbx.identification.make_windows(
+        rbx.identification.make_recording(t, q, tau, qd), window=0.4
+    )
+    est = rbx.identification.fit_output_error(
+        pendulum.system, held, w, substeps=8, method="gauss_newton", steps=30
+    )
+    truth = {n: ref.PENDULUM[n] for n in held.names if n != "gain"}
+    _check(held, est, {**truth, "gain": g}, 1e-6)
+    s = np.asarray(est.singular_values)
+    assert s[-1] / s[0] > 1e-4  # identifiable once J is held
+    with pytest.raises(ValueError, match=r"unknown parameter\(s\) \['JJ'\]; allowed: \['J'"):
+        rbx.identification.fix_parameters(full, {"JJ": 0.1})
+    with pytest.raises(ValueError, match="J must be a finite number > 0"):
+        rbx.identification.fix_parameters(full, {"J": 0.0})
+
+
 def test_gain_is_not_identifiable_with_every_rigid_body_parameter():
     rec = ref.pendulum_recording(T=200)
     full, est = _fit([rec], ("gain",), names=("J", "ml", "b", "Fc", "tau0"), substeps=2)
