@@ -18,9 +18,25 @@ dynamics (FD) and the mass matrix (M) over a batch of random states:
   the same model (joint types, placements and inertias exported from
   ``pin.buildModelFromUrdf``); needs g++ and Eigen headers (``libeigen3-dev``),
   skipped otherwise.
-- MJX: ``jax.vmap(mjx.forward)`` on CPU, skipped (by name) when
-  ``mujoco-mjx`` cannot be imported (install a ``mujoco``/``mujoco-mjx`` pair
-  of the same version).
+- MJX: ``mjx.forward(...).qacc`` of the URDF loaded by MuJoCo's compiler
+  (visuals, collisions, mimic and joint dynamics stripped; contacts, limits and
+  passive forces disabled), ``jax.jit(jax.vmap(...))`` on one device over
+  ``--states``/10 states (the shard_map wrapper over two devices hung on the
+  full Panda's first call); its q̈ is
+  checked against rbx recursive FD on 4 states (the run stops if they differ by
+  more than 1e-9 relative). Skipped (by name) when ``mujoco-mjx`` cannot be
+  imported. ``mujoco-mjx`` needs the ``mujoco`` of the same version, which the
+  test extra's ``mujoco`` need not be, so it goes into a venv of its own (no
+  Pinocchio there: run the Pinocchio rows from the test venv)::
+
+      python3.11 -m venv /tmp/venv-mjx
+      /tmp/venv-mjx/bin/pip install mujoco==4.1.0 mujoco-mjx==4.1.0 \
+          jax==0.10.2 jaxlib==0.10.2 optax numpy matplotlib
+      /tmp/venv-mjx/bin/pip install --no-deps -e .
+      /tmp/venv-mjx/bin/python benchmarks/robots.py --no-cpp
+
+  (mujoco-mjx prints "Failed to import warp" on import: its optional Warp
+  back end, not used here.)
 
 The rounds of the contenders are interleaved so that load from other
 processes hits them alike; the median of ``--reps`` rounds is reported, and
@@ -188,7 +204,10 @@ def cpp_contender(exe, model, n):
     return run, out
 
 
-def mjx_contender(text, batch):
+def mjx_contender(text, robot):
+    """MJX forward dynamics of one state, q̈ = mjx.forward(...).qacc, on the URDF (visuals,
+    collisions, mimic and joint dynamics stripped; constraints, springs and dampers
+    disabled), in rbx's coordinate order; None (printed) when mujoco-mjx is missing."""
     try:
         import mujoco
         from mujoco import mjx
@@ -206,15 +225,39 @@ def mjx_contender(text, batch):
         for el in j.findall("mimic") + j.findall("dynamics"):
             j.remove(el)
     m = mujoco.MjModel.from_xml_string(ET.tostring(root, encoding="unicode"))
-    m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_PASSIVE
+    bits = mujoco.mjtDisableBit
+    # No contacts, limits or other constraints; no passive forces (one PASSIVE bit before
+    # MuJoCo 3.3, SPRING and DAMPER after).
+    for name in ("mjDSBL_CONSTRAINT", "mjDSBL_PASSIVE", "mjDSBL_SPRING", "mjDSBL_DAMPER"):
+        if hasattr(bits, name):
+            m.opt.disableflags |= getattr(bits, name)
+    mj_names = [m.joint(i).name for i in range(m.njnt)]
+    if sorted(mj_names) != sorted(robot.joint_names) or m.nq != m.nv:
+        print(f"  skipped: MJX (joints {mj_names} do not match rbx's {robot.joint_names})")
+        return None
+    to_mj = np.array([robot.joint_names.index(k) for k in mj_names])
+    to_rbx = np.argsort(to_mj)
     mx = mjx.put_model(m)
     d0 = mjx.make_data(mx)
 
     def fd(q, qd, tau):
-        d = d0.replace(qpos=q, qvel=qd, qfrc_applied=tau)
-        return mjx.forward(mx, d).qacc
+        d = d0.replace(qpos=q[to_mj], qvel=qd[to_mj], qfrc_applied=tau[to_mj])
+        return mjx.forward(mx, d).qacc[to_rbx]
 
-    return jax.jit(jax.vmap(fd))
+    return fd
+
+
+def check_against_rbx(qdd_mjx, robot, P, q, qd, tau, *, rel_tol=1e-9):
+    """MJX's q̈ against rbx recursive FD on a few states; exits if they disagree."""
+    fd = jax.vmap(lambda q, qd, t: rr.recursive_forward_dynamics(robot, P, q, qd, t))
+    qdd_rbx = np.asarray(fd(jnp.asarray(q), jnp.asarray(qd), jnp.asarray(tau)))
+    err = float(np.max(np.abs(np.asarray(qdd_mjx) - qdd_rbx)))
+    rel = err / float(np.max(np.abs(qdd_rbx)))
+    print(
+        f"  MJX vs rbx recursive FD on {len(q)} states: max |Δq̈| = {err:.1e} (relative {rel:.1e})"
+    )
+    if not rel <= rel_tol:
+        sys.exit(f"MJX and rbx forward dynamics disagree (relative {rel:.1e} > {rel_tol:.0e})")
 
 
 def median_rounds(contenders, reps):
@@ -264,12 +307,17 @@ def bench_robot(label, text, mimic, args, n_dev):
         else:
             run, cpp = cpp_contender(exe, model, N)
             contenders["C++ loop"] = run
-    mjx_fd = mjx_contender(text, N) if args.mjx else None
+    mjx_fd = mjx_contender(text, robot) if args.mjx else None
     if mjx_fd is not None:
+        # One device, over the sample: split over devices with shard_map, the full
+        # Panda's first call never returned here (every thread asleep).
+        k = "FD: MJX vmap(forward), 1 device"
         xs = [jnp.asarray(x[:sample]) for x in (q, qd, tau)]
-        jax.block_until_ready(mjx_fd(*xs))
-        contenders["FD: MJX vmap(forward)"] = lambda: jax.block_until_ready(mjx_fd(*xs))
-        per_state["FD: MJX vmap(forward)"] = sample
+        compiled, t_trace, t_comp = time_first_call(jax.jit(jax.vmap(mjx_fd)), *xs)
+        print(f"  first call {k}: trace {t_trace:.2f} s + compile {t_comp:.2f} s", flush=True)
+        check_against_rbx(np.asarray(compiled(*xs))[:4], robot, P, q[:4], qd[:4], tau[:4])
+        contenders[k] = lambda c=compiled, xs=xs: jax.block_until_ready(c(*xs))
+        per_state[k] = sample
     t = median_rounds(contenders, args.reps)
     rate = {k: per_state[k] / t[k] for k in t if k != "C++ loop"}
     if cpp is not None:
