@@ -1,6 +1,6 @@
 """How robot dynamics cost and compile time grow with the number of links.
 
-    .venv/bin/python benchmarks/robot_scaling.py [--sizes 2 4 8 12 16 24 30] [--states 10000]
+    .venv/bin/python benchmarks/robot_scaling.py [--sizes 2 4 8 12 16 24 30] [--states 10240]
         [--figure docs/figures/robot_scaling.png]
 
 A serial chain of n revolute joints (axes cycling z, y, x, origins offset and
@@ -138,15 +138,23 @@ def fitted_exponent(ns, ys, n_min=8):
     return float(np.polyfit(np.log(ns[keep]), np.log(ys[keep]), 1)[0])
 
 
+def _contender(key):
+    """The contender of a row, without its FD/M prefix (one colour per contender)."""
+    return key.split(" ", 1)[1].replace(" (ABA)", "").replace(" (CRBA)", "")
+
+
 def figure(results, path):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullFormatter, ScalarFormatter
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
     ns = sorted(results)
     keys = sorted({k for n in ns for k in results[n][0]})
+    names = sorted({_contender(k) for n in ns for d in results[n] for k in d})
+    colour = {c: f"C{i}" for i, c in enumerate(names)}
     for ax, kind in zip(axes[:2], ("FD", "M"), strict=True):
         for k in keys:
             if not k.startswith(kind):
@@ -154,21 +162,27 @@ def figure(results, path):
             xs = [n for n in ns if k in results[n][0]]
             ys = [results[n][0][k] for n in xs]
             p = fitted_exponent(xs, ys)
-            ax.loglog(xs, ys, "o-", label=f"{k[len(kind) + 1 :]}  (∝ n^{p:.2f})")
+            fit = f"∝ n^{p:.2f} for n ≥ 8" if np.isfinite(p) else "n ≤ 8 only"
+            ax.loglog(xs, ys, "o-", color=colour[_contender(k)], label=f"{_contender(k)}  ({fit})")
         ax.set_xlabel("links n")
         ax.set_ylabel("µs per state")
         ax.set_title(f"{'forward dynamics' if kind == 'FD' else 'mass matrix'}, chain of n links")
+        ax.set_xticks(ns)
+        ax.xaxis.set_major_formatter(ScalarFormatter())
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
     ax = axes[2]
     fkeys = sorted({k for n in ns for k in results[n][1]})
     for k in fkeys:
         xs = [n for n in ns if k in results[n][1]]
-        ax.semilogy(xs, [results[n][1][k] for n in xs], "o-", label=k)
+        style = "o-" if k.startswith("FD") else "s--"
+        ax.semilogy(xs, [results[n][1][k] for n in xs], style, color=colour[_contender(k)], label=k)
     ax.axhline(30, color="k", ls=":", lw=1)
     ax.set_xlabel("links n")
     ax.set_ylabel("first call: trace + compile [s]")
-    ax.set_title("compile time")
+    ax.set_title("compile time (dotted: 30 s)")
+    ax.set_xticks(ns)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -180,7 +194,7 @@ def figure(results, path):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="*", default=[2, 4, 8, 12, 16, 24, 30])
-    ap.add_argument("--states", type=int, default=10_000)
+    ap.add_argument("--states", type=int, default=10_240)
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--max-unrolled", type=int, default=16)
     ap.add_argument("--max-lagrangian", type=int, default=8)

@@ -1,16 +1,18 @@
 """Robot dynamics throughput: rbx (recursive and Lagrangian) against Pinocchio and MJX.
 
-    .venv/bin/python benchmarks/robots.py [--states 100000] [--reps 5] [--no-cpp]
+    .venv/bin/python benchmarks/robots.py [--states 102400] [--reps 5] [--no-cpp]
 
 One run, float64, all CPU cores. Robots: UR5 (6 joints), Panda arm (7: the
 fingers welded), full Panda (9: both fingers as coordinates). For each, forward
 dynamics (FD) and the mass matrix (M) over a batch of random states:
 
-- rbx recursive: ``rbx.robots.recursive_forward_dynamics`` / ``crba``, jit +
-  vmap over chunks of 1,000 states (``lax.map``), the batch split over the
+- rbx recursive: ``rbx.robots.recursive_forward_dynamics`` / ``crba`` with
+  ``method="auto"`` (FD: the articulated-body loop from 5 bodies), jit +
+  vmap over chunks of 256 states (``lax.map``; small chunks keep the
+  intermediates in cache), the batch split over the
   host devices (one per core).
-- rbx Lagrangian: ``rbx.forward_dynamics`` / ``rbx.mass_matrix`` on
-  ``robot.system`` (autodiff of the link-twist energies), same wrapper.
+- rbx Lagrangian: ``rbx.forward_dynamics`` / ``rbx.mass_matrix`` on the
+  robot's energies alone (autodiff of the link-twist energies), same wrapper.
 - Pinocchio Python loop: ``pin.aba`` / ``pin.crba`` called once per state
   from Python (timed on a sample, extrapolated): what a Python user pays.
 - Pinocchio C++ loop: a one-core C++ program (``benchmarks/pinocchio_loop.cpp``,
@@ -76,7 +78,7 @@ import rbx.robots as rr  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 DATA = ROOT / "data" / "robots"
-CHUNK = 1000
+CHUNK = 256
 
 
 def robot_texts():
@@ -277,11 +279,12 @@ def bench_robot(label, text, mimic, args, n_dev):
     rng = np.random.default_rng(0)
     N, n = args.states, robot.n_q
     q, qd, tau = (rng.uniform(-1, 1, (N, n)) for _ in range(3))
+    lag = robot.system.replace(forward_dynamics=None, inverse_dynamics=None)  # energies only
     fns = {
         "FD: rbx recursive": lambda q, qd, t: rr.recursive_forward_dynamics(robot, P, q, qd, t),
-        "FD: rbx Lagrangian": lambda q, qd, t: rbx.forward_dynamics(robot.system, P, q, qd, t),
+        "FD: rbx Lagrangian": lambda q, qd, t: rbx.forward_dynamics(lag, P, q, qd, t),
         "M: rbx recursive (CRBA)": lambda q, qd, t: rr.crba(robot, P, q),
-        "M: rbx Lagrangian": lambda q, qd, t: rbx.mass_matrix(robot.system, P, q),
+        "M: rbx Lagrangian": lambda q, qd, t: rbx.mass_matrix(lag, P, q),
     }
     if not args.lagrangian:
         fns = {k: v for k, v in fns.items() if "Lagrangian" not in k}
@@ -333,7 +336,7 @@ def bench_robot(label, text, mimic, args, n_dev):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--states", type=int, default=100_000)
+    ap.add_argument("--states", type=int, default=102_400)
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--no-cpp", dest="cpp", action="store_false")
     ap.add_argument("--no-mjx", dest="mjx", action="store_false")

@@ -7,7 +7,9 @@ body-frame pose error
 
 (J_b the link's body Jacobian; a step is accepted only if ‖r‖ decreases, λ
 shrinks after a success and grows after a failure), with q projected onto the
-joint limits after every step. The damping λ makes every step the
+joint limits after every step. Joints at a limit that the step would push
+outward are held for that step (their columns of J_b dropped, an active set),
+so clipping them does not spoil the step of the others. The damping λ makes every step the
 regularised least-squares one, so redundant arms (n > 6) need no special case.
 Convergence is judged on the pose itself: ‖p(q) − p*‖ ≤ ``position_tol`` [m]
 and the rotation angle of R(q)ᵀR* ≤ ``rotation_tol`` [rad].
@@ -103,8 +105,12 @@ def _solve_one(robot, link, target, q0, lo, hi, max_iters, position_tol, rotatio
 
     def body(c):
         q, r, J, T, lam, it, conv, stall = c
-        g = J.T @ r
-        dq = jnp.linalg.solve(J.T @ J + lam * eye, g)
+        dq = jnp.linalg.solve(J.T @ J + lam * eye, J.T @ r)
+        # joints at a limit that the step pushes outward are held (active set), so
+        # the step of the others is not spoilt by clipping
+        held = ((q <= lo) & (dq < 0)) | ((q >= hi) & (dq > 0))
+        Jf = J * ~held[None, :]
+        dq = jnp.linalg.solve(Jf.T @ Jf + lam * eye, Jf.T @ r)
         q_new = jnp.clip(q + dq, lo, hi)
         r_new, J_new, T_new = residual(q_new)
         better = r_new @ r_new < r @ r

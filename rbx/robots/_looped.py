@@ -45,7 +45,7 @@ from ._model import PRISMATIC, Robot, RobotParams, body_inertias
 
 METHODS = ("auto", "unrolled", "looped")
 UNROLLED_MAX_BODIES = 7  # "auto" unrolls M, τ and kinematics up to this many moving bodies
-ABA_MIN_BODIES = 4  # "auto" forward dynamics loops (articulated bodies) from this many
+ABA_MIN_BODIES = 5  # "auto" forward dynamics loops (articulated bodies) from this many
 
 
 def uses_loops(robot: Robot, method: str, *, forward: bool = False) -> bool:
@@ -368,4 +368,3 @@ def looped_link_jacobians(robot: Robot, params: RobotParams, q, *, frame: str = 
     v = v + jnp.cross(w, p[:, :, None], axisa=1, axisb=1, axisc=1)
     Rt = jnp.swapaxes(R, -1, -2)
     return jnp.concatenate([Rt @ w, Rt @ v], axis=1)
-

@@ -121,7 +121,6 @@ BRANCHED_MIMIC = urdf(
 )
 
 
-
 def random_chain(n, *, seed=0, prismatic_every=7):
     """A serial chain of ``n`` moving joints with random unit axes, random rpy
     origins, random (valid) inertias rotated off the link axes, and every
