@@ -38,8 +38,12 @@ CASES = [
     ("chain30", False),  # 30 random axes and origins, prismatic joints mid-chain
 ]
 # The unrolled path compiles in time that grows quickly with the number of
-# bodies; it is checked where ``method="auto"`` would choose it, and a little beyond.
-UNROLLED_CASES = [c for c in CASES if c[0] not in ("solo12", "chain30") and c != ("panda", False)]
+# bodies; it is checked on the trees of up to 7 moving bodies, where ``method="auto"``
+# chooses it for M, τ and kinematics (mimic joints, prismatic joints and branches
+# among them).
+UNROLLED_CASES = [
+    c for c in CASES if c[0] in ("ur5", "double_pendulum", "skew_chain", "branched_mimic")
+]
 
 
 def _load(name, mimic):
