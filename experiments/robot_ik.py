@@ -116,7 +116,7 @@ def _solve_case(cfg: Config, spec: str, link: str, rng, dtype, log) -> IKCase:
     li = robot.link_index(link)
     params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), robot.params)
     q_star = random_configurations(robot, cfg.targets, rng).astype(dtype)
-    poses = jax.jit(jax.vmap(lambda x: rr.link_poses(robot, params, x)[li]))
+    poses = jax.jit(jax.vmap(lambda x: rr.link_pose(robot, params, x, li)))
     target = np.asarray(poses(jnp.asarray(q_star)))
     starts = rr.default_starts(robot, cfg.n_starts, seed=int(rng.integers(2**31)), dtype=dtype)
     solve = jax.jit(

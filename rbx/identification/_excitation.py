@@ -19,11 +19,11 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import optax
 
 from ..core._system import System
 from ..core._types import Array
 from ._equation_error import predicted_torque, regressor
+from ._optimize import adam_descent
 from ._parameterization import Parameterization
 
 
@@ -148,18 +148,7 @@ def design_excitation(
         )
         return info + penalty * v / n_samples
 
-    opt = optax.adam(learning_rate)
-
-    @jax.jit
-    def run(c0):
-        def step(carry, _):
-            c, s = carry
-            f, g = jax.value_and_grad(loss)(c)
-            u, s = opt.update(g, s, c)
-            return (optax.apply_updates(c, u), s), f
-
-        (c, _), hist = jax.lax.scan(step, (c0, opt.init(c0)), None, length=steps)
-        return c, hist
-
     init = FourierCoefficients(*(jnp.asarray(x, dtype) for x in init))
-    return run(init)
+    return jax.jit(lambda c0: adam_descent(loss, c0, steps=steps, learning_rate=learning_rate))(
+        init
+    )

@@ -5,6 +5,7 @@
     (JᵀJ + λ diag(JᵀJ)) δz = −Jᵀr,   accept if the cost falls (λ ← λ/3), else λ ← 4λ;
 
 ``lbfgs`` and ``adam``: optax's, keeping the best finite iterate.
+:func:`adam_descent` runs a fixed number of Adam steps on any scalar loss.
 """
 
 from __future__ import annotations
@@ -14,6 +15,24 @@ import functools
 import jax
 import jax.numpy as jnp
 import optax
+
+
+def adam_descent(loss, x0, *, steps: int, learning_rate: float):
+    """``steps`` Adam steps on a scalar ``loss(x)`` (any pytree x) in one ``lax.scan``.
+
+    Returns:
+        (the last iterate, the loss before each step, shape ``(steps,)``).
+    """
+    opt = optax.adam(learning_rate)
+
+    def step(carry, _):
+        x, state = carry
+        f, g = jax.value_and_grad(loss)(x)
+        u, state = opt.update(g, state, x)
+        return (optax.apply_updates(x, u), state), f
+
+    (x, _), history = jax.lax.scan(step, (x0, opt.init(x0)), None, length=steps)
+    return x, history
 
 
 def minimise(residual, z0, *, method: str, steps: int, learning_rate: float):

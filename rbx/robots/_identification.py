@@ -56,7 +56,6 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
 from ..core._types import Array
 from ..identification import (
@@ -66,7 +65,7 @@ from ..identification import (
     fourier_trajectory,
     gauss_newton_uncertainty,
 )
-from ..identification._optimize import minimise
+from ..identification._optimize import adam_descent, minimise
 from ._lagrangian import _frames
 from ._model import PRISMATIC, Robot, RobotParams, body_inertias
 from ._recursive import rnea
@@ -730,16 +729,7 @@ def _adam(robot, params, idx, c0, lims, base_frequency, n_samples, steps, learni
         pen = sum(jnp.sum(jax.nn.relu(v) ** 2) for v in viol)
         return -logdet / len(idx) + penalty * pen / n_samples
 
-    opt = optax.adam(learning_rate)
-
-    def step(carry, _):
-        c, s = carry
-        f, g = jax.value_and_grad(loss)(c)
-        u, s = opt.update(g, s, c)
-        return (optax.apply_updates(c, u), s), f
-
-    (c, _), hist = jax.lax.scan(step, (c0, opt.init(c0)), None, length=steps)
-    return c, hist
+    return adam_descent(loss, c0, steps=steps, learning_rate=learning_rate)
 
 
 def _coefficients(c, dt=None):

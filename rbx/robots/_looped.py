@@ -180,17 +180,13 @@ def _kinematic_pass(robot: Robot, params: RobotParams, q, qd):
     return tree, out, (Rs, ps)
 
 
-def _armature(robot: Robot, params: RobotParams):
-    return params.armature.astype(params.mass.dtype)
-
-
 def _aba(robot: Robot, params: RobotParams, q, qd, tau_theta):
     """The articulated-body algorithm (module docstring) for robots without mimic joints."""
     dt = q.dtype
     tree, (S, V, cvel, In), _ = _kinematic_pass(robot, params, q, qd)
     nb = len(robot.bodies)
     pA0 = jax.vmap(lambda V, In: _fcross(V, In @ V))(V, In)
-    arm = _armature(robot, params)
+    arm = params.armature
     parent = tree["parent"]
     IA = jnp.zeros((nb, 6, 6), dt).at[1:].set(In)
     pA = jnp.zeros((nb, 6), dt).at[1:].set(pA0)
@@ -248,7 +244,7 @@ def _rnea_theta(robot: Robot, params: RobotParams, q, qd, qdd, *, gravity=True):
         return Fs.at[par].add(Fb), Sb @ Fb
 
     _, t = jax.lax.scan(inward, Fs, (bodies, parent, S), reverse=True)
-    return t + _armature(robot, params) * acc
+    return t + params.armature * acc
 
 
 def _ancestor_mask(robot: Robot) -> np.ndarray:
@@ -280,7 +276,7 @@ def _crba_theta(robot: Robot, params: RobotParams, q):
     A = jnp.asarray(_ancestor_mask(robot), dt)
     G = (F @ S.T) * A  # G[i, j] = S_j · F_i on and below the diagonal of the tree order
     lower = G + G.T - jnp.diag(jnp.diag(G))
-    return lower + jnp.diag(_armature(robot, params))
+    return lower + jnp.diag(params.armature)
 
 
 def _mimic_matrix(robot: Robot, dtype):

@@ -236,3 +236,27 @@ def test_shipped_masses_and_sizes():
         total = sum(model.inertias[i].mass for i in range(model.njoints))  # the base's too
         assert float(jnp.sum(robot.params.mass)) == pytest.approx(total, abs=1e-12)
     assert rr.load_urdf(SHIPPED["panda"], mimic=False).n_q == 9
+
+
+def test_joint_terms_agree_across_paths():
+    """Armature, damping and Coulomb friction (zero in the Pinocchio cases): the looped
+    articulated-body FD and the unrolled FD against the engine on the energies, where
+    the armature enters as ½ a θ̇² and the friction through Q_nc."""
+    robot = rr.load_urdf(UNSEEN["skew_chain"])
+    rng = np.random.default_rng(7)
+    nm = robot.params.armature.shape
+    P = robot.params.replace(
+        armature=jnp.asarray(rng.uniform(0.01, 0.2, nm)),
+        damping=jnp.asarray(rng.uniform(0.0, 0.3, nm)),
+        friction=jnp.asarray(rng.uniform(0.0, 0.3, nm)),
+    )
+    q, qd, tau = random_states(robot, 8, seed=3)
+    lag = robot.system.replace(forward_dynamics=None, inverse_dynamics=None)
+    ref = jax.jit(jax.vmap(lambda q, qd, t: rbx.forward_dynamics(lag, P, q, qd, t)))(q, qd, tau)
+    for method in ("looped", "unrolled"):
+        fd = jax.vmap(
+            lambda q, qd, t, m=method: rr.recursive_forward_dynamics(robot, P, q, qd, t, method=m)
+        )
+        got = jax.jit(fd)(q, qd, tau)
+        err = float(jnp.abs(got - ref).max())
+        assert err <= TOL * max(1.0, float(jnp.abs(ref).max())), (method, err)
