@@ -32,7 +32,6 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import optax
 from jax.tree_util import Partial
 
 from ..core._dynamics import forward_dynamics
@@ -153,6 +152,8 @@ class _Opts(NamedTuple):
 
 def _inner(fun, z, iterations, gtol):
     """Minimise ``fun`` from z by optax L-BFGS (zoom line search) until ‖∇‖∞ ≤ gtol."""
+    import optax  # imported where used: `import rbx` stays light
+
     opt = optax.lbfgs()
     vg = optax.value_and_grad_from_state(fun)
 

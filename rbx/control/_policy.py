@@ -27,7 +27,6 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import optax
 from jax.tree_util import Partial
 
 from ..core._dynamics import forward_dynamics
@@ -85,6 +84,8 @@ def train_policy(
     ``keep_best``: return the θ of the lowest loss evaluated, min_i L(θ_i), instead of
     the last iterate (for a loss that is not monotone along the iterates).
     """
+    import optax  # imported where used: `import rbx` stays light
+
     opt = optax.chain(optax.clip_by_global_norm(clip_norm), optax.adam(learning_rate))
     vg = jax.value_and_grad(loss)
 

@@ -14,26 +14,31 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from ._compiled import eager_jit
 from ._linalg import _UNROLL_MAX, cholesky_solve, ldl_solve_scalars
 from ._system import System
 from ._types import Array, PyTree
 
 
+@eager_jit
 def kinetic_energy(system: System, params: PyTree, q: Array, qd: Array) -> Array:
     """Kinetic energy T(q, q̇) [J]. ``q``, ``qd``: shape ``(n,)``."""
     return system.kinetic_energy(params, q, qd)
 
 
+@eager_jit
 def potential_energy(system: System, params: PyTree, q: Array) -> Array:
     """Potential energy V(q) [J]. ``q``: shape ``(n,)``."""
     return system.potential_energy(params, q)
 
 
+@eager_jit
 def total_energy(system: System, params: PyTree, q: Array, qd: Array) -> Array:
     """Mechanical energy E = T(q, q̇) + V(q) [J]."""
     return system.kinetic_energy(params, q, qd) + system.potential_energy(params, q)
 
 
+@eager_jit
 def generalized_force(system: System, params: PyTree, q: Array, qd: Array) -> Array:
     """Non-conservative generalized force Q_nc(q, q̇), shape ``(n,)`` (zero if none)."""
     if system.generalized_force is None:
@@ -86,6 +91,7 @@ def _bias_entries(system: System, params: PyTree, q: Array, qd: Array) -> list[A
     return h
 
 
+@eager_jit
 def mass_matrix(system: System, params: PyTree, q: Array) -> Array:
     """Mass (inertia) matrix M(q) = ∂²T/∂q̇², shape ``(n, n)`` [kg·m² for revolute joints].
 
@@ -102,6 +108,7 @@ def mass_matrix(system: System, params: PyTree, q: Array) -> Array:
     return jax.hessian(system.kinetic_energy, argnums=2)(params, q, qd0)
 
 
+@eager_jit
 def coriolis_matrix(system: System, params: PyTree, q: Array, qd: Array) -> Array:
     """Coriolis/centrifugal matrix in Christoffel form, shape ``(n, n)``.
 
@@ -118,11 +125,13 @@ def coriolis_matrix(system: System, params: PyTree, q: Array, qd: Array) -> Arra
     )
 
 
+@eager_jit
 def gravity_vector(system: System, params: PyTree, q: Array) -> Array:
     """Gravity (potential) force G(q) = ∂V/∂q, shape ``(n,)`` [N·m or N]."""
     return jax.grad(system.potential_energy, argnums=1)(params, q)
 
 
+@eager_jit
 def bias_force(system: System, params: PyTree, q: Array, qd: Array) -> Array:
     """Bias force h = C(q, q̇) q̇ + G(q), shape ``(n,)``, without building C.
 
@@ -146,6 +155,7 @@ def bias_force(system: System, params: PyTree, q: Array, qd: Array) -> Array:
     return dp_dq_qd - dT_dq + gravity_vector(system, params, q)
 
 
+@eager_jit
 def forward_dynamics(system: System, params: PyTree, q: Array, qd: Array, tau: Array) -> Array:
     """Joint accelerations q̈ from M q̈ = τ + Q_nc − C q̇ − G, shape ``(n,)``.
 
@@ -171,6 +181,7 @@ def forward_dynamics(system: System, params: PyTree, q: Array, qd: Array, tau: A
     return cholesky_solve(M, tau + Q - bias_force(system, params, q, qd))
 
 
+@eager_jit
 def inverse_dynamics(system: System, params: PyTree, q: Array, qd: Array, qdd: Array) -> Array:
     """Generalized force τ = M q̈ + C q̇ + G − Q_nc that produces ``qdd``, shape ``(n,)``."""
     if system.inverse_dynamics is not None:

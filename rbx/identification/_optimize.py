@@ -14,7 +14,6 @@ import functools
 
 import jax
 import jax.numpy as jnp
-import optax
 
 
 def adam_descent(loss, x0, *, steps: int, learning_rate: float):
@@ -23,6 +22,8 @@ def adam_descent(loss, x0, *, steps: int, learning_rate: float):
     Returns:
         (the last iterate, the loss before each step, shape ``(steps,)``).
     """
+    import optax  # imported where used: `import rbx` stays light
+
     opt = optax.adam(learning_rate)
 
     def step(carry, _):
@@ -37,6 +38,7 @@ def adam_descent(loss, x0, *, steps: int, learning_rate: float):
 
 def minimise(residual, z0, *, method: str, steps: int, learning_rate: float):
     """Minimise ½‖residual(z)‖²/N with a fixed number of iterations (jit/vmap-safe)."""
+    import optax
 
     def loss(z):
         r = residual(z)

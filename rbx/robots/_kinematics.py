@@ -22,6 +22,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from ..core._compiled import eager_jit
 from ..core._fence import fence, runtime_one
 from ..core._trig import sincos
 from . import _scalar as s
@@ -130,6 +131,7 @@ def _link_pose_tuples(robot: Robot, R, p, link: int):
     return Rl, pl
 
 
+@eager_jit
 def link_poses(robot: Robot, params: RobotParams, q, *, method: str = "auto") -> jnp.ndarray:
     """World pose of every link frame, shape ``(L, 4, 4)`` in ``robot.link_names`` order.
 
@@ -152,11 +154,16 @@ def link_poses(robot: Robot, params: RobotParams, q, *, method: str = "auto") ->
     )
 
 
+@eager_jit(static_argnames=("link",))
 def link_pose(robot: Robot, params: RobotParams, q, link) -> jnp.ndarray:
-    """World pose T ∈ SE(3) of one link frame (name or index), shape ``(4, 4)``."""
-    del params
+    """World pose T ∈ SE(3) of one link frame (name or index), shape ``(4, 4)``.
+
+    The path (unrolled or looped) is that of ``method="auto"`` in :func:`link_poses`.
+    """
     q = jnp.asarray(q)
     i = robot.link_index(link)
+    if uses_loops(robot, "auto"):
+        return looped_link_poses(robot, params, q)[i]
     R, p, _ = body_frames(robot, q)
     return _pose_matrix(*_link_pose_tuples(robot, R, p, i), q.dtype)
 
@@ -202,21 +209,27 @@ def _stack_jacobian(cols, dtype):
     )
 
 
+@eager_jit(static_argnames=("link",))
 def link_jacobian(robot: Robot, params: RobotParams, q, link, *, frame: str = "space"):
     """Geometric Jacobian of a link frame, shape ``(6, n)``, rows (ω, v).
 
     ``frame="space"``: V_s = J q̇ is the link's spatial twist (v: velocity of the
     point at the world origin). ``frame="body"``: the body twist, in the link's
-    frame (v: velocity of the link origin).
+    frame (v: velocity of the link origin). The path (unrolled or looped) is that of
+    ``method="auto"`` in :func:`link_poses`.
     """
-    del params
     q = jnp.asarray(q)
     i = robot.link_index(link)
+    if uses_loops(robot, "auto"):
+        if frame not in FRAMES:
+            raise ValueError(f"frame must be one of {FRAMES}, got {frame!r}")
+        return looped_link_jacobians(robot, params, q, frame=frame)[i]
     R, p, axis = body_frames(robot, q)
     S = screw_axes(robot, p, axis, q)
     return _stack_jacobian(_jacobian_tuples(robot, R, p, S, i, frame), q.dtype)
 
 
+@eager_jit
 def link_jacobians(robot: Robot, params: RobotParams, q, *, frame: str = "space", method="auto"):
     """Jacobians of every link, shape ``(L, 6, n)`` (see :func:`link_jacobian`);
     ``method`` as in :func:`link_poses`."""

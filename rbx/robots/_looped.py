@@ -39,34 +39,36 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..core._compiled import eager_entry
 from ..core._trig import sincos
 from ._lagrangian import joint_friction_force
 from ._model import PRISMATIC, Robot, RobotParams, body_inertias
 
 METHODS = ("auto", "unrolled", "looped")
 UNROLLED_MAX_BODIES = 9  # "auto" unrolls dynamics and kinematics up to this many moving bodies
-ABA_MIN_BODIES = 5  # "auto" forward dynamics loops (articulated bodies) from this many
+EAGER_LOOPED_MIN_BODIES = 3  # an eager call of "auto" loops from this many moving bodies
 
 
-def uses_loops(robot: Robot, method: str, *, forward: bool = False) -> bool:
+def uses_loops(robot: Robot, method: str) -> bool:
     """Whether ``method`` resolves to the looped path.
 
-    ``"auto"``: loop beyond ``UNROLLED_MAX_BODIES`` moving bodies. The unrolled
-    (fenced) code runs several times faster at every size measured in
-    ``benchmarks/robot_scaling.py``, but its compile time grows with the
-    bodies (≈ 5 s for forward dynamics at 8–9, ≈ 15 s at 16), the loops'
-    stays at about a second. Forward dynamics (``forward=True``) also loops
-    from ``ABA_MIN_BODIES`` bodies when no mimic joint couples them: its
-    derivatives (iLQR, identification, Jacobians of sweeps) compile in seconds
-    through the articulated-body loop and in minutes through the unrolled
-    graph; pass ``method="unrolled"`` for the fastest value.
+    ``"auto"`` under a caller's ``jit`` or ``vmap`` (code that runs many times
+    or on many states): unrolled up to ``UNROLLED_MAX_BODIES`` moving bodies,
+    looped beyond. The unrolled (fenced) code runs several times faster on a
+    batch, but its compile time grows with the bodies; the loops compile in
+    about a second at any size. An eager call (concrete arguments,
+    :func:`rbx.core.eager_entry`) of ``"auto"`` loops from
+    ``EAGER_LOOPED_MIN_BODIES`` bodies: it waits for the compile, and for one
+    state the loops also run faster than the unrolled code (fewer kernels).
+    Forward dynamics differentiates the loops in every case
+    (:func:`rbx.robots.recursive_forward_dynamics`).
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     if method != "auto":
         return method == "looped"
     nb = len(robot.bodies) - 1
-    if forward and not has_mimic(robot) and nb >= ABA_MIN_BODIES:
+    if eager_entry() and nb >= EAGER_LOOPED_MIN_BODIES:
         return True
     return nb > UNROLLED_MAX_BODIES
 

@@ -36,6 +36,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
+from ..core._compiled import eager_jit
 from ..core._fence import fence, runtime_one
 from ..core._linalg import ldl_solve_scalars
 from . import _scalar as s
@@ -199,57 +200,29 @@ def _stack(entries, like):
     return jnp.stack([jnp.asarray(x, like.dtype) + z for x in entries])
 
 
-def crba(robot: Robot, params: RobotParams, q, *, method: str = "auto"):
-    """Mass matrix M(q) by the composite-rigid-body algorithm, shape ``(n, n)``.
+def _unrolled_value_looped_derivative(unrolled, looped):
+    """f(robot, *args) with the value of ``unrolled`` and the derivative (and, under
+    differentiation, the value) of ``looped``: ``jax.jvp``, ``jacfwd``, ``jacrev`` and
+    ``grad`` trace the loops, whose derivatives compile in seconds where the unrolled
+    graph's take minutes (the UR5's RK4 step under ``jax.jacfwd``: 8 min against 12 s)."""
 
-    ``method``: ``"unrolled"`` (every body's arithmetic written out as scalars:
-    fastest), ``"looped"`` (one ``lax.scan`` over the bodies:
-    compile time independent of their number, see :mod:`rbx.robots._looped`) or
-    ``"auto"`` (unrolled up to ``UNROLLED_MAX_BODIES`` moving bodies).
-    """
-    q = jnp.asarray(q)
-    if uses_loops(robot, method):
-        return looped_mass_matrix(robot, params, q)
-    M = _mass_entries(robot, params, q)
-    return jnp.stack([_stack(row, q) for row in M])
+    @functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+    def f(robot, *args):
+        return unrolled(robot, *args)
 
+    @f.defjvp
+    def f_jvp(robot, primals, tangents):
+        return jax.jvp(lambda *a: looped(robot, *a), primals, tangents)
 
-def rnea(robot: Robot, params: RobotParams, q, qd, qdd, *, method: str = "auto"):
-    """Rigid-body inverse dynamics τ = M q̈ + C q̇ + G by Newton–Euler, shape ``(n,)``.
-
-    Joint damping and friction are not included (as in Pinocchio's ``rnea``);
-    ``rbx.inverse_dynamics`` on ``robot.system`` returns τ − Q_nc. ``method`` as
-    in :func:`crba`.
-    """
-    q = jnp.asarray(q)
-    if uses_loops(robot, method):
-        return looped_inverse_dynamics(robot, params, q, qd, qdd)
-    return _stack(_rnea_entries(robot, params, q, jnp.asarray(qd), jnp.asarray(qdd)), q)
+    return f
 
 
-def recursive_forward_dynamics(robot: Robot, params: RobotParams, q, qd, tau, *, method="auto"):
-    """Joint accelerations q̈ from M q̈ = τ + Q_nc − h, shape ``(n,)``.
+def _unrolled_mass_matrix(robot: Robot, params: RobotParams, q):
+    return jnp.stack([_stack(row, q) for row in _mass_entries(robot, params, q)])
 
-    The same equation as ``rbx.forward_dynamics`` on the robot's energies,
-    computed recursively; Q_nc is the joint damping and Coulomb friction.
-    ``method="unrolled"``: CRBA + Newton–Euler + an unrolled Cholesky, written
-    out as scalars; ``"looped"``: the O(n) articulated-body algorithm in
-    ``lax.scan`` loops (the looped CRBA and a Cholesky solve when mimic joints
-    couple bodies); ``"auto"``: looped from ``ABA_MIN_BODIES`` moving bodies
-    without mimic joints and beyond ``UNROLLED_MAX_BODIES`` in any case;
-    otherwise the unrolled value with the *looped* derivative (forward and
-    reverse mode). Differentiating the unrolled graph compiles far more slowly
-    than differentiating the loops (the UR5's RK4 step under ``jax.jacfwd``:
-    8 min against 12 s); the two paths agree to rounding. ``"unrolled"`` is the
-    fastest value (benchmarks/robots.py) and differentiates the unrolled graph.
-    """
-    q, qd = jnp.asarray(q), jnp.asarray(qd)
-    tau = jnp.broadcast_to(jnp.asarray(tau, qd.dtype), qd.shape)
-    if uses_loops(robot, method, forward=True):
-        return looped_forward_dynamics(robot, params, q, qd, tau)
-    if method == "auto":
-        return _unrolled_value_looped_derivative(robot, params, q, qd, tau)
-    return _unrolled_forward_dynamics(robot, params, q, qd, tau)
+
+def _unrolled_inverse_dynamics(robot: Robot, params: RobotParams, q, qd, qdd):
+    return _stack(_rnea_entries(robot, params, q, qd, qdd), q)
 
 
 def _unrolled_forward_dynamics(robot: Robot, params: RobotParams, q, qd, tau):
@@ -261,15 +234,67 @@ def _unrolled_forward_dynamics(robot: Robot, params: RobotParams, q, qd, tau):
     return jnp.stack(ldl_solve_scalars(M, rhs, fence_like=q)).astype(qd.dtype)
 
 
-@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
-def _unrolled_value_looped_derivative(robot, params, q, qd, tau):
-    return _unrolled_forward_dynamics(robot, params, q, qd, tau)
+_auto_mass_matrix = _unrolled_value_looped_derivative(_unrolled_mass_matrix, looped_mass_matrix)
+_auto_inverse_dynamics = _unrolled_value_looped_derivative(
+    _unrolled_inverse_dynamics, looped_inverse_dynamics
+)
+_auto_forward_dynamics = _unrolled_value_looped_derivative(
+    _unrolled_forward_dynamics, looped_forward_dynamics
+)
 
 
-@_unrolled_value_looped_derivative.defjvp
-def _looped_derivative(robot, primals, tangents):
-    def looped(params, q, qd, tau):
+@eager_jit
+def crba(robot: Robot, params: RobotParams, q, *, method: str = "auto"):
+    """Mass matrix M(q) by the composite-rigid-body algorithm, shape ``(n, n)``.
+
+    ``method``: ``"unrolled"`` (every body's arithmetic written out as scalars:
+    the fastest on a batch of states), ``"looped"`` (``lax.scan`` over the bodies,
+    :mod:`rbx.robots._looped`: compile time independent of their number, and the
+    fastest for one state) or ``"auto"``: where :func:`rbx.robots._looped.uses_loops`
+    unrolls (under a caller's ``jit``/``vmap``, up to ``UNROLLED_MAX_BODIES`` moving
+    bodies), the unrolled value with the *looped* derivative (``jax.jvp``, ``jacfwd``,
+    ``grad`` and the value they return trace the loops, whose derivatives compile in
+    seconds); elsewhere (an eager call, larger trees) the loops. The paths agree to
+    rounding; ``"unrolled"`` differentiates the unrolled graph.
+    """
+    q = jnp.asarray(q)
+    if uses_loops(robot, method):
+        return looped_mass_matrix(robot, params, q)
+    if method == "auto":
+        return _auto_mass_matrix(robot, params, q)
+    return _unrolled_mass_matrix(robot, params, q)
+
+
+@eager_jit
+def rnea(robot: Robot, params: RobotParams, q, qd, qdd, *, method: str = "auto"):
+    """Rigid-body inverse dynamics τ = M q̈ + C q̇ + G by Newton–Euler, shape ``(n,)``.
+
+    Joint damping and friction are not included (as in Pinocchio's ``rnea``);
+    ``rbx.inverse_dynamics`` on ``robot.system`` returns τ − Q_nc. ``method`` as in
+    :func:`crba`.
+    """
+    q, qd, qdd = jnp.asarray(q), jnp.asarray(qd), jnp.asarray(qdd)
+    if uses_loops(robot, method):
+        return looped_inverse_dynamics(robot, params, q, qd, qdd)
+    if method == "auto":
+        return _auto_inverse_dynamics(robot, params, q, qd, qdd)
+    return _unrolled_inverse_dynamics(robot, params, q, qd, qdd)
+
+
+@eager_jit
+def recursive_forward_dynamics(robot: Robot, params: RobotParams, q, qd, tau, *, method="auto"):
+    """Joint accelerations q̈ from M q̈ = τ + Q_nc − h, shape ``(n,)``.
+
+    The same equation as ``rbx.forward_dynamics`` on the robot's energies,
+    computed recursively; Q_nc is the joint damping and Coulomb friction.
+    Unrolled: CRBA + Newton–Euler + an unrolled Cholesky, written out as
+    scalars; looped: the O(n) articulated-body algorithm (the looped CRBA and a
+    Cholesky solve when mimic joints couple bodies). ``method`` as in :func:`crba`.
+    """
+    q, qd = jnp.asarray(q), jnp.asarray(qd)
+    tau = jnp.broadcast_to(jnp.asarray(tau, qd.dtype), qd.shape)
+    if uses_loops(robot, method):
         return looped_forward_dynamics(robot, params, q, qd, tau)
-
-    _, dqdd = jax.jvp(looped, primals, tangents)
-    return _unrolled_forward_dynamics(robot, *primals), dqdd
+    if method == "auto":
+        return _auto_forward_dynamics(robot, params, q, qd, tau)
+    return _unrolled_forward_dynamics(robot, params, q, qd, tau)

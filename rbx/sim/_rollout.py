@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..core._compiled import eager_jit
 from ..core._dynamics import forward_dynamics
 from ..core._partial import as_tree_partial
 from ..core._system import System
@@ -153,8 +154,8 @@ def rollout_trajectory(system, params, q0, qd0, dt, t0, controller, *, steps, me
     return Trajectory(cat(t0, t), cat(q0, q), cat(qd0, qd), cat(tau0, tau))
 
 
-_rollout_trajectory = jax.jit(
-    rollout_trajectory, static_argnames=("system", "steps", "method", "save_every")
+_rollout_trajectory = eager_jit(
+    rollout_trajectory, static_argnames=("steps", "method", "save_every")
 )
 
 
@@ -183,7 +184,7 @@ def rollout_final(system, params, q0, qd0, dt, t0, controller, reduce, init, *, 
     return FinalState(clock(k), state.q, state.qd, red)
 
 
-_rollout_final = jax.jit(rollout_final, static_argnames=("system", "steps", "method"))
+_rollout_final = eager_jit(rollout_final, static_argnames=("steps", "method"))
 
 
 def simulate(
