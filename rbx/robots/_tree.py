@@ -80,6 +80,10 @@ def _children_and_root(links, joints):
     if len(set(names)) != len(names):
         dup = next(n for n in names if names.count(n) > 1)
         raise ModelError(f"link {dup!r} is defined twice")
+    jnames = [j.name for j in joints]
+    if len(set(jnames)) != len(jnames):
+        dup = next(n for n in jnames if jnames.count(n) > 1)
+        raise ModelError(f"joint {dup!r} is defined twice (joint names must be unique)")
     known = set(names)
     child_of = {}
     for j in joints:

@@ -147,3 +147,23 @@ def test_float32_params_and_kinematics_keep_dtype():
     assert rr.link_pose(robot, robot.params, q, "tool0").dtype == jnp.float32
     assert rr.crba(robot, robot.params, q).dtype == jnp.float32
     assert rr.link_jacobian(robot, robot.params, q, "tool0", frame="body").dtype == jnp.float32
+
+
+def test_duplicate_joint_names_are_refused_as_pinocchio_does():
+    """Two joints named 'j': Pinocchio (urdfdom) refuses the file; so does rbx, naming it."""
+    import pinocchio as pin
+
+    text = urdf(
+        "dup",
+        [
+            '<link name="base"/>',
+            link("a"),
+            link("b"),
+            joint("j", "revolute", "base", "a"),
+            joint("j", "revolute", "a", "b", xyz="0.3 0 0"),
+        ],
+    )
+    with pytest.raises(ValueError):
+        pin.buildModelFromXML(text)
+    with pytest.raises(rr.ModelError, match="joint 'j' is defined twice"):
+        rr.load_urdf(text)
