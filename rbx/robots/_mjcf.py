@@ -115,6 +115,6 @@ def load_mjcf(source, *, dtype=None) -> Robot:
         joints.append(
             JointSpec(f"{body}/fixed", "fixed", parent, body, X @ _transform(p=back), np.zeros(3))
         )
-    robot = build_robot("mjcf", links, joints, dtype=dtype)
+    robot = build_robot("mjcf", links, joints, sibling_order="file", dtype=dtype)
     g = np.asarray(m.opt.gravity, float)
     return robot.replace(params=robot.params.replace(gravity=robot.params.gravity * 0 + g))

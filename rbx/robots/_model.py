@@ -98,9 +98,15 @@ class Robot:
 
     Attributes:
         name: the model's name.
-        joint_names: names of the coordinates, the order of q, length n.
-        moving_joint_names: every moving joint (mimic ones included), length n_m.
-        link_names: every link, root first (parents before children), length L.
+        joint_names: names of the coordinates, the order of q, length n: the
+            moving joints depth first from the root (pre-order), the child
+            joints of a link in the order of their names for a URDF (as
+            Pinocchio: ``model.names[1:]``, less the mimic joints) and in file
+            order for an MJCF (as MuJoCo's ``qpos``).
+        moving_joint_names: every moving joint (mimic ones included), length n_m,
+            in the same order.
+        link_names: every link, root first (parents before children, the same
+            depth-first order), length L.
         link_parent: parent link index of each link (−1 for the root).
         link_joint: name of the joint above each link ('' for the root).
         bodies: the dynamics tree, base first; ``bodies[b]`` for b ≥ 1 is moved

@@ -4,6 +4,14 @@ Shared by the URDF and MJCF loaders: they produce :class:`LinkSpec` and
 :class:`JointSpec` records; :func:`build_robot` checks the tree (one root, no
 cycles, known names, supported joints, physical inertias), orders it depth
 first, merges fixed joints into bodies and reads the default params.
+
+**Order.** Links are visited depth first (pre-order) from the root, so every
+parent precedes its children, and the coordinates q follow the moving joints
+in that order. Among the child joints of one link the order is either their
+names' (``sibling_order="name"``, code-point order, which is the byte order of
+their UTF-8 text: what urdfdom, and so Pinocchio's URDF parser, does) or the
+order of declaration (``"file"``: MuJoCo's compiled tree, whose ``qpos``
+follows the XML).
 """
 
 from __future__ import annotations
@@ -75,7 +83,7 @@ def check_inertia(link: LinkSpec, *, tol: float = 1e-9) -> None:
         )
 
 
-def _children_and_root(links, joints):
+def _children_and_root(links, joints, sibling_order):
     names = [lk.name for lk in links]
     if len(set(names)) != len(names):
         dup = next(n for n in names if names.count(n) > 1)
@@ -109,6 +117,9 @@ def _children_and_root(links, joints):
     children = {n: [] for n in names}
     for j in joints:
         children[j.parent].append(j)
+    if sibling_order == "name":
+        for n in names:
+            children[n].sort(key=lambda j: j.name)
     return roots[0], children, child_of
 
 
@@ -146,12 +157,28 @@ def _coordinates(order):
     return coords, index
 
 
-def build_robot(name: str, links: list[LinkSpec], joints: list[JointSpec], *, dtype=None) -> Robot:
-    """Validate the tree and assemble the :class:`Robot` (see module docstring)."""
+SIBLING_ORDERS = ("name", "file")
+
+
+def build_robot(
+    name: str,
+    links: list[LinkSpec],
+    joints: list[JointSpec],
+    *,
+    sibling_order: str = "name",
+    dtype=None,
+) -> Robot:
+    """Validate the tree and assemble the :class:`Robot` (see module docstring).
+
+    ``sibling_order``: ``"name"`` (child joints of a link sorted by name, as
+    Pinocchio orders a URDF) or ``"file"`` (as declared, as MuJoCo orders an MJCF).
+    """
+    if sibling_order not in SIBLING_ORDERS:
+        raise ValueError(f"sibling_order must be one of {SIBLING_ORDERS}, got {sibling_order!r}")
     for lk in links:
         if lk.mass is not None:
             check_inertia(lk)
-    root, children, _ = _children_and_root(links, joints)
+    root, children, _ = _children_and_root(links, joints, sibling_order)
     order = _depth_first(root, children, len(links))
     spec = {lk.name: lk for lk in links}
     for lname, _ in order[1:]:

@@ -160,7 +160,9 @@ def load_urdf(source, *, mimic: bool = True, dtype=None) -> Robot:
         dtype: dtype of the default params (default: JAX's default float).
 
     Returns:
-        a :class:`Robot`; ``robot.params`` holds the file's masses, centres of
+        a :class:`Robot` whose coordinates are ordered as Pinocchio orders the
+        same file (depth first, each link's child joints by name; see
+        :class:`Robot`); ``robot.params`` holds the file's masses, centres of
         mass, inertias (rotated from the ``<inertial><origin>`` frame into the
         link frame), joint damping and friction; armature is 0 (URDF has none).
 

@@ -91,3 +91,21 @@ def test_hinges_with_anchors_and_two_joints_in_one_body():
     np.testing.assert_allclose(h, data.qfrc_bias, atol=1e-12)
     T = rr.link_pose(robot, robot.params, q, "b")
     np.testing.assert_allclose(T[:3, 3], data.xpos[model.body("b").id], atol=1e-14)
+
+
+def test_joint_order_of_a_branched_mjcf_is_mujocos_qpos_order():
+    """Sibling bodies out of name order keep the file order, MuJoCo's qpos order."""
+    xml = """<mujoco><worldbody><body name="torso"><joint name="waist" axis="0 0 1"/>
+      <geom type="sphere" size="0.1" mass="1"/>
+      <body name="zeta" pos="0.2 0 0"><joint name="z_b" axis="0 1 0"/><joint name="z_a"/>
+        <geom type="sphere" size="0.05" mass="0.5"/></body>
+      <body name="alpha" pos="-0.2 0 0"><joint name="a" type="slide" axis="1 0 0"/>
+        <geom type="sphere" size="0.05" mass="0.5"/>
+        <body name="alpha2" pos="0 0 0.1"><joint name="a2" axis="1 0 0"/>
+          <geom type="sphere" size="0.05" mass="0.2"/></body></body>
+      </body></worldbody></mujoco>"""
+    robot = rr.load_mjcf(xml)
+    model = mujoco.MjModel.from_xml_string(xml)
+    names = tuple(model.joint(i).name for i in range(model.njnt))
+    assert robot.joint_names == names == ("waist", "z_b", "z_a", "a", "a2")
+    assert [model.joint(n).qposadr[0] for n in robot.joint_names] == list(range(model.nq))

@@ -167,3 +167,40 @@ def test_duplicate_joint_names_are_refused_as_pinocchio_does():
         pin.buildModelFromXML(text)
     with pytest.raises(rr.ModelError, match="joint 'j' is defined twice"):
         rr.load_urdf(text)
+
+
+def test_joint_order_of_a_branched_tree_is_pinocchios():
+    """Siblings declared out of name order, a fixed joint between a link and its
+    children, upper- and lower-case names: the joints come depth first with each
+    link's child joints by name, exactly Pinocchio's ``model.names[1:]``."""
+    import pinocchio as pin
+
+    parts = ['<link name="base"/>'] + [
+        link(n) for n in ("t", "z", "a", "m", "za", "zb", "aa", "ab", "f", "g")
+    ]
+    parts += [
+        joint("jt", "revolute", "base", "t"),
+        joint("zz", "revolute", "t", "z", xyz="0.1 0 0"),
+        joint("aa", "prismatic", "t", "a", xyz="0 0.1 0", axis="1 0 0"),
+        joint("Mm", "revolute", "t", "m", xyz="0 0 0.1"),
+        joint("_weld", "fixed", "t", "f", xyz="0.2 0 0"),
+        joint("g1", "revolute", "f", "g", axis="0 1 0"),
+        joint("z2", "revolute", "z", "zb", axis="1 0 0"),
+        joint("z1", "revolute", "z", "za", axis="0 1 0"),
+        joint("a2", "revolute", "a", "ab"),
+        joint("a1", "revolute", "a", "aa", axis="1 0 0"),
+    ]
+    text = urdf("branches", parts)
+    model = pin.buildModelFromXML(text)
+    robot = rr.load_urdf(text)
+    assert robot.joint_names == tuple(model.names[1:])
+    assert robot.joint_names == ("jt", "Mm", "g1", "aa", "a1", "a2", "zz", "z1", "z2")
+    # the kinematics agree joint for joint in this order
+    q = np.linspace(-0.8, 0.9, robot.n_q)
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    T = rr.link_poses(robot, robot.params, q)
+    for i, name in enumerate(robot.link_names):
+        np.testing.assert_allclose(
+            T[i], data.oMf[model.getFrameId(name, pin.BODY)].homogeneous, atol=1e-12, err_msg=name
+        )
