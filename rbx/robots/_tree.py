@@ -83,6 +83,37 @@ def check_inertia(link: LinkSpec, *, tol: float = 1e-9) -> None:
         )
 
 
+def check_joint(j: JointSpec) -> None:
+    """Raise ModelError naming the joint and the attribute for a number it cannot have:
+    a non-finite origin or axis, NaN limits, lower > upper, negative (or NaN)
+    velocity and effort limits, damping, friction or armature, a non-finite mimic
+    multiplier or offset."""
+    where = f"joint {j.name!r}"
+    if not np.all(np.isfinite(j.origin)):
+        raise ModelError(f"{where}: origin must be finite, got {np.asarray(j.origin).tolist()}")
+    if not np.all(np.isfinite(j.axis)):
+        raise ModelError(f"{where}: axis must be finite, got {np.asarray(j.axis).tolist()}")
+    if np.isnan(j.lower) or np.isnan(j.upper) or j.lower == np.inf or j.upper == -np.inf:
+        raise ModelError(
+            f"{where}: position limits lower={j.lower}, upper={j.upper} must be numbers "
+            f"(±inf only for no limit on that side)"
+        )
+    if j.lower > j.upper:
+        raise ModelError(f"{where}: lower limit {j.lower} > upper limit {j.upper}")
+    for attr in ("velocity", "effort"):
+        v = getattr(j, attr)
+        if not v >= 0:
+            raise ModelError(f"{where}: {attr} limit {v} must be ≥ 0 (inf for none)")
+    for attr in ("damping", "friction", "armature"):
+        v = getattr(j, attr)
+        if not (np.isfinite(v) and v >= 0):
+            raise ModelError(f"{where}: {attr} {v} must be a finite number ≥ 0")
+    if j.mimic is not None and not np.all(np.isfinite(j.mimic[1:])):
+        raise ModelError(
+            f"{where}: mimic multiplier={j.mimic[1]}, offset={j.mimic[2]} must be finite"
+        )
+
+
 def _children_and_root(links, joints, sibling_order):
     names = [lk.name for lk in links]
     if len(set(names)) != len(names):
@@ -178,6 +209,8 @@ def build_robot(
     for lk in links:
         if lk.mass is not None:
             check_inertia(lk)
+    for j in joints:
+        check_joint(j)
     root, children, _ = _children_and_root(links, joints, sibling_order)
     order = _depth_first(root, children, len(links))
     spec = {lk.name: lk for lk in links}

@@ -32,26 +32,43 @@ def rpy_matrix(rpy) -> np.ndarray:
 
 
 def _floats(el, attr, n, default, where):
+    """``n`` finite numbers from ``el``'s attribute ``attr`` (``default`` when absent)."""
     text = el.get(attr) if el is not None else None
     if text is None:
         return np.array(default, float)
     try:
         vals = np.array([float(t) for t in text.split()], float)
     except ValueError:
-        raise ModelError(f"{where}: {attr}={text!r} is not a list of numbers") from None
+        msg = f"{where}: {attr}={text!r} is not a list of numbers (<{el.tag}>)"
+        raise ModelError(msg) from None
     if vals.shape != (n,):
-        raise ModelError(f"{where}: {attr}={text!r} must have {n} numbers")
+        raise ModelError(f"{where}: {attr}={text!r} must have {n} numbers (<{el.tag}>)")
+    if not np.all(np.isfinite(vals)):
+        raise ModelError(
+            f"{where}: {attr}={text!r} of <{el.tag}> must be finite numbers (no NaN or inf)"
+        )
     return vals
 
 
 def _float(el, attr, default, where):
+    """A finite number from ``el``'s attribute ``attr`` (``default`` when absent)."""
     text = el.get(attr) if el is not None else None
     if text is None:
         return float(default)
     try:
-        return float(text)
+        val = float(text)
     except ValueError:
-        raise ModelError(f"{where}: {attr}={text!r} is not a number") from None
+        raise ModelError(f"{where}: {attr}={text!r} is not a number (<{el.tag}>)") from None
+    if not np.isfinite(val):
+        raise ModelError(f"{where}: {attr}={text!r} of <{el.tag}> must be a finite number")
+    return val
+
+
+def _nonnegative(el, attr, default, where):
+    val = _float(el, attr, default, where)
+    if val < 0:
+        raise ModelError(f"{where}: {attr}={el.get(attr)!r} of <{el.tag}> must be ≥ 0")
+    return val
 
 
 def _origin(el, where):
@@ -105,21 +122,21 @@ def _joint(el) -> JointSpec:
         axis = axis / norm
     spec = JointSpec(name, kind, parent.get("link"), child.get("link"), _origin(el, where), axis)
     limit = el.find("limit")
-    if limit is not None and kind != "continuous":
-        spec.lower = _float(limit, "lower", -np.inf if kind != "revolute" else 0.0, where)
-        spec.upper = _float(limit, "upper", np.inf if kind != "revolute" else 0.0, where)
-        if spec.lower == spec.upper == 0.0 and kind == "revolute":
-            spec.lower, spec.upper = -np.inf, np.inf  # limits omitted
-        if spec.lower > spec.upper:
-            raise ModelError(f"{where}: limit lower={spec.lower} > upper={spec.upper}")
     if limit is not None:
-        spec.velocity = _float(limit, "velocity", np.inf, where)
-        spec.effort = _float(limit, "effort", np.inf, where)
+        # the URDF spec: lower and upper default to 0 (lower = upper = 0 locks the
+        # joint, as in Pinocchio); a continuous joint has no position limits
+        lower, upper = _float(limit, "lower", 0.0, where), _float(limit, "upper", 0.0, where)
+        if kind != "continuous":
+            if lower > upper:
+                raise ModelError(
+                    f"{where}: <limit> lower={lower} > upper={upper} (need lower ≤ upper)"
+                )
+            spec.lower, spec.upper = lower, upper
+        spec.velocity = _nonnegative(limit, "velocity", np.inf, where)
+        spec.effort = _nonnegative(limit, "effort", np.inf, where)
     dyn = el.find("dynamics")
-    spec.damping = _float(dyn, "damping", 0.0, where)
-    spec.friction = _float(dyn, "friction", 0.0, where)
-    if spec.damping < 0 or spec.friction < 0:
-        raise ModelError(f"{where}: damping and friction must be ≥ 0")
+    spec.damping = _nonnegative(dyn, "damping", 0.0, where)
+    spec.friction = _nonnegative(dyn, "friction", 0.0, where)
     mimic = el.find("mimic")
     if mimic is not None:
         if mimic.get("joint") is None:

@@ -204,3 +204,117 @@ def test_joint_order_of_a_branched_tree_is_pinocchios():
         np.testing.assert_allclose(
             T[i], data.oMf[model.getFrameId(name, pin.BODY)].homogeneous, atol=1e-12, err_msg=name
         )
+
+
+def _one_joint(kind, limit, name="j", extra=""):
+    return (
+        f'<robot name="t"><link name="base"/>{link("a")}<joint name="{name}" type="{kind}">'
+        f'<parent link="base"/><child link="a"/><axis xyz="0 0 1"/>{limit}{extra}</joint></robot>'
+    )
+
+
+@pytest.mark.parametrize(
+    ("kind", "limit"),
+    [
+        ("prismatic", '<limit upper="0.5" effort="3" velocity="2"/>'),
+        ("prismatic", '<limit lower="-0.25" effort="3" velocity="2"/>'),
+        ("prismatic", '<limit lower="0" upper="0" effort="3" velocity="2"/>'),
+        ("revolute", '<limit lower="0" upper="0" effort="3" velocity="2"/>'),
+        ("revolute", '<limit effort="3" velocity="2"/>'),
+        ("revolute", '<limit upper="1.5" effort="3" velocity="2"/>'),
+        ("revolute", '<limit lower="-1" upper="2" effort="0" velocity="0"/>'),
+    ],
+)
+def test_position_limits_default_to_zero_as_the_urdf_spec_and_pinocchio(kind, limit):
+    """A missing lower or upper is 0 (URDF spec); lower = upper = 0 is a locked joint
+    [0, 0], not an unlimited one: the limits Pinocchio reads from the same file."""
+    import pinocchio as pin
+
+    text = _one_joint(kind, limit)
+    model = pin.buildModelFromXML(text)
+    lim = rr.load_urdf(text).limits
+    np.testing.assert_array_equal(lim.lower, model.lowerPositionLimit)
+    np.testing.assert_array_equal(lim.upper, model.upperPositionLimit)
+    np.testing.assert_array_equal(lim.velocity, model.velocityLimit)
+    np.testing.assert_array_equal(lim.effort, model.effortLimit)
+
+
+def test_continuous_joint_with_a_limit_element_stays_unbounded():
+    lim = rr.load_urdf(
+        _one_joint("continuous", '<limit lower="-1" upper="1" effort="3" velocity="2"/>')
+    ).limits
+    assert lim.lower[0] == -np.inf and lim.upper[0] == np.inf
+    assert lim.effort[0] == 3.0 and lim.velocity[0] == 2.0
+
+
+@pytest.mark.parametrize("attr", ["velocity", "effort"])
+def test_negative_velocity_and_effort_limits_are_refused(attr):
+    v = {"velocity": "2", "effort": "3", attr: "-1"}
+    limit = f'<limit lower="-1" upper="1" effort="{v["effort"]}" velocity="{v["velocity"]}"/>'
+    text = _one_joint("revolute", limit)
+    with pytest.raises(rr.ModelError, match=f"joint 'j': {attr}='-1' of <limit> must be ≥ 0"):
+        rr.load_urdf(text)
+
+
+_NUMBERS = (
+    '<robot name="t"><link name="base"/>'
+    '<link name="arm"><inertial><origin xyz="{com}" rpy="{irpy}"/><mass value="{mass}"/>'
+    '<inertia ixx="{ixx}" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.015"/></inertial></link>'
+    '<link name="hand"><inertial><mass value="0.5"/>'
+    '<inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>'
+    '<joint name="j" type="revolute"><parent link="base"/><child link="arm"/>'
+    '<origin xyz="{xyz}" rpy="{rpy}"/><axis xyz="{axis}"/>'
+    '<limit lower="{lower}" upper="{upper}" effort="{effort}" velocity="{velocity}"/>'
+    '<dynamics damping="{damping}" friction="{friction}"/></joint>'
+    '<joint name="k" type="revolute"><parent link="arm"/><child link="hand"/>'
+    '<origin xyz="0.3 0 0"/><axis xyz="0 1 0"/>'
+    '<limit lower="-1" upper="1" effort="1" velocity="1"/>'
+    '<mimic joint="j" multiplier="{multiplier}" offset="{offset}"/></joint></robot>'
+)
+_GOOD = dict(
+    com="0.1 0 0",
+    irpy="0 0 0",
+    mass="1",
+    ixx="0.01",
+    xyz="0 0 0.1",
+    rpy="0 0 0",
+    axis="0 0 1",
+    lower="-1",
+    upper="1",
+    effort="5",
+    velocity="2",
+    damping="0.1",
+    friction="0.05",
+    multiplier="1",
+    offset="0",
+)
+
+
+def test_the_number_template_loads():
+    assert rr.load_urdf(_NUMBERS.format(**_GOOD)).joint_names == ("j",)
+
+
+@pytest.mark.parametrize(
+    ("attr", "value", "match"),
+    [
+        ("xyz", "0 nan 0.1", "joint 'j': xyz='0 nan 0.1' of <origin>"),
+        ("rpy", "0 inf 0", "joint 'j': rpy='0 inf 0' of <origin>"),
+        ("axis", "0 0 nan", "joint 'j': xyz='0 0 nan' of <axis>"),
+        ("lower", "-inf", "joint 'j': lower='-inf' of <limit>"),
+        ("upper", "nan", "joint 'j': upper='nan' of <limit>"),
+        ("effort", "inf", "joint 'j': effort='inf' of <limit>"),
+        ("velocity", "nan", "joint 'j': velocity='nan' of <limit>"),
+        ("damping", "nan", "joint 'j': damping='nan' of <dynamics>"),
+        ("friction", "inf", "joint 'j': friction='inf' of <dynamics>"),
+        ("multiplier", "nan", "joint 'k': multiplier='nan' of <mimic>"),
+        ("offset", "-inf", "joint 'k': offset='-inf' of <mimic>"),
+        ("mass", "nan", "link 'arm': value='nan' of <mass>"),
+        ("ixx", "inf", "link 'arm': ixx='inf' of <inertia>"),
+        ("com", "0 0 nan", "link 'arm': xyz='0 0 nan' of <origin>"),
+        ("irpy", "nan 0 0", "link 'arm': rpy='nan 0 0' of <origin>"),
+    ],
+)
+def test_non_finite_numbers_are_refused_naming_element_attribute_and_value(attr, value, match):
+    text = _NUMBERS.format(**{**_GOOD, attr: value})
+    with pytest.raises(rr.ModelError, match=match + ".* finite"):
+        rr.load_urdf(text)
