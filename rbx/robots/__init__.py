@@ -44,5 +44,6 @@ from ._model import RobotParams as RobotParams
 from ._recursive import crba as crba
 from ._recursive import recursive_forward_dynamics as recursive_forward_dynamics
 from ._recursive import rnea as rnea
+from ._tree import InertiaWarning as InertiaWarning
 from ._tree import ModelError as ModelError
 from ._urdf import load_urdf as load_urdf

@@ -17,6 +17,7 @@ follows the XML).
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import jax.numpy as jnp
 import numpy as np
@@ -34,7 +35,7 @@ class ModelError(ValueError):
 @dataclasses.dataclass
 class LinkSpec:
     name: str
-    mass: float | None  # None: no inertial data
+    mass: float  # [kg]; 0 for a massless frame
     com: np.ndarray  # (3,) in the link frame
     inertia: np.ndarray  # (3, 3) about the CoM, link-frame axes
 
@@ -57,30 +58,100 @@ class JointSpec:
     mimic: tuple[str, float, float] | None = None  # (master, multiplier, offset)
 
 
-def check_inertia(link: LinkSpec, *, tol: float = 1e-9) -> None:
-    """Raise ModelError naming the link unless m ≥ 0 and I is symmetric PSD with
-    principal moments obeying the triangle inequality I₁ + I₂ ≥ I₃ (and a
-    massless link carries no inertia)."""
+class InertiaWarning(UserWarning):
+    """A link's inertia tensor was slightly outside the physical set (rounding in the
+    file) and was replaced by the nearest physical tensor; the message names the
+    link and the correction."""
+
+
+# An inertia tensor whose principal moments miss the physical set by at most
+# max(INERTIA_RTOL · λ_max, INERTIA_ATOL) is a rounded physical tensor: accepted,
+# projected onto the set, with an InertiaWarning. 1e-6 relative is what printing
+# six or seven significant digits leaves; 1e-7 kg·m² absolute is what printing
+# seven decimals in kg·m² leaves (each eigenvalue moves by at most the spectral
+# norm of the rounding error, ≤ 3 × half a unit of the last digit), and is the
+# inertia of 10 g at 3 mm, below anything a robot's dynamics resolves. Beyond
+# it the tensor is refused. Violations below 1e-9 · λ_max (floating-point
+# rounding of the eigenvalues) are accepted unchanged, without a warning.
+INERTIA_RTOL = 1e-6
+INERTIA_ATOL = 1e-7  # kg·m²
+_SILENT_RTOL = 1e-9
+# principal moments λ are physical exactly when A λ ≥ 0: the second moments
+# J_i = (λ_j + λ_k − λ_i)/2 of some mass distribution are non-negative (the
+# triangle inequalities, which imply λ ≥ 0)
+_TRIANGLE = np.array([[-1.0, 1.0, 1.0], [1.0, -1.0, 1.0], [1.0, 1.0, -1.0]])
+
+
+def _nearest_principal_moments(lam: np.ndarray) -> np.ndarray:
+    """Euclidean projection of λ ``(3,)`` onto the cone {A λ ≥ 0}: the closest of the
+    projections onto each face (active set) that is feasible."""
+    best, best_d = np.zeros(3), float(lam @ lam)  # all three active: the apex 0
+    for active in ([0], [1], [2], [0, 1], [0, 2], [1, 2], []):
+        A = _TRIANGLE[active]
+        x = lam - A.T @ np.linalg.solve(A @ A.T, A @ lam) if active else lam
+        if np.all(_TRIANGLE @ x >= -1e-15 * max(np.abs(lam).max(), 1e-300)):
+            d = float((x - lam) @ (x - lam))
+            if d < best_d:
+                best, best_d = x, d
+    return best
+
+
+def check_inertia(link: LinkSpec) -> np.ndarray:
+    """The link's inertia tensor if it is physical, else the nearest physical one
+    (a slightly off tensor, see ``INERTIA_RTOL``), else ModelError naming the link.
+
+    Physical: m ≥ 0 finite, a finite centre of mass, I finite and symmetric with
+    principal moments obeying the triangle inequalities I₁ + I₂ ≥ I₃ (which imply
+    I ≥ 0), and no inertia without mass. A tensor within
+    max(``INERTIA_RTOL`` · λ_max, ``INERTIA_ATOL``) of that set is replaced by its
+    nearest point in the Frobenius norm (same principal axes, the principal moments
+    projected onto the set) with an :class:`InertiaWarning`.
+
+    Returns:
+        the inertia to use, ``(3, 3)`` [kg·m²].
+    """
     m, I = link.mass, np.asarray(link.inertia, float)
+    where = f"link {link.name!r}"
     if not np.isfinite(m) or m < 0:
-        raise ModelError(f"link {link.name!r}: mass must be ≥ 0, got {m}")
-    if not np.all(np.isfinite(I)) or not np.all(np.isfinite(link.com)):
-        raise ModelError(f"link {link.name!r}: non-finite inertia or centre of mass")
+        raise ModelError(f"{where}: mass must be ≥ 0 (and finite), got {m}")
+    if not np.all(np.isfinite(I)):
+        raise ModelError(f"{where}: inertia must be finite, got {I.tolist()}")
+    if not np.all(np.isfinite(link.com)):
+        raise ModelError(f"{where}: centre of mass must be finite, got {list(link.com)}")
     scale = max(float(np.abs(I).max()), 1e-300)
-    if np.abs(I - I.T).max() > tol * scale:
-        raise ModelError(f"link {link.name!r}: inertia tensor is not symmetric: {I.tolist()}")
+    if np.abs(I - I.T).max() > _SILENT_RTOL * scale:
+        raise ModelError(f"{where}: inertia tensor is not symmetric: {I.tolist()}")
     if m == 0 and np.abs(I).max() > 0:
-        raise ModelError(f"link {link.name!r}: mass 0 with a non-zero inertia tensor")
-    ev = np.linalg.eigvalsh(0.5 * (I + I.T))
-    if ev[0] < -tol * scale:
-        raise ModelError(
-            f"link {link.name!r}: inertia tensor has a negative principal moment {ev[0]:.3g}"
+        raise ModelError(f"{where}: mass 0 with a non-zero inertia tensor {I.tolist()}")
+    ev, vec = np.linalg.eigh(0.5 * (I + I.T))
+    lam_max = max(float(np.abs(ev).max()), 1e-300)
+    negative, triangle = -ev[0], ev[2] - ev[0] - ev[1]
+    violation = max(negative, triangle)
+    if violation <= _SILENT_RTOL * lam_max:
+        return I
+    tol = max(INERTIA_RTOL * lam_max, INERTIA_ATOL)
+    if violation > tol:
+        what = (
+            f"has a negative principal moment {ev[0]:.6g}"
+            if negative > 0
+            else f"has principal moments {ev.tolist()} that violate the triangle inequality "
+            f"I1 + I2 >= I3 by {triangle:.3g}"
         )
-    if ev[0] + ev[1] < ev[2] - tol * scale:
         raise ModelError(
-            f"link {link.name!r}: principal moments {ev.tolist()} violate the triangle "
-            f"inequality I1 + I2 >= I3"
+            f"{where}: inertia tensor {what} [kg·m²], beyond the rounding tolerance "
+            f"max({INERTIA_RTOL:g}·λ_max, {INERTIA_ATOL:g}) = {tol:.3g}"
         )
+    lam = _nearest_principal_moments(ev)
+    fixed = vec @ np.diag(lam) @ vec.T
+    warnings.warn(
+        f"{where}: inertia tensor with principal moments {ev.tolist()} is outside the "
+        f"physical set by {violation:.3g} kg·m² (rounding, within max({INERTIA_RTOL:g}·λ_max, "
+        f"{INERTIA_ATOL:g})); replaced by the nearest physical tensor, principal moments "
+        f"{lam.tolist()} (Frobenius change {np.linalg.norm(fixed - I):.3g})",
+        InertiaWarning,
+        stacklevel=4,
+    )
+    return fixed
 
 
 def check_joint(j: JointSpec) -> None:
@@ -206,20 +277,15 @@ def build_robot(
     """
     if sibling_order not in SIBLING_ORDERS:
         raise ValueError(f"sibling_order must be one of {SIBLING_ORDERS}, got {sibling_order!r}")
-    for lk in links:
-        if lk.mass is not None:
-            check_inertia(lk)
+    checked = []
+    for lk in links:  # a loop, not a comprehension: the warning's stacklevel reaches the caller
+        checked.append(dataclasses.replace(lk, inertia=check_inertia(lk)))
+    links = checked
     for j in joints:
         check_joint(j)
     root, children, _ = _children_and_root(links, joints, sibling_order)
     order = _depth_first(root, children, len(links))
     spec = {lk.name: lk for lk in links}
-    for lname, _ in order[1:]:
-        if spec[lname].mass is None:
-            raise ModelError(
-                f"link {lname!r} has no <inertial> (mass, inertia); give one (mass 0 and a zero "
-                f"inertia for a pure frame)"
-            )
     coords, cindex = _coordinates(order)
 
     link_index, link_parent, link_joint, link_body, link_offset = {}, [], [], [], []
@@ -263,7 +329,7 @@ def build_robot(
     dt = dtype or jnp.result_type(float)
     names = [n for n, _ in order]
     params = RobotParams(
-        mass=jnp.asarray([spec[n].mass or 0.0 for n in names], dt),
+        mass=jnp.asarray([spec[n].mass for n in names], dt),
         com=jnp.asarray(np.stack([spec[n].com for n in names]), dt),
         inertia=jnp.asarray(np.stack([spec[n].inertia for n in names]), dt),
         damping=jnp.asarray([j.damping for j in movers], dt).reshape(-1),

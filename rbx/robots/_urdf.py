@@ -83,8 +83,8 @@ def _link(el) -> LinkSpec:
     name = el.get("name")
     where = f"link {name!r}"
     inertial = el.find("inertial")
-    if inertial is None:
-        return LinkSpec(name, None, np.zeros(3), np.zeros((3, 3)))
+    if inertial is None:  # a massless frame (valid URDF; Pinocchio and ROS load it)
+        return LinkSpec(name, 0.0, np.zeros(3), np.zeros((3, 3)))
     mass_el, inertia_el = inertial.find("mass"), inertial.find("inertia")
     if mass_el is None or inertia_el is None:
         raise ModelError(f"{where}: <inertial> needs both <mass> and <inertia>")
@@ -183,11 +183,18 @@ def load_urdf(source, *, mimic: bool = True, dtype=None) -> Robot:
         mass, inertias (rotated from the ``<inertial><origin>`` frame into the
         link frame), joint damping and friction; armature is 0 (URDF has none).
 
+    A link without ``<inertial>`` is a massless frame (mass 0, zero inertia). An
+    inertia tensor slightly outside the physical set (a rounded file, within
+    ``max(1e-6 · λ_max, 1e-7 kg·m²)``) is replaced by the nearest physical tensor
+    with an :class:`InertiaWarning` naming the link.
+
     Raises:
-        ModelError (a ValueError) naming the link or joint for malformed XML,
-        unsupported joint types (floating, planar), unknown link references,
-        links without ``<inertial>`` (except the root), negative masses or
-        inertia tensors that are not physical; FileNotFoundError for a missing file.
+        ModelError (a ValueError) naming the link or joint (and the attribute and
+        value, for numbers) for malformed XML, unsupported joint types (floating,
+        planar), unknown link references, duplicate names, numbers that do not
+        parse or are not finite, negative masses, velocity or effort limits,
+        damping or friction, inertia tensors that are not physical, and joints
+        that move no inertia; FileNotFoundError for a missing file.
     """
     root, _ = _read_root(source)
     links = [_link(el) for el in root.findall("link")]

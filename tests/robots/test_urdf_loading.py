@@ -80,7 +80,7 @@ def _two_links(joint_kind="revolute", inertial=None, extra=""):
         (_two_links("floating"), "joint 'j' has type 'floating'"),
         (_two_links("planar"), "joint 'j' has type 'planar'"),
         (_two_links("screw"), "joint 'j' has unknown type 'screw'"),
-        (_two_links(inertial='<link name="arm"/>'), "link 'arm' has no <inertial>"),
+        (_two_links(inertial='<link name="arm"/>'), "joint 'j' moves no mass"),
         (_two_links(inertial=link("arm", -1.0)), "link 'arm': mass must be ≥ 0"),
         (_two_links(inertial=link("arm", 1.0, I=(1, 0, 0, 1, 0, 3))), "link 'arm'.*triangle"),
         (_two_links(inertial=link("arm", 1.0, I=(-1, 0, 0, 1, 0, 1))), "link 'arm'.*negative"),
@@ -317,4 +317,89 @@ def test_the_number_template_loads():
 def test_non_finite_numbers_are_refused_naming_element_attribute_and_value(attr, value, match):
     text = _NUMBERS.format(**{**_GOOD, attr: value})
     with pytest.raises(rr.ModelError, match=match + ".* finite"):
+        rr.load_urdf(text)
+
+
+def test_a_link_without_inertial_is_a_massless_frame_as_in_pinocchio():
+    """A link with no <inertial> between two moving joints (valid URDF): massless, and
+    the dynamics of the tree match Pinocchio's, which loads it the same way."""
+    import pinocchio as pin
+
+    text = urdf(
+        "frame",
+        [
+            '<link name="base"/>',
+            link("a", 1.2, xyz="0.1 0 0"),
+            '<link name="bare"/>',
+            link("c", 0.7, xyz="0 0.1 0"),
+            joint("j1", "revolute", "base", "a"),
+            joint("j2", "revolute", "a", "bare", xyz="0.3 0 0", axis="0 1 0"),
+            joint("j3", "revolute", "bare", "c", xyz="0 0 0.2", axis="1 0 0"),
+        ],
+    )
+    robot = rr.load_urdf(text)
+    i = robot.link_index("bare")
+    assert float(robot.params.mass[i]) == 0.0
+    assert not np.any(robot.params.inertia[i]) and not np.any(robot.params.com[i])
+    model = pin.buildModelFromXML(text)
+    data = model.createData()
+    q = np.array([0.3, -0.5, 0.8])
+    M = pin.crba(model, data, q)
+    M = np.triu(M) + np.triu(M, 1).T
+    np.testing.assert_allclose(rr.crba(robot, robot.params, q), M, atol=1e-12)
+
+
+def _rounded_inertia_link(I):
+    ixx, ixy, ixz, iyy, iyz, izz = (repr(float(x)) for x in I)
+    return (
+        '<link name="arm"><inertial><origin xyz="0.1 0 0"/><mass value="0.8"/>'
+        f'<inertia ixx="{ixx}" ixy="{ixy}" ixz="{ixz}" iyy="{iyy}" iyz="{iyz}" izz="{izz}"/>'
+        "</inertial></link>"
+    )
+
+
+def _tensor(I):
+    ixx, ixy, ixz, iyy, iyz, izz = I
+    return np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+
+
+def test_a_rounded_inertia_is_projected_with_a_warning_naming_the_link():
+    """Smallest principal moment −3.5e-8 kg·m² (a published file's rounding), within
+    the tolerance max(1e-6 λ_max, 1e-7): accepted with an InertiaWarning; the tensor
+    used is the nearest physical one (same axes, moments projected onto the set)."""
+    R = np.linalg.qr(np.random.default_rng(3).normal(size=(3, 3)))[0]
+    lam = np.array([-3.5e-8, 0.004, 0.004])  # a thin rod, rounded
+    I = R @ np.diag(lam) @ R.T
+    vals = (I[0, 0], I[0, 1], I[0, 2], I[1, 1], I[1, 2], I[2, 2])
+    text = _two_links(inertial=_rounded_inertia_link(vals))
+    with pytest.warns(rr.InertiaWarning, match="link 'arm'.*nearest physical tensor"):
+        robot = rr.load_urdf(text)
+    got = np.asarray(robot.params.inertia[robot.link_index("arm")])
+    ev = np.linalg.eigvalsh(got)
+    assert ev[0] >= -1e-17 and ev[0] + ev[1] >= ev[2] - 1e-17
+    # both faces λ1 + λ2 ≥ λ3 and λ1 + λ3 ≥ λ2 are violated; the nearest point of
+    # their intersection (λ1 = 0, λ2 = λ3) is (0, 0.004, 0.004), which is physical
+    np.testing.assert_allclose(got, R @ np.diag([0.0, 0.004, 0.004]) @ R.T, atol=1e-15)
+    # a valid file loads without any warning
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rr.load_urdf(_two_links())
+
+
+def test_a_triangle_violation_within_tolerance_is_projected_onto_the_face():
+    lam = np.array([0.001, 0.002, 0.003 + 5e-8])  # I1 + I2 < I3 by 5e-8
+    text = _two_links(inertial=_rounded_inertia_link((lam[0], 0, 0, lam[1], 0, lam[2])))
+    with pytest.warns(rr.InertiaWarning, match="link 'arm'"):
+        robot = rr.load_urdf(text)
+    got = np.diag(np.asarray(robot.params.inertia[robot.link_index("arm")]))
+    # Euclidean projection onto the face λ3 = λ1 + λ2: move along (1, 1, −1)/√3
+    np.testing.assert_allclose(got, lam + 5e-8 / 3 * np.array([1, 1, -1]), rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("lam", [(-2e-7, 0.01, 0.01), (-1e-4, 0.1, 0.1), (0.001, 0.002, 0.0032)])
+def test_inertias_beyond_the_rounding_tolerance_are_refused(lam):
+    text = _two_links(inertial=_rounded_inertia_link((lam[0], 0, 0, lam[1], 0, lam[2])))
+    with pytest.raises(rr.ModelError, match="link 'arm': inertia tensor .*tolerance"):
         rr.load_urdf(text)
