@@ -318,7 +318,6 @@ def build_robot(
         link_body.append(len(bodies) - 1)
         link_offset.append(np.eye(4))
 
-    _check_moving_mass(order, spec, link_body, bodies)
     movers = [j for _, j in order if j is not None and j.kind in MOVING]
     limits = JointLimits(
         lower=np.array([j.lower for j in coords], float),
@@ -354,22 +353,102 @@ def build_robot(
         limits=limits,
         params=params,
     )
+    _check_moving_inertia(
+        robot,
+        np.array([spec[n].mass for n in names], float),
+        np.stack([spec[n].com for n in names]).astype(float),
+        np.stack([spec[n].inertia for n in names]).astype(float),
+        np.array([j.armature for j in movers], float).reshape(-1),
+    )
     return robot.replace(system=robot_system(robot))
 
 
-def _check_moving_mass(order, spec, link_body, bodies):
-    """Each moving joint must carry some mass or inertia (else M is singular)."""
-    B = len(bodies)
-    carried = np.zeros(B)
-    for (lname, _), b in zip(order, link_body, strict=True):
-        lk = spec[lname]
-        if lk.mass:
-            carried[b] += lk.mass + np.abs(lk.inertia).sum()
-    for b in reversed(range(1, B)):
-        carried[bodies[b].parent] += carried[b]
-    for b in range(1, B):
-        if carried[b] <= 0:
+def configuration_q0(limits: JointLimits) -> np.ndarray:
+    """The configuration the load-time checks use: the middle of each coordinate's
+    limits where both are finite, else 0 clipped into them, shape ``(n,)``."""
+    lo, hi = limits.lower, limits.upper
+    both = np.isfinite(lo) & np.isfinite(hi)
+    return np.where(both, 0.5 * (np.where(both, lo, 0) + np.where(both, hi, 0)), np.clip(0, lo, hi))
+
+
+def mass_matrix_diagonal(robot: Robot, mass, com, inertia, armature, q) -> tuple:
+    """Diagonal of M(q) and a bound on each entry's size, in NumPy (no JAX), ``(n,)`` each.
+
+    With ω_lk, v_lk the angular velocity and the velocity of link l's centre of mass
+    c_l for q̇ = e_k (each moving body b above l adds E_bk a_b, and E_bk a_b × (c_l − o_b)
+    for a revolute joint at o_b, or E_bk a_b for a prismatic one),
+
+        M_kk = Σ_l m_l |v_lk|² + ω_lkᵀ I_l ω_lk + Σ_b E_bk² armature_b,
+
+    computed from the offsets c_l − o_b (no large cancelling terms), and the bound
+    s_k = Σ_l m_l r_lk² + tr(I_l) w_lk² + Σ_b E_bk² armature_b ≥ M_kk with
+    r_lk = Σ_b |E_bk| (‖c_l − o_b‖ or 1), w_lk = Σ_{b revolute} |E_bk|.
+    """
+    bodies = robot.bodies
+    E = robot.mimic_matrix()
+    nb = len(bodies)
+    R, p = [np.eye(3)], [np.zeros(3)]
+    axis, anchor = np.zeros((nb, 3)), np.zeros((nb, 3))
+    rev = np.array([b.kind != PRISMATIC for b in bodies[1:]], float)
+    for i, body in enumerate(bodies[1:], start=1):
+        Ro = R[body.parent] @ body.origin[:3, :3]
+        po = p[body.parent] + R[body.parent] @ body.origin[:3, 3]
+        a = np.asarray(body.axis, float)
+        th = body.multiplier * q[body.coordinate] + body.offset
+        aw = Ro @ a
+        if body.kind == PRISMATIC:
+            R.append(Ro)
+            p.append(po + th * aw)
+        else:
+            K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+            R.append(
+                Ro @ (np.cos(th) * np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * np.outer(a, a))
+            )
+            p.append(po)
+        axis[i], anchor[i] = aw, po
+    above = np.zeros((nb, nb - 1))  # above[b, j]: moving body j + 1 is b or an ancestor of b
+    for b in range(1, nb):
+        above[b] = above[bodies[b].parent]
+        above[b, b - 1] = 1.0
+    lb = np.asarray(robot.link_body)
+    off = np.asarray(robot.link_offset)
+    Rl = np.stack([R[b] for b in lb]) @ off[:, :3, :3]
+    pl = np.stack([p[b] for b in lb]) + np.einsum(
+        "lij,lj->li", np.stack([R[b] for b in lb]), off[:, :3, 3]
+    )
+    c = pl + np.einsum("lij,lj->li", Rl, com)
+    Iw = Rl @ inertia @ np.swapaxes(Rl, -1, -2)
+    d = c[:, None, :] - anchor[None, 1:, :]  # (L, n_m, 3)
+    a = axis[1:]
+    v_b = rev[None, :, None] * np.cross(a[None], d) + (1 - rev)[None, :, None] * a[None]
+    mask = above[lb]  # (L, n_m)
+    v = np.einsum("lb,lbi,bk->lki", mask, v_b, E)
+    w = np.einsum("lb,b,bi,bk->lki", mask, rev, a, E)
+    arm = (E**2).T @ armature
+    diag = np.einsum("l,lki,lki->k", mass, v, v) + np.einsum("lki,lij,lkj->k", w, Iw, w) + arm
+    r = np.einsum("lb,lb,bk->lk", mask, rev * np.linalg.norm(d, axis=-1) + (1 - rev), np.abs(E))
+    wr = np.einsum("lb,b,bk->lk", mask, rev, np.abs(E))
+    tr = np.trace(inertia, axis1=-2, axis2=-1)
+    bound = np.einsum("l,lk->k", mass, r**2) + np.einsum("l,lk->k", tr, wr**2) + arm
+    return diag, bound
+
+
+def _check_moving_inertia(robot: Robot, mass, com, inertia, armature) -> None:
+    """Every coordinate must move some inertia at q0 (:func:`configuration_q0`): a
+    diagonal entry M_kk ≤ 1e-12 · s_k (:func:`mass_matrix_diagonal`), zero but for
+    rounding, makes the mass matrix singular there. This catches massless subtrees
+    and inertia that lies on the axis (a point mass on a revolute axis)."""
+    q0 = configuration_q0(robot.limits)
+    diag, bound = mass_matrix_diagonal(robot, mass, com, inertia, armature, q0)
+    for k, name in enumerate(robot.joint_names):
+        if diag[k] <= 1e-12 * bound[k]:
+            why = (
+                "its links are all massless"
+                if bound[k] == 0
+                else "its subtree's mass lies on its axis: a point mass on a revolute "
+                "axis, say, has no moment of inertia about it"
+            )
             raise ModelError(
-                f"joint {bodies[b].joint!r} moves no mass (its links are all massless): "
-                f"the mass matrix would be singular"
+                f"joint {name!r} moves no mass or inertia at q = {q0.tolist()} (M[{k}, {k}] = "
+                f"{diag[k]:.3g}; {why}): the mass matrix would be singular"
             )

@@ -403,3 +403,62 @@ def test_inertias_beyond_the_rounding_tolerance_are_refused(lam):
     text = _two_links(inertial=_rounded_inertia_link((lam[0], 0, 0, lam[1], 0, lam[2])))
     with pytest.raises(rr.ModelError, match="link 'arm': inertia tensor .*tolerance"):
         rr.load_urdf(text)
+
+
+_POINT = (0, 0, 0, 0, 0, 0)
+
+
+@pytest.mark.parametrize(
+    ("parts", "culprit"),
+    [
+        # a point mass on the axis of the only (revolute) joint
+        ([link("a", 1.0, xyz="0 0 0.3", I=_POINT), joint("j", "revolute", "base", "a")], "j"),
+        # a massless link, then a slide along the first joint's axis carrying a point
+        # mass on that axis: the slide moves it, the revolute joint above does not
+        (
+            [
+                link("a", 0.0, I=_POINT),
+                link("b", 2.0, xyz="0 0 0.1", I=_POINT),
+                joint("j1", "revolute", "base", "a", xyz="0.2 0.1 0", axis="0 0 1"),
+                joint("j2", "prismatic", "a", "b", xyz="0 0 0.4", axis="0 0 1"),
+            ],
+            "j1",
+        ),
+        # a thin rod along the axis has inertia, but none about the axis
+        (
+            [
+                link("a", 1.0, xyz="0 0 0.3", I=(0.01, 0, 0, 0.01, 0, 0)),
+                joint("j", "revolute", "base", "a"),
+            ],
+            "j",
+        ),
+    ],
+)
+def test_a_joint_that_moves_no_inertia_about_its_axis_is_refused(parts, culprit):
+    """Pinocchio loads these, and its mass matrix has a zero diagonal entry for the
+    culprit (forward dynamics would divide by zero); rbx refuses them at load."""
+    import pinocchio as pin
+
+    text = urdf("singular", ['<link name="base"/>', *parts])
+    model = pin.buildModelFromXML(text)
+    M = pin.crba(model, model.createData(), pin.neutral(model))
+    assert abs(M[model.getJointId(culprit) - 1, model.getJointId(culprit) - 1]) < 1e-15
+    with pytest.raises(rr.ModelError, match=f"joint '{culprit}' moves no mass or inertia"):
+        rr.load_urdf(text)
+
+
+def test_a_point_mass_off_the_axis_loads_and_has_finite_dynamics():
+    text = urdf(
+        "pendulum",
+        [
+            '<link name="base"/>',
+            link("a", 1.0, xyz="0.3 0 0", I=_POINT),
+            joint("j", "revolute", "base", "a", axis="0 1 0"),
+        ],
+    )
+    robot = rr.load_urdf(text)
+    qdd = rr.recursive_forward_dynamics(
+        robot, robot.params, jnp.zeros(1), jnp.zeros(1), jnp.zeros(1)
+    )
+    # a point pendulum at angle 0 (horizontal), g = 9.81 along −z: q̈ = g / l
+    np.testing.assert_allclose(qdd, [9.81 / 0.3], rtol=1e-12)
