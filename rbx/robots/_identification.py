@@ -33,7 +33,11 @@ parameters are β = K θ = θ_1 + R θ_2 and τ = Y_1 β exactly, Y_1 = Y[:, kep
 J = [[½ tr(I) 𝟙 − I, h], [hᵀ, m]] (4×4) is positive definite exactly when
 m > 0 and the inertia about the centre of mass has positive principal moments
 obeying the strict triangle inequality (the inertia of some positive mass
-density). Rucker & Wensing (2022) parameterise J = U Uᵀ with
+density). A massless body (π = 0, a pure frame a model may carry) is
+physically consistent too (:func:`is_physically_consistent`), but J = 0 has
+no log-Cholesky point; :func:`log_cholesky_from_inertial` gives it the finite
+point of a 1e-12 kg body (``MASSLESS_FLOOR``). Rucker & Wensing (2022)
+parameterise J = U Uᵀ with
 
     U = e^α [[e^{d₁}, s₁₂, s₁₃, t₁], [0, e^{d₂}, s₂₃, t₂], [0, 0, e^{d₃}, t₃], [0, 0, 0, 1]],
 
@@ -469,13 +473,25 @@ def inertial_from_log_cholesky(z) -> Array:
     return inertial_from_pseudo(U @ jnp.swapaxes(U, -1, -2))
 
 
+# A massless body (π = 0, J = 0) has no log-Cholesky point (log 0); it maps to the
+# point of J = MASSLESS_FLOOR · 𝟙₄: m = 1e-12 kg, c = 0, I = 2e-12 𝟙 kg·m² about
+# the origin, z = [½ ln 1e-12, 0, …, 0] (finite, with finite derivatives).
+MASSLESS_FLOOR = 1e-12
+
+
 def log_cholesky_from_inertial(pi) -> Array:
     """z with :func:`inertial_from_log_cholesky` (z) = π, for π whose pseudo-inertia is
-    positive definite (NaN otherwise), shape ``(…, 10)``.
+    positive definite, shape ``(…, 10)``.
 
     U Uᵀ = J with U upper triangular: U = X L X, L = chol(X J X), X the exchange matrix.
+    A massless body (π = 0 exactly, physically consistent but not representable:
+    e^α > 0) gets the finite z of J = ``MASSLESS_FLOOR`` · 𝟙₄ (m = 1e-12 kg,
+    I = 2e-12 𝟙 kg·m²), with zero derivative with respect to π there. Any other π
+    whose pseudo-inertia is not positive definite gives NaN.
     """
     J = pseudo_inertia(pi)
+    massless = jnp.all(jnp.asarray(pi) == 0, axis=-1)
+    J = jnp.where(massless[..., None, None], MASSLESS_FLOOR * jnp.eye(4, dtype=J.dtype), J)
     X = jnp.eye(4, dtype=J.dtype)[::-1]
     U = X @ jnp.linalg.cholesky(X @ J @ X) @ X
     e = U[..., 3, 3]
@@ -499,9 +515,12 @@ def log_cholesky_from_inertial(pi) -> Array:
 
 
 def is_physically_consistent(pi, *, tol: float = 0.0) -> np.ndarray:
-    """Whether each body's pseudo-inertia is positive definite: λ_min(J) > tol·λ_max(J)."""
+    """Whether each body is physical: its pseudo-inertia is positive definite,
+    λ_min(J) > tol·λ_max(J), or the body is massless (π = 0: no mass, no first
+    moment, no inertia), shape ``(…,)``."""
+    pi = np.asarray(pi)
     ev = np.linalg.eigvalsh(np.asarray(pseudo_inertia(pi)))
-    return ev[..., 0] > tol * np.abs(ev[..., -1])
+    return (ev[..., 0] > tol * np.abs(ev[..., -1])) | np.all(pi == 0, axis=-1)
 
 
 # ---------------------------------------------------------------------------

@@ -96,7 +96,7 @@ def _nearest_principal_moments(lam: np.ndarray) -> np.ndarray:
     return best
 
 
-def check_inertia(link: LinkSpec) -> np.ndarray:
+def check_inertia(link: LinkSpec, *, tol: float = _SILENT_RTOL) -> np.ndarray:
     """The link's inertia tensor if it is physical, else the nearest physical one
     (a slightly off tensor, see ``INERTIA_RTOL``), else ModelError naming the link.
 
@@ -106,6 +106,9 @@ def check_inertia(link: LinkSpec) -> np.ndarray:
     max(``INERTIA_RTOL`` · λ_max, ``INERTIA_ATOL``) of that set is replaced by its
     nearest point in the Frobenius norm (same principal axes, the principal moments
     projected onto the set) with an :class:`InertiaWarning`.
+
+    Violations up to ``tol`` · λ_max (rounding of the eigenvalues) are accepted
+    unchanged, without a warning.
 
     Returns:
         the inertia to use, ``(3, 3)`` [kg·m²].
@@ -119,7 +122,7 @@ def check_inertia(link: LinkSpec) -> np.ndarray:
     if not np.all(np.isfinite(link.com)):
         raise ModelError(f"{where}: centre of mass must be finite, got {list(link.com)}")
     scale = max(float(np.abs(I).max()), 1e-300)
-    if np.abs(I - I.T).max() > _SILENT_RTOL * scale:
+    if np.abs(I - I.T).max() > tol * scale:
         raise ModelError(f"{where}: inertia tensor is not symmetric: {I.tolist()}")
     if m == 0 and np.abs(I).max() > 0:
         raise ModelError(f"{where}: mass 0 with a non-zero inertia tensor {I.tolist()}")
@@ -127,7 +130,7 @@ def check_inertia(link: LinkSpec) -> np.ndarray:
     lam_max = max(float(np.abs(ev).max()), 1e-300)
     negative, triangle = -ev[0], ev[2] - ev[0] - ev[1]
     violation = max(negative, triangle)
-    if violation <= _SILENT_RTOL * lam_max:
+    if violation <= tol * lam_max:
         return I
     tol = max(INERTIA_RTOL * lam_max, INERTIA_ATOL)
     if violation > tol:

@@ -233,3 +233,59 @@ def test_regressor_on_prismatic_continuous_and_mimic_joints(name):
     ref = np.asarray(jax.vmap(lambda *x: rr.rnea(rob, P, *x))(q, qd, qdd))
     ref = ref + (np.asarray(d) * rate + np.asarray(f) * np.sign(rate)) @ E
     assert np.abs(Y @ theta - ref).max() <= TOL * max(1.0, np.abs(ref).max()), name
+
+
+def test_a_massless_body_is_consistent_and_has_a_finite_log_cholesky_start():
+    """A link without <inertial> between two joints makes a massless body (π = 0):
+    physically consistent; its log-Cholesky point is the finite floor (a 1e-12 kg
+    body), with finite derivatives, and the other bodies still round-trip."""
+    from _robot_models import joint, link, urdf
+
+    from rbx.robots._identification import MASSLESS_FLOOR
+
+    text = urdf(
+        "frame",
+        [
+            '<link name="base"/>',
+            link("a", 1.2, xyz="0.1 0 0"),
+            '<link name="bare"/>',
+            link("c", 0.7, xyz="0 0.1 0"),
+            joint("j1", "revolute", "base", "a"),
+            joint("j2", "revolute", "a", "bare", xyz="0.3 0 0", axis="0 1 0"),
+            joint("j3", "revolute", "bare", "c", xyz="0 0 0.2", axis="1 0 0"),
+        ],
+    )
+    rob = rr.load_urdf(text)
+    pi = np.asarray(rr.inertial_parameters(rob, rob.params))
+    assert not np.any(pi[1]) and np.all(pi[[0, 2], 0] > 0)
+    assert rr.is_physically_consistent(pi).all()
+    z = rr.log_cholesky_from_inertial(jnp.asarray(pi))
+    assert np.all(np.isfinite(np.asarray(z)))
+    np.testing.assert_allclose(z[1], [0.5 * np.log(MASSLESS_FLOOR)] + [0.0] * 9, atol=1e-12)
+    back = np.asarray(rr.inertial_from_log_cholesky(z))
+    np.testing.assert_allclose(back[[0, 2]], pi[[0, 2]], rtol=1e-12, atol=1e-14)
+    # the floor: m = 1e-12 kg, h = 0, I = 2e-12 𝟙 about the origin
+    np.testing.assert_allclose(back[1], [1e-12, 0, 0, 0, 2e-12, 0, 2e-12, 0, 0, 2e-12], atol=1e-24)
+    assert rr.is_physically_consistent(back).all()
+    Jz = jax.jacfwd(rr.log_cholesky_from_inertial)(jnp.asarray(pi))
+    assert np.all(np.isfinite(np.asarray(Jz)))
+    g = jax.grad(lambda p: jnp.sum(rr.log_cholesky_from_inertial(p) ** 2))(jnp.asarray(pi))
+    assert np.all(np.isfinite(np.asarray(g)))
+    # and the consistent fit's start is finite
+    from rbx.robots._identification import consistent_start
+
+    z0, w0, _ = consistent_start(rob, rob.params)
+    assert np.all(np.isfinite(np.asarray(z0))) and np.all(np.isfinite(np.asarray(w0)))
+
+
+def test_zero_inertial_parameters_are_consistent_and_not_nan_in_log_cholesky():
+    pi = np.zeros((2, 10))
+    pi[0] = _random_valid_inertial(np.random.default_rng(1), 1)[0]
+    assert rr.is_physically_consistent(pi).tolist() == [True, True]
+    z = np.asarray(rr.log_cholesky_from_inertial(jnp.asarray(pi)))
+    assert np.all(np.isfinite(z))
+    # a mass-0 body with inertia is still inconsistent, and has no log-Cholesky point
+    bad = np.zeros((1, 10))
+    bad[0, 4] = bad[0, 6] = bad[0, 9] = 1.0
+    assert not rr.is_physically_consistent(bad).any()
+    assert np.isnan(np.asarray(rr.log_cholesky_from_inertial(jnp.asarray(bad)))).any()
