@@ -14,12 +14,17 @@ Coulomb friction f_j and armature a_j. The full vector is
 
 **Regressor.** The motor torque is linear in θ,
 
-    τ = M(q) q̈ + C(q, q̇) q̇ + G(q) + Eᵀ (d ⊙ θ̇ + f ⊙ sign θ̇) = Y(q, q̇, q̈) θ,
+    τ − τ_s(q) = M(q) q̈ + C(q, q̇) q̇ + G_g(q) + Eᵀ (d ⊙ θ̇ + f ⊙ sign θ̇) = Y(q, q̇, q̈) θ,
+
+with G_g the gravity torque and τ_s = Eᵀ (k ⊙ (θ − θ_s)) the joint springs'
+(``params.stiffness``, ``params.spring_reference``: known, not part of θ; zero
+for a URDF),
 
 and Y is built by the Newton–Euler recursion (:func:`torque_regressor`): each
 body's wrench is linear in its π_b, and its Jacobian Φ_b = ∂F_b/∂π_b is taken by
 forward-mode autodiff (exact), then projected onto the joint screws above it.
-Y θ equals :func:`motor_torque` (:func:`rbx.robots.rnea` plus the joint terms).
+Y θ + τ_s equals :func:`motor_torque` (:func:`rbx.robots.rnea` plus the joint
+terms and the springs).
 
 **Base parameters.** Some columns of Y are zero or linear combinations of
 others for every state (a body's mass never acts on the first joint of a
@@ -70,7 +75,7 @@ from ..identification import (
     gauss_newton_uncertainty,
 )
 from ..identification._optimize import adam_descent, minimise
-from ._lagrangian import _frames
+from ._lagrangian import _frames, joint_spring_torque
 from ._model import PRISMATIC, Robot, RobotParams, body_inertias
 from ._recursive import rnea
 
@@ -196,12 +201,14 @@ def motor_torque(robot: Robot, params: RobotParams, q, qd, qdd) -> Array:
     """τ = M q̈ + C q̇ + G + Eᵀ (d ⊙ θ̇ + f ⊙ sign θ̇) [N·m or N], shape ``(n,)``.
 
     The torque a motor applies along (q, q̇, q̈): :func:`rbx.robots.rnea`
-    (armature included) plus the joint damping and Coulomb friction it overcomes.
+    (armature included) plus the joint damping and Coulomb friction it overcomes
+    and the joint springs' torque τ_s = Eᵀ (k ⊙ (θ − θ_s)) it holds (G includes it).
     """
     tau = rnea(robot, params, q, qd, qdd)
     E = jnp.asarray(robot.mimic_matrix(), tau.dtype)
     rate = E @ jnp.asarray(qd, tau.dtype)
-    return tau + E.T @ (params.damping * rate + params.friction * jnp.sign(rate))
+    spring = joint_spring_torque(robot, params, jnp.asarray(q, tau.dtype))
+    return tau + E.T @ (params.damping * rate + params.friction * jnp.sign(rate)) + spring
 
 
 def _body_wrench(pi, w, v, dw, dv):
@@ -223,7 +230,8 @@ def _to_body(R, p, w, v):
 
 
 def torque_regressor(robot: Robot, params: RobotParams, q, qd, qdd) -> Array:
-    """Y(q, q̇, q̈) with τ = Y θ (see :func:`motor_torque`), shape ``(n, P)``.
+    """Y(q, q̇, q̈) with τ = Y θ + τ_s (see :func:`motor_torque`; τ_s the joint
+    springs' torque, known, not in θ), shape ``(n, P)``.
 
     Recursive Newton–Euler: world twists V_b = V_p + S_b θ̇_b and spatial
     accelerations A_b = A_p + (V_b × S_b) θ̇_b + S_b θ̈_b (A_base = (0, −g)),
@@ -636,6 +644,9 @@ def fit_inertial_parameters(
        Since ‖τ − Y θ‖² = ‖τ − Y_b β̂‖² + ‖R_b (K θ − β̂)‖² (Y_b = Q_b R_b), the
        iterations run on the r-dimensional second term.
 
+    The joint springs (``prior.stiffness``, ``prior.spring_reference``) are
+    known: their torque is subtracted from ``tau`` before the fit.
+
     Args:
         q, qd, qdd, tau: samples, each ``(T, n)`` [rad, rad/s, rad/s², N·m].
         basis: from :func:`base_parameters`.
@@ -653,7 +664,8 @@ def fit_inertial_parameters(
             raise ValueError(f"{name} has non-finite entries")
     prior = robot.params if prior is None else prior
     W = stacked_regressor(robot, prior, q, qd, qdd)
-    t = tau.reshape(-1)
+    springs = jax.vmap(lambda x: joint_spring_torque(robot, prior, x))(q.astype(W.dtype))
+    t = (tau - springs).reshape(-1)  # the springs are known: Y θ = τ − τ_s
     est, lo, hi = _base_least_squares(basis.base_regressor(W), t, level=level)
     z0, w0, s = consistent_start(robot, prior)
     dt = W.dtype
@@ -721,6 +733,7 @@ def _excitation_terms(robot, params, idx, c, lims, base_frequency, n_samples):
     sv = jnp.linalg.svd(Yb / jnp.sqrt(n_samples), compute_uv=False)
     logdet = 2 * jnp.sum(jnp.log(sv))
     tau = jnp.einsum("tnp,p->tn", Y, parameter_vector(robot, params))
+    tau = tau + jax.vmap(lambda x: joint_spring_torque(robot, params, x))(q)
     half = 0.5 * (hi - lo)
     viol = (
         jnp.maximum(q - hi, lo - q) / half,

@@ -6,9 +6,11 @@ that origin,
 
     T = Σ_b ½ V_bᵀ 𝒢_b V_b + ½ Σ_j a_j θ̇_j²
       = Σ_b ½ (ω_b·I_b ω_b + 2 ω_b·(h_b × v_b) + m_b v_b·v_b) + ½ Σ_j a_j θ̇_j²
-    V = −g · Σ_b (m_b p_b + R_b h_b)
+    V = −g · Σ_b (m_b p_b + R_b h_b) + ½ Σ_j k_j (θ_j − θ_s,j)²
 
-(a_j: armature of moving joint j, θ̇ = E q̇). The non-conservative force is
+(a_j: armature of moving joint j, θ = E q + θ₀ and θ̇ = E q̇; k_j, θ_s,j its
+spring's stiffness and rest value, so the springs' part of G is
+Eᵀ (k ⊙ (θ − θ_s)), :func:`joint_spring_torque`). The non-conservative force is
 viscous damping and Coulomb friction at every moving joint, mapped onto the
 coordinates by the mimic matrix: Q = Eᵀ (−d ⊙ θ̇ − f ⊙ sign θ̇).
 The rest — M, C, G, forward and inverse dynamics — the engine derives
@@ -83,11 +85,31 @@ def kinetic_energy(robot: Robot, params: RobotParams, q, qd):
 
 
 def potential_energy(robot: Robot, params: RobotParams, q):
-    """V(q) = −g · Σ_b (m_b p_b + R_b h_b) [J]."""
+    """V(q) = −g · Σ_b (m_b p_b + R_b h_b) + ½ Σ_j k_j (θ_j − θ_s,j)² [J]."""
     R, p, _ = _frames(robot, q)
     mass, h, _ = body_inertias(robot, params)
     first = sum(mass[b] * p[b] + R[b] @ h[b] for b in range(1, len(robot.bodies)))
-    return -params.gravity @ first
+    stretch = joint_values(robot, q) - params.spring_reference
+    return -params.gravity @ first + 0.5 * jnp.sum(params.stiffness * stretch**2)
+
+
+def joint_values(robot: Robot, q):
+    """θ = E q + θ₀ of every moving joint, shape ``(n_m,)`` [rad or m]."""
+    q = jnp.asarray(q)
+    coord = np.array([b.coordinate for b in robot.bodies[1:]])
+    mult = np.array([b.multiplier for b in robot.bodies[1:]])
+    off = np.array([b.offset for b in robot.bodies[1:]])
+    return q[coord] * jnp.asarray(mult, q.dtype) + jnp.asarray(off, q.dtype)
+
+
+def joint_spring_torque(robot: Robot, params: RobotParams, q):
+    """τ_s = ∂V_s/∂q = Eᵀ (k ⊙ (θ − θ_s)), the torque that holds the joint springs
+    (their part of G; the springs push with −τ_s), shape ``(n,)`` [N·m or N]."""
+    q = jnp.asarray(q)
+    t = params.stiffness * (joint_values(robot, q) - params.spring_reference)
+    coord = np.array([b.coordinate for b in robot.bodies[1:]])
+    mult = np.array([b.multiplier for b in robot.bodies[1:]])
+    return jnp.zeros(robot.n_q, t.dtype).at[coord].add(jnp.asarray(mult, t.dtype) * t)
 
 
 def joint_friction_force(robot: Robot, params: RobotParams, q, qd):

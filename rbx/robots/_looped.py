@@ -40,7 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core._trig import sincos
-from ._lagrangian import joint_friction_force
+from ._lagrangian import joint_friction_force, joint_spring_torque
 from ._model import PRISMATIC, Robot, RobotParams, body_inertias
 
 METHODS = ("auto", "unrolled", "looped")
@@ -302,8 +302,10 @@ def looped_inverse_dynamics(robot: Robot, params: RobotParams, q, qd, qdd):
 
 
 def has_mimic(robot: Robot) -> bool:
+    """Whether a coordinate drives several bodies or one with a multiplier ≠ 1 (a
+    constant offset θ₀, an MJCF ``ref`` say, leaves the articulated-body recursion exact)."""
     return (
-        any(b.multiplier != 1.0 or b.offset != 0.0 for b in robot.bodies[1:])
+        any(b.multiplier != 1.0 for b in robot.bodies[1:])
         or len({b.coordinate for b in robot.bodies[1:]}) != len(robot.bodies) - 1
     )
 
@@ -313,11 +315,12 @@ def looped_forward_dynamics(robot: Robot, params: RobotParams, q, qd, tau):
 
     The articulated-body algorithm (module docstring) when every moving joint
     owns its coordinate; with mimic joints, the looped CRBA and Newton–Euler
-    passes and a Cholesky solve. Q_nc is the joint damping and Coulomb friction.
+    passes and a Cholesky solve. Q_nc is the joint damping and Coulomb friction;
+    the joint springs' force −∂V_s/∂q is added to it (V_s in the potential energy).
     """
     q, qd = jnp.asarray(q), jnp.asarray(qd)
     tau = jnp.broadcast_to(jnp.asarray(tau, qd.dtype), qd.shape)
-    Q = joint_friction_force(robot, params, q, qd)
+    Q = joint_friction_force(robot, params, q, qd) - joint_spring_torque(robot, params, q)
     if not has_mimic(robot):
         order = np.array([b.coordinate for b in robot.bodies[1:]])
         acc = _aba(robot, params, q, qd, (tau + Q)[order])

@@ -44,6 +44,12 @@ class RobotParams:
         armature: rotor inertia reflected to each moving joint, shape ``(n_m,)``
             [kg·m² or kg]; adds ½ a θ̇² to the kinetic energy.
         gravity: gravitational acceleration in the world frame, shape ``(3,)`` [m/s²].
+        stiffness: linear spring of each moving joint, shape ``(n_m,)``
+            [N·m/rad or N/m]: potential ½ k (θ − θ_s)² with θ the joint's value
+            (θ = E q + θ₀, see :meth:`Robot.mimic_matrix`); 0 for none (URDF has
+            none; MJCF's ``stiffness``).
+        spring_reference: θ_s, the joint value at which each spring is at rest,
+            shape ``(n_m,)`` [rad or m] (MJCF: ``springref − ref``).
     """
 
     mass: Array
@@ -53,6 +59,8 @@ class RobotParams:
     friction: Array
     armature: Array
     gravity: Array
+    stiffness: Array
+    spring_reference: Array
 
 
 @dataclasses.dataclass(frozen=True)

@@ -13,7 +13,8 @@ the origin),
 - **RNEA**: V_b = V_p + S_b θ̇_b, A_b = A_p + (V_b × S_b) θ̇_b + S_b θ̈_b with
   A_base = (0, −g) (gravity as a base acceleration), F_b = 𝕀_b A_b + V_b ×* 𝕀_b V_b,
   summed over subtrees, τ_θ = S_b · F_b^{subtree}; τ = Eᵀ (τ_θ + a ⊙ θ̈).
-- **Forward dynamics**: M q̈ = τ + Q_nc − h(q, q̇) with h the RNEA at q̈ = 0,
+- **Forward dynamics**: M q̈ = τ + Q_nc − τ_s − h(q, q̇) with h the RNEA at q̈ = 0
+  and τ_s = Eᵀ (k ⊙ (θ − θ_s)) the joint springs' torque,
   solved by an unrolled square-root-free Cholesky.
 
 Every quantity is a tuple of scalars (one batch array per scalar under
@@ -40,7 +41,7 @@ from ..core._fence import fence, runtime_one
 from ..core._linalg import ldl_solve_scalars
 from . import _scalar as s
 from ._kinematics import body_frames, screw_axes
-from ._lagrangian import joint_friction_force
+from ._lagrangian import joint_friction_force, joint_spring_torque
 from ._looped import (
     looped_forward_dynamics,
     looped_inverse_dynamics,
@@ -217,9 +218,9 @@ def crba(robot: Robot, params: RobotParams, q, *, method: str = "auto"):
 def rnea(robot: Robot, params: RobotParams, q, qd, qdd, *, method: str = "auto"):
     """Rigid-body inverse dynamics τ = M q̈ + C q̇ + G by Newton–Euler, shape ``(n,)``.
 
-    Joint damping and friction are not included (as in Pinocchio's ``rnea``);
-    ``rbx.inverse_dynamics`` on ``robot.system`` returns τ − Q_nc. ``method`` as
-    in :func:`crba`.
+    Joint springs, damping and friction are not included (as in Pinocchio's
+    ``rnea``); ``rbx.inverse_dynamics`` on ``robot.system`` returns
+    τ + τ_s − Q_nc with τ_s the springs' torque. ``method`` as in :func:`crba`.
     """
     q = jnp.asarray(q)
     if uses_loops(robot, method):
@@ -228,10 +229,12 @@ def rnea(robot: Robot, params: RobotParams, q, qd, qdd, *, method: str = "auto")
 
 
 def recursive_forward_dynamics(robot: Robot, params: RobotParams, q, qd, tau, *, method="auto"):
-    """Joint accelerations q̈ from M q̈ = τ + Q_nc − h, shape ``(n,)``.
+    """Joint accelerations q̈ from M q̈ = τ + Q_nc − τ_s − h, shape ``(n,)``.
 
     The same equation as ``rbx.forward_dynamics`` on the robot's energies,
-    computed recursively; Q_nc is the joint damping and Coulomb friction.
+    computed recursively; Q_nc is the joint damping and Coulomb friction, τ_s the
+    joint springs' torque Eᵀ (k ⊙ (θ − θ_s)) (their part of G) and h the
+    rigid-body bias (Newton–Euler at q̈ = 0).
     ``method="unrolled"``: CRBA + Newton–Euler + an unrolled Cholesky, written
     out as scalars; ``"looped"``: the O(n) articulated-body algorithm in
     ``lax.scan`` loops (the looped CRBA and a Cholesky solve when mimic joints
@@ -256,7 +259,7 @@ def _unrolled_forward_dynamics(robot: Robot, params: RobotParams, q, qd, tau):
     geometry = _geometry(robot, params, q)
     M = _mass_entries(robot, params, q, geometry)
     h = _rnea_entries(robot, params, q, qd, None, geometry=geometry)
-    Q = joint_friction_force(robot, params, q, qd)
+    Q = joint_friction_force(robot, params, q, qd) - joint_spring_torque(robot, params, q)
     rhs = [tau[i] + Q[i] - h[i] for i in range(robot.n_q)]
     return jnp.stack(ldl_solve_scalars(M, rhs, fence_like=q)).astype(qd.dtype)
 

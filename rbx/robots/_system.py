@@ -6,7 +6,10 @@ and optimiser calls in its inner loop, the mass matrix and the bias force take
 the recursive route (:func:`rbx.robots.recursive_forward_dynamics`,
 :func:`rbx.robots.rnea`, :func:`rbx.robots.crba`), which solves the same
 equations at a fraction of the cost (and gives C from one derivative of the
-composite-rigid-body M instead of three of the energies). The purely Lagrangian
+composite-rigid-body M instead of three of the energies). The Newton–Euler
+passes are rigid-body only; the joint springs' torque (their part of G, from
+the potential energy) is added to the bias force and the inverse dynamics,
+and subtracted in the forward dynamics. The purely Lagrangian
 system is ``robot.system.without_shortcuts()``; the tests check that both agree
 with Pinocchio and with each other.
 """
@@ -16,7 +19,12 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from ..core._system import System
-from ._lagrangian import joint_friction_force, kinetic_energy, potential_energy
+from ._lagrangian import (
+    joint_friction_force,
+    joint_spring_torque,
+    kinetic_energy,
+    potential_energy,
+)
 from ._model import Robot
 from ._recursive import crba, recursive_forward_dynamics, rnea
 
@@ -25,7 +33,12 @@ def robot_system(robot: Robot) -> System:
     """The ``rbx.System`` of a robot over its coordinates q (names: ``robot.joint_names``)."""
 
     def inverse(params, q, qd, qdd):
-        return rnea(robot, params, q, qd, qdd) - joint_friction_force(robot, params, q, qd)
+        tau = rnea(robot, params, q, qd, qdd) + joint_spring_torque(robot, params, q)
+        return tau - joint_friction_force(robot, params, q, qd)
+
+    def bias(params, q, qd):
+        h = rnea(robot, params, q, qd, jnp.zeros_like(qd))
+        return h + joint_spring_torque(robot, params, q).astype(h.dtype)
 
     return System(
         kinetic_energy=lambda params, q, qd: kinetic_energy(robot, params, q, qd),
@@ -39,5 +52,5 @@ def robot_system(robot: Robot) -> System:
         ),
         inverse_dynamics=inverse,
         mass_matrix=lambda params, q: crba(robot, params, q),
-        bias_force=lambda params, q, qd: rnea(robot, params, q, qd, jnp.zeros_like(qd)),
+        bias_force=bias,
     )

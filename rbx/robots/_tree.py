@@ -55,6 +55,9 @@ class JointSpec:
     damping: float = 0.0
     friction: float = 0.0
     armature: float = 0.0
+    stiffness: float = 0.0  # spring ½ k (θ − spring_reference)²
+    spring_reference: float = 0.0  # in θ (the joint's motion from its origin)
+    offset: float = 0.0  # θ = q + offset for a joint with its own coordinate
     mimic: tuple[str, float, float] | None = None  # (master, multiplier, offset)
 
 
@@ -178,10 +181,13 @@ def check_joint(j: JointSpec) -> None:
         v = getattr(j, attr)
         if not v >= 0:
             raise ModelError(f"{where}: {attr} limit {v} must be ≥ 0 (inf for none)")
-    for attr in ("damping", "friction", "armature"):
+    for attr in ("damping", "friction", "armature", "stiffness"):
         v = getattr(j, attr)
         if not (np.isfinite(v) and v >= 0):
             raise ModelError(f"{where}: {attr} {v} must be a finite number ≥ 0")
+    for attr in ("spring_reference", "offset"):
+        if not np.isfinite(getattr(j, attr)):
+            raise ModelError(f"{where}: {attr} {getattr(j, attr)} must be finite")
     if j.mimic is not None and not np.all(np.isfinite(j.mimic[1:])):
         raise ModelError(
             f"{where}: mimic multiplier={j.mimic[1]}, offset={j.mimic[2]} must be finite"
@@ -312,7 +318,7 @@ def build_robot(
             continue
         axis = np.asarray(j.axis, float)
         if j.mimic is None:
-            coord, mult, off = cindex[j.name], 1.0, 0.0
+            coord, mult, off = cindex[j.name], 1.0, float(j.offset)
         else:
             coord, mult, off = cindex[j.mimic[0]], float(j.mimic[1]), float(j.mimic[2])
         kind = PRISMATIC if j.kind == "prismatic" else REVOLUTE
@@ -338,6 +344,8 @@ def build_robot(
         friction=jnp.asarray([j.friction for j in movers], dt).reshape(-1),
         armature=jnp.asarray([j.armature for j in movers], dt).reshape(-1),
         gravity=jnp.asarray([0.0, 0.0, -9.81], dt),
+        stiffness=jnp.asarray([j.stiffness for j in movers], dt).reshape(-1),
+        spring_reference=jnp.asarray([j.spring_reference for j in movers], dt).reshape(-1),
     )
     if not coords:
         raise ModelError(f"model {name!r} has no moving joints")

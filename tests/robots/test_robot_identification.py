@@ -289,3 +289,30 @@ def test_zero_inertial_parameters_are_consistent_and_not_nan_in_log_cholesky():
     bad[0, 4] = bad[0, 6] = bad[0, 9] = 1.0
     assert not rr.is_physically_consistent(bad).any()
     assert np.isnan(np.asarray(rr.log_cholesky_from_inertial(jnp.asarray(bad)))).any()
+
+
+def test_joint_springs_are_known_torques_outside_theta():
+    """With springs k (θ − θ_s): motor_torque is the robot's inverse dynamics (springs,
+    damping and friction included), and the regressor gives it less the springs' torque,
+    which the fit subtracts (a sprung robot's torques are fitted exactly)."""
+    import rbx
+
+    rob = robot("double_pendulum")
+    rng = np.random.default_rng(5)
+    n = rob.n_q
+    P = rob.params.replace(
+        stiffness=jnp.asarray(rng.uniform(1.0, 5.0, n)),
+        spring_reference=jnp.asarray(rng.uniform(-0.5, 0.5, n)),
+        damping=jnp.asarray(rng.uniform(0.1, 1.0, n)),
+    )
+    q, qd, qdd = (jnp.asarray(x) for x in random_states(rob, 40, seed=6))
+    tau = jax.vmap(lambda a, b, c: rr.motor_torque(rob, P, a, b, c))(q, qd, qdd)
+    inv = jax.vmap(lambda a, b, c: rbx.inverse_dynamics(rob.system, P, a, b, c))(q, qd, qdd)
+    np.testing.assert_allclose(tau, inv, rtol=1e-12, atol=1e-12)
+    spring = np.asarray(P.stiffness) * (np.asarray(q) - np.asarray(P.spring_reference))
+    Y = jax.vmap(lambda a, b, c: rr.torque_regressor(rob, P, a, b, c))(q, qd, qdd)
+    np.testing.assert_allclose(
+        np.einsum("tnp,p->tn", Y, rr.parameter_vector(rob, P)) + spring, tau, atol=1e-12
+    )
+    fit = rr.fit_inertial_parameters(rob, basis("double_pendulum"), q, qd, qdd, tau, prior=P)
+    assert float(fit.rms_ls) < 1e-10
