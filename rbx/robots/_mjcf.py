@@ -9,8 +9,11 @@ inertia from geoms); the compiled tree is read back into the same
 
 so each joint gets a massless frame link ``"<body>/<joint>"`` at its anchor
 and the body itself hangs from the last one by a fixed joint (which the tree
-merges). Hinge and slide joints of fixed-base models only: ball and free
-joints and equality constraints are a clear error naming them.
+merges). A joint's ``ref`` becomes its offset θ = q − ref (MuJoCo moves a body
+by qpos − qpos0), so q is MuJoCo's qpos. Hinge and slide joints of fixed-base
+models only: ball and free joints, equality constraints and every attribute
+that changes the dynamics in a way rbx cannot represent are a clear error
+naming them (see :func:`load_mjcf`).
 """
 
 from __future__ import annotations
@@ -58,19 +61,113 @@ def _compile(source):
         raise ModelError(f"MuJoCo could not compile the model: {e}") from None
 
 
+def _refuse_unsupported(mujoco, m, name_of):
+    """ModelError naming the element and attribute of anything in the compiled model that
+    changes the dynamics and that rbx cannot represent (see :func:`load_mjcf`)."""
+    obj = mujoco.mjtObj
+    if m.neq:
+        raise ModelError(
+            f"equality constraint {name_of(obj.mjOBJ_EQUALITY, 0)!r}: "
+            "MJCF equality constraints are not supported"
+        )
+    if getattr(m, "nplugin", 0):
+        raise ModelError("the model uses an engine plugin (<plugin>): plugins are not supported")
+    for attr in ("density", "viscosity"):
+        if float(getattr(m.opt, attr)) != 0:
+            raise ModelError(
+                f"<option {attr}={float(getattr(m.opt, attr))}>: fluid forces are not "
+                f"supported (need {attr} = 0)"
+            )
+    if np.any(np.asarray(m.opt.wind) != 0):
+        raise ModelError(f"<option wind={list(m.opt.wind)}>: fluid forces are not supported")
+    for b in range(m.nbody):
+        if m.body_gravcomp[b] != 0:
+            raise ModelError(
+                f"body {name_of(obj.mjOBJ_BODY, b)!r}: gravcomp={float(m.body_gravcomp[b])} "
+                f"(gravity compensation) is not supported (need 0)"
+            )
+    for t in range(m.ntendon):
+        where = f"tendon {name_of(obj.mjOBJ_TENDON, t)!r}"
+        for attr, values in (
+            ("stiffness", m.tendon_stiffness[t]),
+            ("damping", m.tendon_damping[t]),
+            ("frictionloss", m.tendon_frictionloss[t]),
+            ("armature", getattr(m, "tendon_armature", np.zeros(m.ntendon))[t]),
+        ):
+            if np.any(np.asarray(values) != 0):
+                raise ModelError(
+                    f"{where}: {attr}={float(values)} acts on the joints through the tendon, "
+                    f"which rbx does not model (need 0)"
+                )
+        if m.tendon_limited[t]:
+            raise ModelError(f"{where}: limited tendons are not supported")
+    for t in range(m.njnt):
+        where = f"joint {name_of(obj.mjOBJ_JOINT, t)!r}"
+        d = m.jnt_dofadr[t]
+        checks = (
+            ("stiffness (polynomial terms b, c)", getattr(m, "jnt_stiffnesspoly", None), t),
+            ("damping (polynomial terms)", getattr(m, "dof_dampingpoly", None), d),
+            ("springyield (a plastic spring)", getattr(m, "jnt_springyield", None), t),
+        )
+        for attr, table, i in checks:
+            if table is not None and np.any(np.asarray(table[i]) != 0):
+                raise ModelError(
+                    f"{where}: {attr} = {np.asarray(table[i]).tolist()} is not supported "
+                    f"(rbx's joint spring and damper are linear; need 0)"
+                )
+        if m.jnt_limited[t] and m.jnt_margin[t] != 0:
+            raise ModelError(
+                f"{where}: margin={float(m.jnt_margin[t])} makes MuJoCo's limit constraint act "
+                f"inside range; rbx keeps the range as data and applies no limit force "
+                f"(need margin = 0)"
+            )
+        if m.jnt_actfrclimited[t]:
+            lo, hi = (float(v) for v in m.jnt_actfrcrange[t])
+            if lo != -hi:
+                raise ModelError(
+                    f"{where}: actuatorfrcrange=[{lo}, {hi}] is not symmetric; rbx's effort "
+                    f"limit is a magnitude |τ| ≤ effort (need lower = −upper)"
+                )
+
+
 def load_mjcf(source, *, dtype=None) -> Robot:
     """Load a fixed-base robot from MJCF (a path or the XML text) via MuJoCo's compiler.
 
-    Inertias, joint damping (``dof_damping``), Coulomb friction
-    (``dof_frictionloss``), armature and gravity come from the compiled model.
+    The robot's q is MuJoCo's ``qpos`` (same order, same values). Read from the
+    compiled model, per hinge or slide joint:
+
+    - ``ref`` (``qpos0``): MuJoCo defines the body frames at qpos = ref and moves
+      a body by qpos − ref, so the joint gets the offset θ = q − ref;
+    - ``stiffness`` (``jnt_stiffness``) and ``springref`` (``qpos_spring``): the
+      spring ½ k (q − springref)², i.e. ``params.stiffness`` = k and
+      ``params.spring_reference`` = springref − ref (in θ); ``springdamper`` is
+      compiled into both by MuJoCo;
+    - ``damping`` (``dof_damping``), ``armature`` (``dof_armature``) and
+      ``frictionloss`` (``dof_frictionloss``, as Coulomb friction f sign θ̇:
+      MuJoCo's dry friction is a soft constraint bounded by f, equal to it once
+      the joint slides fast enough to saturate it);
+    - ``range`` where ``limited`` (``robot.limits``, data: no limit force), and a
+      symmetric ``actuatorfrcrange`` [−e, e] where ``actuatorfrclimited`` as the
+      effort limit e;
+    - ``<option gravity>``; the disable flags ``gravity``, ``spring``, ``damper``,
+      ``frictionloss`` and ``constraint`` zero what they disable.
+
+    Not read, because they are not the joint's dynamics: ``group``, ``user``,
+    ``solref``/``solimp``, ``timestep`` and the integrator, actuators (their
+    ``gear``, gains and biases: τ is the generalised joint force, MuJoCo's
+    ``qfrc_applied``), geoms and contacts. Refused with a ModelError naming the
+    element and the attribute: ball and free joints, equality constraints,
+    plugins, fluid forces (``density``, ``viscosity``, ``wind``), body
+    ``gravcomp``, tendons with stiffness, damping, frictionloss, armature or
+    limits, joints with polynomial stiffness or damping terms, ``springyield``,
+    a limit ``margin`` or an asymmetric ``actuatorfrcrange``.
     """
     mujoco, m = _compile(source)
     name_of = lambda kind, i: mujoco.mj_id2name(m, kind, i) or f"{kind.name[6:].lower()}{i}"
-    if m.neq:
-        raise ModelError(
-            f"equality constraint {name_of(mujoco.mjtObj.mjOBJ_EQUALITY, 0)!r}: "
-            "MJCF equality constraints are not supported"
-        )
+    _refuse_unsupported(mujoco, m, name_of)
+    off = int(m.opt.disableflags)
+    flag = lambda name: bool(off & int(getattr(mujoco.mjtDisableBit, name)))
+    no_friction = flag("mjDSBL_FRICTIONLOSS") or flag("mjDSBL_CONSTRAINT")
     kinds = {
         int(mujoco.mjtJoint.mjJNT_HINGE): "revolute",
         int(mujoco.mjtJoint.mjJNT_SLIDE): "prismatic",
@@ -107,8 +204,18 @@ def load_mjcf(source, *, dtype=None) -> Robot:
             )
             if m.jnt_limited[t]:
                 spec.lower, spec.upper = (float(v) for v in m.jnt_range[t])
-            d = m.jnt_dofadr[t]
-            spec.damping, spec.friction = float(m.dof_damping[d]), float(m.dof_frictionloss[d])
+            if m.jnt_actfrclimited[t]:
+                spec.effort = float(m.jnt_actfrcrange[t][1])
+            d, a = m.jnt_dofadr[t], m.jnt_qposadr[t]
+            ref = float(m.qpos0[a])
+            spec.offset = -ref  # θ = qpos − ref
+            if not flag("mjDSBL_SPRING"):
+                spec.stiffness = float(m.jnt_stiffness[t])
+                spec.spring_reference = float(m.qpos_spring[a]) - ref
+            if not flag("mjDSBL_DAMPER"):
+                spec.damping = float(m.dof_damping[d])
+            if not no_friction:
+                spec.friction = float(m.dof_frictionloss[d])
             spec.armature = float(m.dof_armature[d])
             joints.append(spec)
             parent, X, back = frame, np.eye(4), -m.jnt_pos[t]
@@ -116,5 +223,5 @@ def load_mjcf(source, *, dtype=None) -> Robot:
             JointSpec(f"{body}/fixed", "fixed", parent, body, X @ _transform(p=back), np.zeros(3))
         )
     robot = build_robot("mjcf", links, joints, sibling_order="file", dtype=dtype)
-    g = np.asarray(m.opt.gravity, float)
+    g = np.zeros(3) if flag("mjDSBL_GRAVITY") else np.asarray(m.opt.gravity, float)
     return robot.replace(params=robot.params.replace(gravity=robot.params.gravity * 0 + g))
