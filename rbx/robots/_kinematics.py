@@ -6,7 +6,8 @@ the joint motion
     revolute:   J = [[c 𝟙 + s [a] + (1 − c) a aᵀ, 0], [0, 1]]   (c = cos θ, s = sin θ)
     prismatic:  J = [[𝟙, a θ], [0, 1]]
 
-and θ_b = multiplier · q_k + offset (a plain joint has multiplier 1, offset 0).
+and θ_b = multiplier · q_k + offset (a plain joint has multiplier 1 and offset 0,
+an MJCF joint offset −ref).
 The space Jacobian of a link stacks, for each coordinate k, the world screw
 axes of the bodies between it and the base that k drives:
 

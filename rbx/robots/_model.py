@@ -9,7 +9,8 @@ the parent link's frame) followed by the joint motion:
     fixed:                  T = origin
 
 with ``a`` the unit joint axis in the child frame. A mimic joint moves as
-θ = multiplier · q_master + offset and owns no coordinate. Links joined by
+θ = multiplier · q_master + offset and owns no coordinate; an MJCF joint with
+``ref`` moves as θ = q − ref (MuJoCo's frames are defined at qpos = ref). Links joined by
 fixed joints move as one rigid *body*; the dynamics runs over bodies (one per
 moving joint, plus the fixed base), with the inertia of merged links summed
 into their body, while every link's frame stays addressable for kinematics.

@@ -181,7 +181,8 @@ def load_urdf(source, *, mimic: bool = True, dtype=None) -> Robot:
         same file (depth first, each link's child joints by name; see
         :class:`Robot`); ``robot.params`` holds the file's masses, centres of
         mass, inertias (rotated from the ``<inertial><origin>`` frame into the
-        link frame), joint damping and friction; armature is 0 (URDF has none).
+        link frame), joint damping and friction; armature and joint springs are 0
+        (URDF has neither).
 
     A link without ``<inertial>`` is a massless frame (mass 0, zero inertia). An
     inertia tensor slightly outside the physical set (a rounded file, within
