@@ -9,7 +9,8 @@ the parent link's frame) followed by the joint motion:
     fixed:                  T = origin
 
 with ``a`` the unit joint axis in the child frame. A mimic joint moves as
-θ = multiplier · q_master + offset and owns no coordinate. Links joined by
+θ = multiplier · q_master + offset and owns no coordinate; an MJCF joint with
+``ref`` moves as θ = q − ref (MuJoCo's frames are defined at qpos = ref). Links joined by
 fixed joints move as one rigid *body*; the dynamics runs over bodies (one per
 moving joint, plus the fixed base), with the inertia of merged links summed
 into their body, while every link's frame stays addressable for kinematics.
@@ -44,6 +45,12 @@ class RobotParams:
         armature: rotor inertia reflected to each moving joint, shape ``(n_m,)``
             [kg·m² or kg]; adds ½ a θ̇² to the kinetic energy.
         gravity: gravitational acceleration in the world frame, shape ``(3,)`` [m/s²].
+        stiffness: linear spring of each moving joint, shape ``(n_m,)``
+            [N·m/rad or N/m]: potential ½ k (θ − θ_s)² with θ the joint's value
+            (θ = E q + θ₀, see :meth:`Robot.mimic_matrix`); 0 for none (URDF has
+            none; MJCF's ``stiffness``).
+        spring_reference: θ_s, the joint value at which each spring is at rest,
+            shape ``(n_m,)`` [rad or m] (MJCF: ``springref − ref``).
     """
 
     mass: Array
@@ -53,6 +60,8 @@ class RobotParams:
     friction: Array
     armature: Array
     gravity: Array
+    stiffness: Array
+    spring_reference: Array
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,9 +107,15 @@ class Robot:
 
     Attributes:
         name: the model's name.
-        joint_names: names of the coordinates, the order of q, length n.
-        moving_joint_names: every moving joint (mimic ones included), length n_m.
-        link_names: every link, root first (parents before children), length L.
+        joint_names: names of the coordinates, the order of q, length n: the
+            moving joints depth first from the root (pre-order), the child
+            joints of a link in the order of their names for a URDF (as
+            Pinocchio: ``model.names[1:]``, less the mimic joints) and in file
+            order for an MJCF (as MuJoCo's ``qpos``).
+        moving_joint_names: every moving joint (mimic ones included), length n_m,
+            in the same order.
+        link_names: every link, root first (parents before children, the same
+            depth-first order), length L.
         link_parent: parent link index of each link (−1 for the root).
         link_joint: name of the joint above each link ('' for the root).
         bodies: the dynamics tree, base first; ``bodies[b]`` for b ≥ 1 is moved

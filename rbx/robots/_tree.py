@@ -4,11 +4,20 @@ Shared by the URDF and MJCF loaders: they produce :class:`LinkSpec` and
 :class:`JointSpec` records; :func:`build_robot` checks the tree (one root, no
 cycles, known names, supported joints, physical inertias), orders it depth
 first, merges fixed joints into bodies and reads the default params.
+
+**Order.** Links are visited depth first (pre-order) from the root, so every
+parent precedes its children, and the coordinates q follow the moving joints
+in that order. Among the child joints of one link the order is either their
+names' (``sibling_order="name"``, code-point order, which is the byte order of
+their UTF-8 text: what urdfdom, and so Pinocchio's URDF parser, does) or the
+order of declaration (``"file"``: MuJoCo's compiled tree, whose ``qpos``
+follows the XML).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import jax.numpy as jnp
 import numpy as np
@@ -26,7 +35,7 @@ class ModelError(ValueError):
 @dataclasses.dataclass
 class LinkSpec:
     name: str
-    mass: float | None  # None: no inertial data
+    mass: float  # [kg]; 0 for a massless frame
     com: np.ndarray  # (3,) in the link frame
     inertia: np.ndarray  # (3, 3) about the CoM, link-frame axes
 
@@ -46,40 +55,154 @@ class JointSpec:
     damping: float = 0.0
     friction: float = 0.0
     armature: float = 0.0
+    stiffness: float = 0.0  # spring ½ k (θ − spring_reference)²
+    spring_reference: float = 0.0  # in θ (the joint's motion from its origin)
+    offset: float = 0.0  # θ = q + offset for a joint with its own coordinate
     mimic: tuple[str, float, float] | None = None  # (master, multiplier, offset)
 
 
-def check_inertia(link: LinkSpec, *, tol: float = 1e-9) -> None:
-    """Raise ModelError naming the link unless m ≥ 0 and I is symmetric PSD with
-    principal moments obeying the triangle inequality I₁ + I₂ ≥ I₃ (and a
-    massless link carries no inertia)."""
+class InertiaWarning(UserWarning):
+    """A link's inertia tensor was slightly outside the physical set (rounding in the
+    file) and was replaced by the nearest physical tensor; the message names the
+    link and the correction."""
+
+
+# An inertia tensor whose principal moments miss the physical set by at most
+# max(INERTIA_RTOL · λ_max, INERTIA_ATOL) is a rounded physical tensor: accepted,
+# projected onto the set, with an InertiaWarning. 1e-6 relative is what printing
+# six or seven significant digits leaves; 1e-7 kg·m² absolute is what printing
+# seven decimals in kg·m² leaves (each eigenvalue moves by at most the spectral
+# norm of the rounding error, ≤ 3 × half a unit of the last digit), and is the
+# inertia of 10 g at 3 mm, below anything a robot's dynamics resolves. Beyond
+# it the tensor is refused. Violations below 1e-9 · λ_max (floating-point
+# rounding of the eigenvalues) are accepted unchanged, without a warning.
+INERTIA_RTOL = 1e-6
+INERTIA_ATOL = 1e-7  # kg·m²
+_SILENT_RTOL = 1e-9
+# principal moments λ are physical exactly when A λ ≥ 0: the second moments
+# J_i = (λ_j + λ_k − λ_i)/2 of some mass distribution are non-negative (the
+# triangle inequalities, which imply λ ≥ 0)
+_TRIANGLE = np.array([[-1.0, 1.0, 1.0], [1.0, -1.0, 1.0], [1.0, 1.0, -1.0]])
+
+
+def _nearest_principal_moments(lam: np.ndarray) -> np.ndarray:
+    """Euclidean projection of λ ``(3,)`` onto the cone {A λ ≥ 0}: the closest of the
+    projections onto each face (active set) that is feasible."""
+    best, best_d = np.zeros(3), float(lam @ lam)  # all three active: the apex 0
+    for active in ([0], [1], [2], [0, 1], [0, 2], [1, 2], []):
+        A = _TRIANGLE[active]
+        x = lam - A.T @ np.linalg.solve(A @ A.T, A @ lam) if active else lam
+        if np.all(_TRIANGLE @ x >= -1e-15 * max(np.abs(lam).max(), 1e-300)):
+            d = float((x - lam) @ (x - lam))
+            if d < best_d:
+                best, best_d = x, d
+    return best
+
+
+def check_inertia(link: LinkSpec, *, tol: float = _SILENT_RTOL) -> np.ndarray:
+    """The link's inertia tensor if it is physical, else the nearest physical one
+    (a slightly off tensor, see ``INERTIA_RTOL``), else ModelError naming the link.
+
+    Physical: m ≥ 0 finite, a finite centre of mass, I finite and symmetric with
+    principal moments obeying the triangle inequalities I₁ + I₂ ≥ I₃ (which imply
+    I ≥ 0), and no inertia without mass. A tensor within
+    max(``INERTIA_RTOL`` · λ_max, ``INERTIA_ATOL``) of that set is replaced by its
+    nearest point in the Frobenius norm (same principal axes, the principal moments
+    projected onto the set) with an :class:`InertiaWarning`.
+
+    Violations up to ``tol`` · λ_max (rounding of the eigenvalues) are accepted
+    unchanged, without a warning.
+
+    Returns:
+        the inertia to use, ``(3, 3)`` [kg·m²].
+    """
     m, I = link.mass, np.asarray(link.inertia, float)
+    where = f"link {link.name!r}"
     if not np.isfinite(m) or m < 0:
-        raise ModelError(f"link {link.name!r}: mass must be ≥ 0, got {m}")
-    if not np.all(np.isfinite(I)) or not np.all(np.isfinite(link.com)):
-        raise ModelError(f"link {link.name!r}: non-finite inertia or centre of mass")
+        raise ModelError(f"{where}: mass must be ≥ 0 (and finite), got {m}")
+    if not np.all(np.isfinite(I)):
+        raise ModelError(f"{where}: inertia must be finite, got {I.tolist()}")
+    if not np.all(np.isfinite(link.com)):
+        raise ModelError(f"{where}: centre of mass must be finite, got {list(link.com)}")
     scale = max(float(np.abs(I).max()), 1e-300)
     if np.abs(I - I.T).max() > tol * scale:
-        raise ModelError(f"link {link.name!r}: inertia tensor is not symmetric: {I.tolist()}")
+        raise ModelError(f"{where}: inertia tensor is not symmetric: {I.tolist()}")
     if m == 0 and np.abs(I).max() > 0:
-        raise ModelError(f"link {link.name!r}: mass 0 with a non-zero inertia tensor")
-    ev = np.linalg.eigvalsh(0.5 * (I + I.T))
-    if ev[0] < -tol * scale:
-        raise ModelError(
-            f"link {link.name!r}: inertia tensor has a negative principal moment {ev[0]:.3g}"
+        raise ModelError(f"{where}: mass 0 with a non-zero inertia tensor {I.tolist()}")
+    ev, vec = np.linalg.eigh(0.5 * (I + I.T))
+    lam_max = max(float(np.abs(ev).max()), 1e-300)
+    negative, triangle = -ev[0], ev[2] - ev[0] - ev[1]
+    violation = max(negative, triangle)
+    if violation <= tol * lam_max:
+        return I
+    tol = max(INERTIA_RTOL * lam_max, INERTIA_ATOL)
+    if violation > tol:
+        what = (
+            f"has a negative principal moment {ev[0]:.6g}"
+            if negative > 0
+            else f"has principal moments {ev.tolist()} that violate the triangle inequality "
+            f"I1 + I2 >= I3 by {triangle:.3g}"
         )
-    if ev[0] + ev[1] < ev[2] - tol * scale:
         raise ModelError(
-            f"link {link.name!r}: principal moments {ev.tolist()} violate the triangle "
-            f"inequality I1 + I2 >= I3"
+            f"{where}: inertia tensor {what} [kg·m²], beyond the rounding tolerance "
+            f"max({INERTIA_RTOL:g}·λ_max, {INERTIA_ATOL:g}) = {tol:.3g}"
+        )
+    lam = _nearest_principal_moments(ev)
+    fixed = vec @ np.diag(lam) @ vec.T
+    warnings.warn(
+        f"{where}: inertia tensor with principal moments {ev.tolist()} is outside the "
+        f"physical set by {violation:.3g} kg·m² (rounding, within max({INERTIA_RTOL:g}·λ_max, "
+        f"{INERTIA_ATOL:g})); replaced by the nearest physical tensor, principal moments "
+        f"{lam.tolist()} (Frobenius change {np.linalg.norm(fixed - I):.3g})",
+        InertiaWarning,
+        stacklevel=4,
+    )
+    return fixed
+
+
+def check_joint(j: JointSpec) -> None:
+    """Raise ModelError naming the joint and the attribute for a number it cannot have:
+    a non-finite origin or axis, NaN limits, lower > upper, negative (or NaN)
+    velocity and effort limits, damping, friction or armature, a non-finite mimic
+    multiplier or offset."""
+    where = f"joint {j.name!r}"
+    if not np.all(np.isfinite(j.origin)):
+        raise ModelError(f"{where}: origin must be finite, got {np.asarray(j.origin).tolist()}")
+    if not np.all(np.isfinite(j.axis)):
+        raise ModelError(f"{where}: axis must be finite, got {np.asarray(j.axis).tolist()}")
+    if np.isnan(j.lower) or np.isnan(j.upper) or j.lower == np.inf or j.upper == -np.inf:
+        raise ModelError(
+            f"{where}: position limits lower={j.lower}, upper={j.upper} must be numbers "
+            f"(±inf only for no limit on that side)"
+        )
+    if j.lower > j.upper:
+        raise ModelError(f"{where}: lower limit {j.lower} > upper limit {j.upper}")
+    for attr in ("velocity", "effort"):
+        v = getattr(j, attr)
+        if not v >= 0:
+            raise ModelError(f"{where}: {attr} limit {v} must be ≥ 0 (inf for none)")
+    for attr in ("damping", "friction", "armature", "stiffness"):
+        v = getattr(j, attr)
+        if not (np.isfinite(v) and v >= 0):
+            raise ModelError(f"{where}: {attr} {v} must be a finite number ≥ 0")
+    for attr in ("spring_reference", "offset"):
+        if not np.isfinite(getattr(j, attr)):
+            raise ModelError(f"{where}: {attr} {getattr(j, attr)} must be finite")
+    if j.mimic is not None and not np.all(np.isfinite(j.mimic[1:])):
+        raise ModelError(
+            f"{where}: mimic multiplier={j.mimic[1]}, offset={j.mimic[2]} must be finite"
         )
 
 
-def _children_and_root(links, joints):
+def _children_and_root(links, joints, sibling_order):
     names = [lk.name for lk in links]
     if len(set(names)) != len(names):
         dup = next(n for n in names if names.count(n) > 1)
         raise ModelError(f"link {dup!r} is defined twice")
+    jnames = [j.name for j in joints]
+    if len(set(jnames)) != len(jnames):
+        dup = next(n for n in jnames if jnames.count(n) > 1)
+        raise ModelError(f"joint {dup!r} is defined twice (joint names must be unique)")
     known = set(names)
     child_of = {}
     for j in joints:
@@ -105,6 +228,9 @@ def _children_and_root(links, joints):
     children = {n: [] for n in names}
     for j in joints:
         children[j.parent].append(j)
+    if sibling_order == "name":
+        for n in names:
+            children[n].sort(key=lambda j: j.name)
     return roots[0], children, child_of
 
 
@@ -142,20 +268,33 @@ def _coordinates(order):
     return coords, index
 
 
-def build_robot(name: str, links: list[LinkSpec], joints: list[JointSpec], *, dtype=None) -> Robot:
-    """Validate the tree and assemble the :class:`Robot` (see module docstring)."""
-    for lk in links:
-        if lk.mass is not None:
-            check_inertia(lk)
-    root, children, _ = _children_and_root(links, joints)
+SIBLING_ORDERS = ("name", "file")
+
+
+def build_robot(
+    name: str,
+    links: list[LinkSpec],
+    joints: list[JointSpec],
+    *,
+    sibling_order: str = "name",
+    dtype=None,
+) -> Robot:
+    """Validate the tree and assemble the :class:`Robot` (see module docstring).
+
+    ``sibling_order``: ``"name"`` (child joints of a link sorted by name, as
+    Pinocchio orders a URDF) or ``"file"`` (as declared, as MuJoCo orders an MJCF).
+    """
+    if sibling_order not in SIBLING_ORDERS:
+        raise ValueError(f"sibling_order must be one of {SIBLING_ORDERS}, got {sibling_order!r}")
+    checked = []
+    for lk in links:  # a loop, not a comprehension: the warning's stacklevel reaches the caller
+        checked.append(dataclasses.replace(lk, inertia=check_inertia(lk)))
+    links = checked
+    for j in joints:
+        check_joint(j)
+    root, children, _ = _children_and_root(links, joints, sibling_order)
     order = _depth_first(root, children, len(links))
     spec = {lk.name: lk for lk in links}
-    for lname, _ in order[1:]:
-        if spec[lname].mass is None:
-            raise ModelError(
-                f"link {lname!r} has no <inertial> (mass, inertia); give one (mass 0 and a zero "
-                f"inertia for a pure frame)"
-            )
     coords, cindex = _coordinates(order)
 
     link_index, link_parent, link_joint, link_body, link_offset = {}, [], [], [], []
@@ -179,7 +318,7 @@ def build_robot(name: str, links: list[LinkSpec], joints: list[JointSpec], *, dt
             continue
         axis = np.asarray(j.axis, float)
         if j.mimic is None:
-            coord, mult, off = cindex[j.name], 1.0, 0.0
+            coord, mult, off = cindex[j.name], 1.0, float(j.offset)
         else:
             coord, mult, off = cindex[j.mimic[0]], float(j.mimic[1]), float(j.mimic[2])
         kind = PRISMATIC if j.kind == "prismatic" else REVOLUTE
@@ -188,7 +327,6 @@ def build_robot(name: str, links: list[LinkSpec], joints: list[JointSpec], *, dt
         link_body.append(len(bodies) - 1)
         link_offset.append(np.eye(4))
 
-    _check_moving_mass(order, spec, link_body, bodies)
     movers = [j for _, j in order if j is not None and j.kind in MOVING]
     limits = JointLimits(
         lower=np.array([j.lower for j in coords], float),
@@ -199,13 +337,15 @@ def build_robot(name: str, links: list[LinkSpec], joints: list[JointSpec], *, dt
     dt = dtype or jnp.result_type(float)
     names = [n for n, _ in order]
     params = RobotParams(
-        mass=jnp.asarray([spec[n].mass or 0.0 for n in names], dt),
+        mass=jnp.asarray([spec[n].mass for n in names], dt),
         com=jnp.asarray(np.stack([spec[n].com for n in names]), dt),
         inertia=jnp.asarray(np.stack([spec[n].inertia for n in names]), dt),
         damping=jnp.asarray([j.damping for j in movers], dt).reshape(-1),
         friction=jnp.asarray([j.friction for j in movers], dt).reshape(-1),
         armature=jnp.asarray([j.armature for j in movers], dt).reshape(-1),
         gravity=jnp.asarray([0.0, 0.0, -9.81], dt),
+        stiffness=jnp.asarray([j.stiffness for j in movers], dt).reshape(-1),
+        spring_reference=jnp.asarray([j.spring_reference for j in movers], dt).reshape(-1),
     )
     if not coords:
         raise ModelError(f"model {name!r} has no moving joints")
@@ -224,22 +364,102 @@ def build_robot(name: str, links: list[LinkSpec], joints: list[JointSpec], *, dt
         limits=limits,
         params=params,
     )
+    _check_moving_inertia(
+        robot,
+        np.array([spec[n].mass for n in names], float),
+        np.stack([spec[n].com for n in names]).astype(float),
+        np.stack([spec[n].inertia for n in names]).astype(float),
+        np.array([j.armature for j in movers], float).reshape(-1),
+    )
     return robot.replace(system=robot_system(robot))
 
 
-def _check_moving_mass(order, spec, link_body, bodies):
-    """Each moving joint must carry some mass or inertia (else M is singular)."""
-    B = len(bodies)
-    carried = np.zeros(B)
-    for (lname, _), b in zip(order, link_body, strict=True):
-        lk = spec[lname]
-        if lk.mass:
-            carried[b] += lk.mass + np.abs(lk.inertia).sum()
-    for b in reversed(range(1, B)):
-        carried[bodies[b].parent] += carried[b]
-    for b in range(1, B):
-        if carried[b] <= 0:
+def configuration_q0(limits: JointLimits) -> np.ndarray:
+    """The configuration the load-time checks use: the middle of each coordinate's
+    limits where both are finite, else 0 clipped into them, shape ``(n,)``."""
+    lo, hi = limits.lower, limits.upper
+    both = np.isfinite(lo) & np.isfinite(hi)
+    return np.where(both, 0.5 * (np.where(both, lo, 0) + np.where(both, hi, 0)), np.clip(0, lo, hi))
+
+
+def mass_matrix_diagonal(robot: Robot, mass, com, inertia, armature, q) -> tuple:
+    """Diagonal of M(q) and a bound on each entry's size, in NumPy (no JAX), ``(n,)`` each.
+
+    With ω_lk, v_lk the angular velocity and the velocity of link l's centre of mass
+    c_l for q̇ = e_k (each moving body b above l adds E_bk a_b, and E_bk a_b × (c_l − o_b)
+    for a revolute joint at o_b, or E_bk a_b for a prismatic one),
+
+        M_kk = Σ_l m_l |v_lk|² + ω_lkᵀ I_l ω_lk + Σ_b E_bk² armature_b,
+
+    computed from the offsets c_l − o_b (no large cancelling terms), and the bound
+    s_k = Σ_l m_l r_lk² + tr(I_l) w_lk² + Σ_b E_bk² armature_b ≥ M_kk with
+    r_lk = Σ_b |E_bk| (‖c_l − o_b‖ or 1), w_lk = Σ_{b revolute} |E_bk|.
+    """
+    bodies = robot.bodies
+    E = robot.mimic_matrix()
+    nb = len(bodies)
+    R, p = [np.eye(3)], [np.zeros(3)]
+    axis, anchor = np.zeros((nb, 3)), np.zeros((nb, 3))
+    rev = np.array([b.kind != PRISMATIC for b in bodies[1:]], float)
+    for i, body in enumerate(bodies[1:], start=1):
+        Ro = R[body.parent] @ body.origin[:3, :3]
+        po = p[body.parent] + R[body.parent] @ body.origin[:3, 3]
+        a = np.asarray(body.axis, float)
+        th = body.multiplier * q[body.coordinate] + body.offset
+        aw = Ro @ a
+        if body.kind == PRISMATIC:
+            R.append(Ro)
+            p.append(po + th * aw)
+        else:
+            K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+            R.append(
+                Ro @ (np.cos(th) * np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * np.outer(a, a))
+            )
+            p.append(po)
+        axis[i], anchor[i] = aw, po
+    above = np.zeros((nb, nb - 1))  # above[b, j]: moving body j + 1 is b or an ancestor of b
+    for b in range(1, nb):
+        above[b] = above[bodies[b].parent]
+        above[b, b - 1] = 1.0
+    lb = np.asarray(robot.link_body)
+    off = np.asarray(robot.link_offset)
+    Rl = np.stack([R[b] for b in lb]) @ off[:, :3, :3]
+    pl = np.stack([p[b] for b in lb]) + np.einsum(
+        "lij,lj->li", np.stack([R[b] for b in lb]), off[:, :3, 3]
+    )
+    c = pl + np.einsum("lij,lj->li", Rl, com)
+    Iw = Rl @ inertia @ np.swapaxes(Rl, -1, -2)
+    d = c[:, None, :] - anchor[None, 1:, :]  # (L, n_m, 3)
+    a = axis[1:]
+    v_b = rev[None, :, None] * np.cross(a[None], d) + (1 - rev)[None, :, None] * a[None]
+    mask = above[lb]  # (L, n_m)
+    v = np.einsum("lb,lbi,bk->lki", mask, v_b, E)
+    w = np.einsum("lb,b,bi,bk->lki", mask, rev, a, E)
+    arm = (E**2).T @ armature
+    diag = np.einsum("l,lki,lki->k", mass, v, v) + np.einsum("lki,lij,lkj->k", w, Iw, w) + arm
+    r = np.einsum("lb,lb,bk->lk", mask, rev * np.linalg.norm(d, axis=-1) + (1 - rev), np.abs(E))
+    wr = np.einsum("lb,b,bk->lk", mask, rev, np.abs(E))
+    tr = np.trace(inertia, axis1=-2, axis2=-1)
+    bound = np.einsum("l,lk->k", mass, r**2) + np.einsum("l,lk->k", tr, wr**2) + arm
+    return diag, bound
+
+
+def _check_moving_inertia(robot: Robot, mass, com, inertia, armature) -> None:
+    """Every coordinate must move some inertia at q0 (:func:`configuration_q0`): a
+    diagonal entry M_kk ≤ 1e-12 · s_k (:func:`mass_matrix_diagonal`), zero but for
+    rounding, makes the mass matrix singular there. This catches massless subtrees
+    and inertia that lies on the axis (a point mass on a revolute axis)."""
+    q0 = configuration_q0(robot.limits)
+    diag, bound = mass_matrix_diagonal(robot, mass, com, inertia, armature, q0)
+    for k, name in enumerate(robot.joint_names):
+        if diag[k] <= 1e-12 * bound[k]:
+            why = (
+                "its links are all massless"
+                if bound[k] == 0
+                else "its subtree's mass lies on its axis: a point mass on a revolute "
+                "axis, say, has no moment of inertia about it"
+            )
             raise ModelError(
-                f"joint {bodies[b].joint!r} moves no mass (its links are all massless): "
-                f"the mass matrix would be singular"
+                f"joint {name!r} moves no mass or inertia at q = {q0.tolist()} (M[{k}, {k}] = "
+                f"{diag[k]:.3g}; {why}): the mass matrix would be singular"
             )
