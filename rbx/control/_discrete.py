@@ -18,10 +18,10 @@ import jax
 import jax.numpy as jnp
 from jax.tree_util import Partial
 
-from ..core._dynamics import forward_dynamics
 from ..core._system import System
 from ..core._types import Array, PyTree, State
 from ..sim._integrators import rk4_step
+from ..sim._rollout import make_accel
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,7 +34,7 @@ class _RK4Map:
     def __call__(self, params, actuation, dt, x, u):
         n = self.system.n_q
         tau = actuation @ u
-        accel = lambda q, qd, t: forward_dynamics(self.system, params, q, qd, tau)
+        accel = make_accel(self.system, params, lambda p, x, t: tau)
         state = State(x[:n], x[n:])
         h = dt / self.substeps
         t = jnp.zeros((), x.dtype)

@@ -29,10 +29,9 @@ import jax
 import jax.numpy as jnp
 from jax.tree_util import Partial
 
-from ..core._dynamics import forward_dynamics
 from ..core._types import Array, State
 from ..sim._integrators import rk4_step
-from ..sim._rollout import simulate
+from ..sim._rollout import make_accel, simulate
 
 
 def mlp_init(key: Array, sizes: tuple[int, ...], *, dtype=jnp.float32) -> list:
@@ -131,9 +130,7 @@ def gradient_growth(system, params, controller, x0: Array, *, dt, steps: int) ->
 
     def step(x, k):
         t = k * dt
-        accel = lambda q, qd, t_: forward_dynamics(
-            system, params, q, qd, controller(params, State(q, qd), t_)
-        )
+        accel = make_accel(system, params, controller)
         s = rk4_step(accel, State(x[:n], x[n:]), t, dt)
         return jnp.concatenate([s.q, s.qd])
 

@@ -10,6 +10,9 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
+import jax.numpy as jnp
+
 from ..core._types import Accel, State, Step
 
 
@@ -46,7 +49,21 @@ def verlet_step(accel: Accel, state: State, t, dt, *, iterations: int = 2) -> St
 
 
 def rk4_step(accel: Accel, state: State, t, dt) -> State:
-    """Classical Runge–Kutta of order 4 on x = (q, q̇)."""
+    """Classical Runge–Kutta of order 4 on x = (q, q̇).
+
+        k₁ = f(x),  k₂ = f(x + ½h k₁),  k₃ = f(x + ½h k₂),  k₄ = f(x + h k₃)
+        x⁺ = x + h/6 (k₁ + 2k₂ + 2k₃ + k₄)
+
+    A vector field marked ``accel.compile_once = True`` (:func:`rbx.sim.make_accel`
+    marks those of systems with their own forward-dynamics route, such as a robot's
+    recursive algorithms) runs its four stages as one ``lax.scan``: the same
+    operations in the same order, with the field compiled once instead of four
+    times (the UR5's batched RK4 step: 3.6× faster to compile, as fast to run).
+    A cheap field stays inline, where XLA fuses the whole step into one kernel
+    (a stage loop runs the 2R arm's step 6× slower).
+    """
+    if getattr(accel, "compile_once", False):
+        return _rk4_stage_loop(accel, state, t, dt)
     q, qd = state
     h2 = 0.5 * dt
     k1q, k1v = qd, accel(q, qd, t)
@@ -58,6 +75,29 @@ def rk4_step(accel: Accel, state: State, t, dt) -> State:
         q + s * (k1q + 2 * k2q + 2 * k3q + k4q),
         qd + s * (k1v + 2 * k2v + 2 * k3v + k4v),
     )
+
+
+def _rk4_stage_loop(accel: Accel, state: State, t, dt) -> State:
+    """:func:`rk4_step` with stage i = 0…3 evaluated at x + c_i h k_{i−1}, c = (0, ½, ½, 1),
+    and accumulated with weights w = (1, 2, 2, 1), in one ``lax.scan``."""
+    q, qd = state
+    dtype = jnp.result_type(q, qd, dt)
+    c = jnp.asarray([0.0, 0.5, 0.5, 1.0], dtype)
+    w = jnp.asarray([1.0, 2.0, 2.0, 1.0], dtype)
+    t = jnp.asarray(t, jnp.result_type(t, dt))
+
+    def stage(carry, cw):
+        kq, kv, sq, sv = carry
+        ci, wi = cw
+        hc = ci * dt
+        qi, vi = q + hc * kq, qd + hc * kv
+        kq, kv = vi, accel(qi, vi, t + hc)
+        return (kq, kv, sq + wi * kq, sv + wi * kv), None
+
+    zq, zv = jnp.zeros_like(q), jnp.zeros_like(qd)
+    (_, _, sq, sv), _ = jax.lax.scan(stage, (zq, zv, zq, zv), (c, w))
+    s = dt / 6.0
+    return State(q + s * sq, qd + s * sv)
 
 
 class Integrator(NamedTuple):

@@ -78,6 +78,7 @@ def make_accel(system: System, params: PyTree, controller: Controller | None = N
         tau = controller(params, State(q, qd), t)
         return forward_dynamics(system, params, q, qd, tau)
 
+    accel.compile_once = system.forward_dynamics is not None  # see rbx.sim.rk4_step
     return accel
 
 

@@ -259,3 +259,29 @@ def test_bad_arguments_raise():
         )
     with pytest.raises(ValueError, match="shape"):
         rbx.sim.simulate_final(planar_2r.system, ARM, 0.1, 0.0, dt=0.1, steps=3)
+
+
+def test_rk4_stage_loop_performs_the_inline_step():
+    """A field marked ``compile_once`` runs RK4's stages in a loop: the same values
+    (to a few ulp), its derivative too, with the field traced once in the program."""
+    calls = []
+
+    def field(q, qd, t):
+        calls.append(1)
+        return -jnp.sin(q) * (1.0 + 0.3 * jnp.cos(t)) - 0.1 * qd * jnp.abs(qd)
+
+    def looped(q, qd, t):
+        return field(q, qd, t)
+
+    looped.compile_once = True
+    x = rbx.State(jnp.array([0.3, -1.2, 2.0]), jnp.array([0.5, 0.1, -3.0]))
+    step = lambda f: jax.jit(lambda s, h: rbx.sim.rk4_step(f, s, 0.37, h))
+    a, b = step(field)(x, 1e-2), step(looped)(x, 1e-2)
+    np.testing.assert_allclose(b.q, a.q, rtol=4e-16)
+    np.testing.assert_allclose(b.qd, a.qd, rtol=4e-16)
+    da = jax.jacfwd(lambda s: step(field)(s, 1e-2).qd)(x)
+    db = jax.jacfwd(lambda s: step(looped)(s, 1e-2).qd)(x)
+    np.testing.assert_allclose(db.q, da.q, rtol=1e-14, atol=1e-15)
+    calls.clear()
+    jax.make_jaxpr(lambda s: rbx.sim.rk4_step(looped, s, 0.0, 1e-2))(x)
+    assert len(calls) == 1
