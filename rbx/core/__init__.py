@@ -1,12 +1,15 @@
 """Building blocks under the engine: the shared type aliases and callable
 contracts, callables as pytrees, extended-system params, angle wrapping,
-small linear algebra and vectorisable trigonometry.
+small linear algebra, vectorisable trigonometry, and eager calls that compile
+once (:func:`eager_jit`).
 
 The engine itself (``System``, ``mass_matrix``, ``forward_dynamics``, …) is
 re-exported at the top level, ``rbx.<name>``.
 """
 
 from ._angles import wrap_angle as wrap_angle
+from ._compiled import eager_entry as eager_entry
+from ._compiled import eager_jit as eager_jit
 from ._extend import base_params as base_params
 from ._extend import on_base as on_base
 from ._linalg import cholesky_solve as cholesky_solve

@@ -36,6 +36,7 @@ from ._kinematics import link_jacobian as link_jacobian
 from ._kinematics import link_jacobians as link_jacobians
 from ._kinematics import link_pose as link_pose
 from ._kinematics import link_poses as link_poses
+from ._looped import EAGER_LOOPED_MIN_BODIES as EAGER_LOOPED_MIN_BODIES
 from ._looped import UNROLLED_MAX_BODIES as UNROLLED_MAX_BODIES
 from ._mjcf import load_mjcf as load_mjcf
 from ._model import JointLimits as JointLimits
