@@ -8,6 +8,7 @@ from ._checkpoint import CheckpointMismatch as CheckpointMismatch
 from ._checkpoint import CorruptChunkWarning as CorruptChunkWarning
 from ._checkpoint import SweepInterrupted as SweepInterrupted
 from ._checkpoint import SweepStore as SweepStore
+from ._checkpoint import UnfingerprintableInput as UnfingerprintableInput
 from ._integrators import INTEGRATORS as INTEGRATORS
 from ._integrators import Integrator as Integrator
 from ._integrators import euler_step as euler_step

@@ -11,10 +11,18 @@ name, ``fsync`` and ``os.replace`` (then an ``fsync`` of the directory), so a
 chunk file either exists complete under its final name or not at all. The
 checksum in the name is the commit record: a file whose bytes do not hash to
 its name (truncated, corrupted, half-copied) is reported, deleted and
-recomputed, never used. ``store.json`` fingerprints the sweep (system,
-integrator, step, horizon, chunk size, output shapes and a SHA-256 of the
-initial states and parameters); reopening a store for a different sweep is
-a :class:`CheckpointMismatch` naming the first differing key.
+recomputed, never used. ``store.json`` fingerprints the sweep: integrator,
+step, horizon, chunk size and output shapes as they are, and a SHA-256 of the
+content of everything else (:mod:`rbx.sim._fingerprint`): the initial states
+and parameters (bytes), the system, the controller and the reduction (their
+functions' code, the arrays and numbers they bind in a
+:class:`jax.tree_util.Partial`, their closures and the data globals they
+name), so ``pd_controller(kp=1)`` and ``pd_controller(kp=50)`` are different
+sweeps. Reopening a store for a different sweep is a
+:class:`CheckpointMismatch` naming the first differing key; an input whose
+content cannot be hashed reliably (an object rbx cannot look into, closed
+over by a lambda, say) is refused with :class:`UnfingerprintableInput`
+rather than risk sharing a store.
 
 When every chunk is on disk they are concatenated, one chunk at a time, into
 one ``.npy`` file per output leaf (``result/leaf-<i>.npy``, shape
@@ -55,7 +63,9 @@ from typing import Any
 import jax
 import numpy as np
 
-FORMAT = "rbx-sweep-store/1"
+from ._fingerprint import UnfingerprintableInput, describe
+
+FORMAT = "rbx-sweep-store/2"
 _CHUNK_RE = re.compile(r"^chunk-(\d{6,})-([0-9a-f]{64})\.npz$")
 
 
@@ -140,21 +150,21 @@ def _file_matches(path: Path) -> bool:
 # --------------------------------------------------------------- fingerprint
 
 
-def _hash_tree(h, tree):
-    leaves, treedef = jax.tree_util.tree_flatten(tree)
-    h.update(str(treedef).encode())
-    for x in leaves:
-        a = np.asarray(x)
-        h.update(f"{a.dtype.str}{a.shape}".encode())
-        h.update(np.ascontiguousarray(a).tobytes())
-
-
 def fingerprint(inputs: dict[str, Any]) -> dict[str, Any]:
-    """A JSON-able description of a sweep's inputs: scalars as they are, arrays hashed.
+    """A JSON-able description of a sweep's inputs: scalars as they are, the rest hashed.
 
-    Strings, numbers, ``None`` and lists of them are kept; callables by their
-    qualified name; arrays and pytrees by a SHA-256 of treedef, dtypes,
-    shapes and bytes.
+    Strings, numbers, ``None`` and lists of numbers are kept; everything else
+    (arrays, pytrees, the system, controllers and reductions) becomes a
+    SHA-256 of its content (:func:`rbx.sim._fingerprint.describe`: a
+    ``Partial``'s bound arrays and function, a function's code, closure
+    values and the data globals it names), prefixed with a readable name for
+    callables, so two sweeps share a store only if they compute the same thing.
+
+    Raises:
+        UnfingerprintableInput: an input (named) holds an object whose content
+            cannot be hashed reliably (e.g. a lambda closing over an extension
+            object); the sweep is refused rather than risk returning another
+            sweep's result.
     """
     out = {}
     for key, value in sorted(inputs.items()):
@@ -162,12 +172,16 @@ def fingerprint(inputs: dict[str, Any]) -> dict[str, Any]:
             out[key] = value
         elif isinstance(value, list | tuple) and all(isinstance(v, int | float) for v in value):
             out[key] = list(value)
-        elif callable(value) and not hasattr(value, "shape"):
-            out[key] = getattr(value, "__qualname__", type(value).__qualname__)
         else:
-            h = hashlib.sha256()
-            _hash_tree(h, value)
-            out[key] = "sha256:" + h.hexdigest()
+            try:
+                out[key] = describe(value, key)
+            except UnfingerprintableInput as e:
+                raise UnfingerprintableInput(
+                    f"checkpoint: cannot fingerprint the sweep's {key}: {e}. A store must "
+                    "know exactly what it holds; pass numbers and arrays as arguments of a "
+                    "jax.tree_util.Partial (or as closure or global values that are numbers, "
+                    "arrays or dataclasses of them), or run the sweep without checkpoint="
+                ) from None
     return out
 
 

@@ -296,7 +296,12 @@ def sweep(
             written there as it completes, a rerun computes only the chunks
             missing there (bit-for-bit the same result), and the result comes
             back as memory maps of the store's files (host memory bounded by
-            a few chunks).
+            a few chunks). The store is tied to this sweep's inputs by their
+            content (the system, params, states, the controller's and the
+            reduction's code and bound values, …): a store written by another
+            sweep is a :class:`~rbx.sim.CheckpointMismatch`, and an input whose
+            content cannot be hashed reliably raises
+            :class:`~rbx.sim.UnfingerprintableInput`.
 
     Returns:
         :class:`SweepResult` with leading axes ``(B,)`` or ``(P, B)``.
@@ -344,7 +349,7 @@ def sweep(
     if checkpoint is not None:
         from ._checkpoint import checkpointed_outputs
 
-        inputs = dict(system=system.name, params=params, params_batch=tree, q0s=q0s, qd0s=qd0s)
+        inputs = dict(system=system, params=params, params_batch=tree, q0s=q0s, qd0s=qd0s)
         inputs.update(dt=float(dt), t0=float(t0), steps=steps, method=method, init=init)
         inputs.update(save_every=save_every, controller=controller, reduce=reduce)
         outputs = checkpointed_outputs(

@@ -162,3 +162,89 @@ def test_a_store_refuses_a_different_sweep_naming_the_key(tmp_path):
         _sweep(rbx.sim.SweepStore(path), chunk_size=16)
     with pytest.raises(rbx.sim.CheckpointMismatch, match="inputs.params_batch"):
         _sweep(rbx.sim.SweepStore(path), params_batch={"damping": np.array([0.1, 0.5, 2.5])})
+
+
+def _gain_sweep(store, controller, reduce=None):
+    s = rbx.sim.grid_states([-1.0, 1.0], [0.0, 0.0], (4, 1))
+    return rbx.sweep(
+        pendulum.system,
+        P0,
+        s.q,
+        s.qd,
+        dt=0.01,
+        steps=100,
+        chunk_size=4,
+        controller=controller,
+        reduce=reduce,
+        init=None if reduce is None else jnp.zeros(()),
+        checkpoint=store,
+    )
+
+
+def _pd(kp):
+    return rbx.control.pd_controller(kp=kp, kd=0.1, q_ref=np.zeros(1))
+
+
+def test_a_store_tells_controllers_apart_by_their_numbers(tmp_path):
+    """Controllers built by the same function with other gains are other sweeps: the store
+    refuses them (naming the controller) instead of returning the first one's result; a
+    controller built alike (a new object, the same numbers) reuses it without computing."""
+    path = tmp_path / "s"
+    soft = _gain_sweep(rbx.sim.SweepStore(path), _pd(1.0))
+    stiff = _gain_sweep(None, _pd(50.0))
+    assert np.abs(np.asarray(soft.qd) - stiff.qd).max() > 0.5  # the gains matter
+    with pytest.raises(rbx.sim.CheckpointMismatch, match="inputs.controller was 'Partial"):
+        _gain_sweep(rbx.sim.SweepStore(path), _pd(50.0))
+    lines = []
+    again = _gain_sweep(rbx.sim.SweepStore(path, log=lines.append), _pd(1.0))
+    assert any("nothing to compute" in s for s in lines)
+    assert np.array_equal(np.asarray(again.q), np.asarray(soft.q))
+    # a gain of the system-bound PD + gravity controller and one of its bound states
+    gravity = lambda kp, q_ref: rbx.control.pd_gravity_controller(  # noqa: E731
+        pendulum.system, kp=kp, kd=0.2, q_ref=q_ref
+    )
+    _gain_sweep(rbx.sim.SweepStore(tmp_path / "g"), gravity(3.0, np.zeros(1)))
+    for changed in (gravity(3.5, np.zeros(1)), gravity(3.0, np.full(1, 1e-9))):
+        with pytest.raises(rbx.sim.CheckpointMismatch, match="inputs.controller"):
+            _gain_sweep(rbx.sim.SweepStore(tmp_path / "g"), changed)
+
+
+def _closure_controller(kp):
+    gain = np.asarray(kp)
+    return lambda params, state, t: -gain * state.q
+
+
+def _peak_above(level):
+    def reduce(params, carry, state, t):
+        return jnp.maximum(carry, jnp.abs(state.qd[0]) - level)
+
+    return reduce
+
+
+def test_a_store_tells_closures_apart_by_their_values_and_refuses_opaque_ones(tmp_path):
+    """Plain functions are told apart by their code and by the numbers and arrays in their
+    closures (a controller's gain, a reduction's level); a closure over an object whose
+    state cannot be hashed is refused before anything is computed."""
+    _gain_sweep(rbx.sim.SweepStore(tmp_path / "c"), _closure_controller(1.0))
+    with pytest.raises(rbx.sim.CheckpointMismatch, match="inputs.controller"):
+        _gain_sweep(rbx.sim.SweepStore(tmp_path / "c"), _closure_controller(50.0))
+    _gain_sweep(rbx.sim.SweepStore(tmp_path / "r"), None, _peak_above(0.1))
+    with pytest.raises(rbx.sim.CheckpointMismatch, match="inputs.reduce"):
+        _gain_sweep(rbx.sim.SweepStore(tmp_path / "r"), None, _peak_above(0.2))
+    lines = []
+    _gain_sweep(rbx.sim.SweepStore(tmp_path / "r", log=lines.append), None, _peak_above(0.1))
+    assert any("nothing to compute" in s for s in lines)
+
+    class Gains:  # an object rbx cannot look into (no dataclass, no pytree)
+        __slots__ = ("kp",)
+
+        def __init__(self, kp):
+            self.kp = kp
+
+    opaque = Gains(2.0)
+    with pytest.raises(rbx.sim.UnfingerprintableInput, match="controller.*'opaque'.*Gains"):
+        _gain_sweep(
+            rbx.sim.SweepStore(tmp_path / "o"),
+            lambda params, state, t: -opaque.kp * state.q,
+        )
+    assert not (tmp_path / "o").exists()
