@@ -238,6 +238,79 @@ def _check_finite(name, x):
         )
 
 
+def rigid_tolerance(dtype) -> float:
+    """Tolerance of :func:`rigid_transform_errors`: max(1e-6, 1000 ε) (1e-6 in float64,
+    1.2e-4 in float32), above the rounding of a pose computed by forward kinematics."""
+    return max(1e-6, 1e3 * float(jnp.finfo(dtype).eps))
+
+
+def rigid_transform_errors(T):
+    """How far ``T`` ``(…, 4, 4)`` is from SE(3): (max |RᵀR − I|, det R, max |T₃ − [0,0,0,1]|).
+
+    R is the upper-left 3×3 block and T₃ the bottom row; T ∈ SE(3) has the
+    first = 0, the second = 1 and the third = 0. Elementwise (no matrix
+    products, whose precision some backends lower for float32); traceable.
+    Shapes ``(…,)`` each.
+    """
+    T = jnp.asarray(T)
+    R = T[..., :3, :3]
+    gram = jnp.sum(R[..., :, :, None] * R[..., :, None, :], axis=-3)  # RᵀR
+    orth = jnp.max(jnp.abs(gram - jnp.eye(3, dtype=T.dtype)), axis=(-2, -1))
+    c0, c1, c2 = R[..., :, 0], R[..., :, 1], R[..., :, 2]
+    det = jnp.sum(c0 * jnp.cross(c1, c2), axis=-1)
+    bottom = jnp.max(jnp.abs(T[..., 3, :] - jnp.eye(4, dtype=T.dtype)[3]), axis=-1)
+    return orth, det, bottom
+
+
+def is_rigid_transform(T, tol=None):
+    """Whether ``T`` ``(…, 4, 4)`` is a rigid transform within ``tol`` (default
+    :func:`rigid_tolerance`): RᵀR = I and T₃ = [0, 0, 0, 1] to ``tol``, det R > 0.
+    False for non-finite entries. Traceable; shape ``(…,)``."""
+    T = jnp.asarray(T)
+    tol = rigid_tolerance(T.dtype) if tol is None else tol
+    orth, det, bottom = rigid_transform_errors(T)
+    return (orth <= tol) & (det > 0) & (bottom <= tol)
+
+
+def check_rigid_targets(caller: str, name: str, T):
+    """ValueError naming ``caller``, ``name``, the (first) batch index and what is wrong
+    when a concrete ``T`` ``(4, 4)`` or ``(B, 4, 4)`` holds a finite matrix that is not a
+    rigid transform (a scaled, sheared or reflected rotation block, a bottom row other
+    than [0, 0, 0, 1]). Does nothing for traced values (the solvers then return
+    INVALID_INPUT) and ignores non-finite matrices (the solvers' own checks)."""
+    if isinstance(T, jax.core.Tracer):
+        return
+    a = np.asarray(T)
+    if a.ndim < 2 or a.shape[-2:] != (4, 4) or not np.issubdtype(a.dtype, np.number):
+        return
+    flat = a.reshape(-1, 4, 4)
+    with jax.ensure_compile_time_eval():
+        orth, det, bottom = (np.asarray(x) for x in rigid_transform_errors(jnp.asarray(flat)))
+    tol = rigid_tolerance(jnp.asarray(flat).dtype)
+    finite = np.all(np.isfinite(flat), axis=(1, 2))
+    bad = finite & ~((orth <= tol) & (det > 0) & (bottom <= tol))
+    if not bad.any():
+        return
+    i = int(np.argmax(bad))
+    what = []
+    if not orth[i] <= tol:
+        what.append(
+            f"its rotation block is not orthonormal (max |RᵀR − I| = {orth[i]:.3g} > {tol:.3g}: "
+            "scaled or sheared)"
+        )
+    elif not det[i] > 0:
+        what.append(f"its rotation block is a reflection (det R = {det[i]:.3g}, must be +1)")
+    if not bottom[i] <= tol:
+        what.append(f"its bottom row is {flat[i, 3].tolist()}, not [0, 0, 0, 1]")
+    where = f"{name}[{i}]" if a.ndim == 3 else name
+    more = f" ({int(bad.sum())} of {len(bad)} targets are not)" if a.ndim == 3 else ""
+    raise ValueError(
+        f"{caller}: {where} is not a rigid transform: {'; '.join(what)}{more}. A pose target "
+        "must be [[R, p], [0, 0, 0, 1]] with RᵀR = I, det R = +1 (under jit such a target "
+        "gives status INVALID_INPUT)"
+    )
+
+
 def _restart_seed(key, k, q0, lower, upper):
     """Start k of the multi-start: uniform within the limits, q0 ± π where a limit is infinite."""
     lo = q0 - jnp.pi if lower is None else jnp.where(jnp.isfinite(lower), lower, q0 - jnp.pi)

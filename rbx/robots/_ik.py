@@ -40,10 +40,20 @@ target may still be reachable) or MAX_ITERS if it ran out of iterations; UNREACH
 is reported only when the target position lies outside a ball that contains the
 link's position for every configuration within the limits
 (:func:`rbx.kinematics.reach_ball` of the link's chain), so it is proven out of
-reach; a target or start that is not finite is INVALID_INPUT. The solution's
-derivative with respect to the target is defined by the implicit-function
-theorem at T(q*) = T*: J_b(q*) dq = vee(T*⁻¹ dT*), solved in the least-squares,
-minimum-norm sense over the joints that are not at a limit.
+reach; a target or start that is not finite is INVALID_INPUT, and so is a target
+that is not a rigid transform (RᵀR = I and bottom row [0, 0, 0, 1] within
+max(1e-6, 1000 ε), det R > 0): a concrete one raises ``ValueError`` naming its
+batch index and what is wrong, a traced one (under ``jit``/``vmap``) gets the status.
+
+The solution's derivative with respect to the target is defined by the
+implicit-function theorem at T(q*) = T*: J_b(q*) dq = vee(T*⁻¹ dT*), solved in the
+least-squares, minimum-norm sense over the joints that are not at a limit. That
+equation holds only where the solve converged: for a target with any other status
+the derivative of ``q`` is NaN, in forward and in reverse mode (whatever a loss does
+with that target's ``q``), so that a gradient through a failed solve cannot pass
+for a real one. To leave failed targets out of a gradient, stop the gradient of
+their targets (``jnp.where(converged, T, jax.lax.stop_gradient(T))`` with the
+status of a first solve) or drop them from the batch.
 """
 
 from __future__ import annotations
@@ -56,7 +66,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core._linalg import ldl_solve_scalars
-from ..kinematics._ik import IKStatus, reach_ball
+from ..kinematics._ik import IKStatus, check_rigid_targets, is_rigid_transform, reach_ball
 from ..kinematics._lie import inverse_transform, log_se3
 from ._kinematics import (
     _jacobian_tuples,
@@ -78,7 +88,8 @@ class RobotIKResult(NamedTuple):
         status: :class:`rbx.kinematics.IKStatus` (int32): CONVERGED, MAX_ITERS,
             LOCAL_MINIMUM (stalled at a stationary point above tolerance),
             UNREACHABLE (outside the link's reach ball, proven out of reach) or
-            INVALID_INPUT (a non-finite target or start).
+            INVALID_INPUT (a non-finite target or start, or, under ``jit``, a target
+            that is not a rigid transform).
         position_error: ‖p(q) − p*‖ [m].
         rotation_error: rotation angle of R(q)ᵀ R* [rad].
         iterations: iterations used over all starts tried.
@@ -440,6 +451,7 @@ def _solve_batch(pb, targets, nearest_q, shared, slots):
     gap = jnp.linalg.norm(targets[:, :3, 3] - jnp.asarray(centre, targets.dtype), axis=1)
     out_of_reach = gap > radius + pb.position_tol
     finite = jnp.all(jnp.isfinite(targets), axis=(1, 2)) & jnp.all(jnp.isfinite(q), axis=1)
+    finite = finite & is_rigid_transform(targets)
     status = jnp.where(
         converged,
         IKStatus.CONVERGED,
@@ -471,7 +483,8 @@ def solve_ik(
     """Joint coordinates that put ``link`` at the pose ``target`` (see module docstring).
 
     Args:
-        target: T* ∈ SE(3), shape ``(4, 4)``, or a batch ``(B, 4, 4)``.
+        target: T* ∈ SE(3), shape ``(4, 4)``, or a batch ``(B, 4, 4)``: RᵀR = I and
+            bottom row [0, 0, 0, 1] within max(1e-6, 1000 ε), det R = +1.
         link: link name or index.
         starts: shared start configurations ``(S, n)``, tried after the nearest table
             configurations (default :func:`default_starts` with ``n_starts`` and ``seed``).
@@ -486,13 +499,19 @@ def solve_ik(
     Returns:
         :class:`RobotIKResult` (fields with a leading batch axis for a batch of
         targets). Differentiable with respect to ``target`` (implicit function
-        theorem at the solution): ``jax.jacfwd(lambda T: solve_ik(...).q)``.
+        theorem at the solution): ``jax.jacfwd(lambda T: solve_ik(...).q)``; the
+        derivative is NaN for every target whose status is not CONVERGED.
+
+    Raises:
+        ValueError: a bad shape or option, or a concrete finite target that is not a
+            rigid transform (naming its batch index and what is wrong).
     """
     target = jnp.asarray(target)
     if target.shape[-2:] != (4, 4) or target.ndim not in (2, 3):
         raise ValueError(f"target must have shape (4, 4) or (B, 4, 4), got {target.shape}")
     if not jnp.issubdtype(target.dtype, jnp.floating):
         target = target.astype(jnp.result_type(float))
+    check_rigid_targets("solve_ik", "target", target)
     if nearest is None:
         nearest = 1 if starts is None else 0
     for name, value, low in (
@@ -527,24 +546,32 @@ def solve_ik(
 
 
 def _differentiable_solve(pb, starts, table, slots, targets):
+    """The batch solve with the implicit derivative (module docstring) as a custom JVP.
+
+    The arrays of ``pb`` and the starts are arguments, not closure values: under
+    ``jit`` they are traced, and a rule closing over them would leak those tracers
+    into a derivative taken after tracing (``jax.jvp`` of a jitted solve)."""
     count, size, seed = table
 
     @jax.custom_jvp
-    def q_of(T):
+    def q_of(T, arrays):
+        lo, hi, wrap, shared = arrays
+        p = pb._replace(lo=lo, hi=hi, wrap=wrap)
         if count:
-            near = _nearest_starts(pb.robot, pb.link, T, count, size, seed)
+            near = _nearest_starts(p.robot, p.link, T, count, size, seed)
         else:
-            near = jnp.zeros((T.shape[0], 0, pb.lo.shape[0]), T.dtype)
-        return _solve_batch(pb, T, near, starts, slots)
+            near = jnp.zeros((T.shape[0], 0, lo.shape[0]), T.dtype)
+        return _solve_batch(p, T, near, shared, slots)
 
     @q_of.defjvp
     def q_of_jvp(primals, tangents):
-        (T,), (dT,) = primals, tangents
-        res = q_of(T)
+        (T, arrays), (dT, _) = primals, tangents
+        lo, hi = arrays[0], arrays[1]
+        res = q_of(T, arrays)
 
         def dq_of(q, T, dT):
             _, J = _pose_and_jacobian(pb.robot, q, pb.link)
-            free = (q > pb.lo + 1e-9) & (q < pb.hi - 1e-9)
+            free = (q > lo + 1e-9) & (q < hi - 1e-9)
             Jf = J * free[None, :]
             return jnp.linalg.pinv(Jf) @ _vee_body(inverse_transform(T) @ dT)
 
@@ -556,9 +583,13 @@ def _differentiable_solve(pb, starts, table, slots, targets):
             ),
             res,
         )
-        return res, zeros._replace(q=jax.vmap(dq_of)(res.q, T, dT))
+        # T(q) = T* holds only where the solve converged: elsewhere the derivative is NaN
+        # (a factor, so the tangent stays linear in dT and reverse mode transposes it)
+        ok = (res.status == IKStatus.CONVERGED)[:, None]
+        mask = jnp.where(ok, 1.0, jnp.nan).astype(res.q.dtype)
+        return res, zeros._replace(q=mask * jax.vmap(dq_of)(res.q, T, dT))
 
-    return q_of(targets)
+    return q_of(targets, (pb.lo, pb.hi, pb.wrap, starts))
 
 
 def _vee_body(X):

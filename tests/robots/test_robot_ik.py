@@ -158,3 +158,60 @@ def test_workspace_length_is_a_length_of_the_arm(ur5):
     length = rr.workspace_length(ur5, "tool0")
     assert 0.1 < length < 0.5
     assert rr.workspace_length(ur5, "base_link") == 1.0  # never moves
+
+
+def test_derivative_of_a_failed_solve_is_nan_not_a_wrong_number(ur5):
+    """2 m away the UR5 cannot reach: T(q) = T* does not hold, so its implicit derivative
+    (≈ [0.03, 3.7, −5.8, …] here) has nothing to do with how the returned q moves
+    (central differences of re-solves: ≈ [−0.27, 0.55, −1.15, …]). It is NaN, in forward and
+    reverse mode, while a converged target of the same batch keeps its derivative."""
+    _, T_ok = _targets(ur5, "tool0", 1, seed=3)
+    far = jnp.eye(4).at[:3, 3].set(jnp.array([2.0, 0.0, 0.5]))
+    T = jnp.stack([T_ok[0], far])
+    solve = jax.jit(lambda T_: rr.solve_ik(ur5, T_, "tool0", n_starts=2, max_iters=60))
+    res = solve(T)
+    assert [int(s) for s in res.status] == [IKStatus.CONVERGED, IKStatus.UNREACHABLE]
+    dT = jnp.zeros((2, 4, 4)).at[:, 0, 3].set(1.0)  # both targets moved along x
+    dq = np.asarray(jax.jit(lambda T_, dT_: jax.jvp(lambda x: solve(x).q, (T_,), (dT_,))[1])(T, dT))
+    assert np.all(np.isfinite(dq[0])) and np.all(np.isnan(dq[1]))
+    eps = 1e-4
+    fd = (solve(T + eps * dT).q[1] - solve(T - eps * dT).q[1]) / (2 * eps)
+    assert np.all(np.isfinite(np.asarray(fd)))  # re-solves do move: a number was wrong
+    grad = jax.jit(jax.grad(lambda T_: jnp.sum(solve(T_).q)))(T)
+    assert np.all(np.isfinite(grad[0])) and np.all(np.isnan(grad[1]))
+    # the documented way to leave the failed target out: stop its target's gradient
+    ok = (res.status == IKStatus.CONVERGED)[:, None, None]
+    kept = jax.jit(
+        jax.grad(lambda T_: jnp.sum(solve(jnp.where(ok, T_, jax.lax.stop_gradient(T_))).q))
+    )(T)
+    np.testing.assert_allclose(kept[0], grad[0], rtol=1e-12)
+    assert np.all(kept[1] == 0)
+
+
+def _sheared(T, amount):
+    S = jnp.eye(4).at[0, 1].set(amount)
+    return T @ S
+
+
+def test_a_target_that_is_not_a_rigid_transform_is_refused(ur5):
+    """A sheared, scaled or reflected rotation block or a bottom row other than [0, 0, 0, 1]
+    cannot be reached by any q (the solve would stop 0.05–0.1 away and once called that
+    CONVERGED): eagerly a ValueError naming the batch index and the fault, under jit the
+    status INVALID_INPUT (with the valid targets of the batch unaffected)."""
+    _, T = _targets(ur5, "tool0", 2, seed=6)
+    cases = {
+        "not orthonormal": _sheared(T[1], 0.1),
+        "not orthonormal.*scaled": T[1].at[:3, :3].multiply(1.05),
+        "reflection": T[1].at[:3, 0].multiply(-1.0),
+        "bottom row": T[1].at[3, 0].set(0.01),
+    }
+    solve = jax.jit(lambda T_: rr.solve_ik(ur5, T_, "tool0"))
+    rounded = jnp.round(T[0] * 1e9) / 1e9  # within the tolerance (1e-6 in float64): a pose
+    for match, bad in cases.items():
+        batch = jnp.stack([rounded, bad])
+        with pytest.raises(ValueError, match=rf"solve_ik: target\[1\] is not a rigid.*{match}"):
+            rr.solve_ik(ur5, batch, "tool0")
+        res = solve(batch)
+        assert [int(s) for s in res.status] == [IKStatus.CONVERGED, IKStatus.INVALID_INPUT]
+    with pytest.raises(ValueError, match=r"solve_ik: target is not a rigid"):
+        rr.solve_ik(ur5, _sheared(T[0], 0.1), "tool0")
