@@ -11,6 +11,13 @@ frozen once it has):
 - :func:`ik_optax`: any optax optimiser on any differentiable cost, e.g.
   :func:`position_posture_cost` (position error plus a posture term),
   projected onto the joint limits after every step.
+
+:func:`ik_dls` is differentiable (forward and reverse mode) by the implicit
+function theorem where its result is defined by an equation, the solution
+(CONVERGED) or a stationary point of ½‖r‖²; where it is neither (MAX_ITERS,
+INVALID_INPUT) its derivative is NaN. :func:`ik_optax` runs a fixed number of
+steps and has no status: its derivative is that of those steps (unrolled), not
+of a solution.
 """
 
 from __future__ import annotations
@@ -48,9 +55,9 @@ class IKStatus(enum.IntEnum):
     UNREACHABLE: provably out of reach: the target point lies outside a ball
         that contains every configuration within the limits (see
         :func:`reach_ball`); ``q`` is the stationary point (or last iterate) found.
-    INVALID_INPUT: the target or the initial guess is not finite (under ``jit``;
-        outside it :func:`ik_dls` raises ``ValueError``); ``q`` is then 0 clipped to
-        the limits and ``error`` NaN.
+    INVALID_INPUT: the target or the initial guess is not finite, or a pose target
+        is not a rigid transform (under ``jit``; outside it :func:`ik_dls` raises
+        ``ValueError``); ``q`` is then 0 clipped to the limits and ``error`` NaN.
     """
 
     CONVERGED = 0
@@ -357,11 +364,27 @@ def ik_dls(
     (uniform within the limits, from ``key``), unless the target is provably
     out of reach (:func:`reach_ball`); the best start is returned.
 
+    Derivative (``jax.jvp``, ``jax.jacfwd``, ``jax.grad``) with respect to
+    ``screws``, ``M_home``, ``target`` and ``point``, by the implicit function
+    theorem at the returned q* (joints at a limit are held; ``q0``, the limits
+    and the options get none):
+
+    - CONVERGED, r(q*) = 0: J_F dq = ∂r/∂θ dθ, least squares, minimum norm;
+    - a stationary point of f = ½‖r‖² (LOCAL_MINIMUM, and UNREACHABLE where the
+      start stopped at one): ∇²_FF f dq_F = −∂(∇_F f)/∂θ dθ over the joints F not
+      pinned at a limit, exact Hessian, pseudo-inverse (minimum norm where the
+      point is not isolated);
+    - anything else (MAX_ITERS, INVALID_INPUT, an UNREACHABLE start that ran out
+      of iterations): NaN, so that a derivative of an unfinished solve cannot
+      pass for one of a solution.
+
     Args:
         screws: space-frame screw axes, shape ``(n, 6)`` (ω, v).
         M_home: home pose, shape ``(4, 4)``.
         target: a point p* ``(3,)`` [m] (position IK of ``point``) or a pose
-            T* ``(4, 4)`` (residual log(T(q)⁻¹T*) in the body frame).
+            T* ``(4, 4)`` (residual log(T(q)⁻¹T*) in the body frame), a rigid
+            transform: RᵀR = I and bottom row [0, 0, 0, 1] within
+            max(1e-6, 1000 ε), det R = +1.
         q0: initial guess, shape ``(n,)`` (clipped to the limits); integers are
             converted to the default float dtype.
         lower, upper: joint limits, shape ``(n,)`` or None (±inf allowed).
@@ -383,7 +406,8 @@ def ik_dls(
         :class:`IKResult` (``iterations`` summed over the starts).
 
     Raises:
-        ValueError: (outside ``jit``) non-finite ``target`` or ``q0``, or a bad shape.
+        ValueError: (outside ``jit``) non-finite ``target`` or ``q0``, a pose target
+            that is not a rigid transform (saying what is wrong), or a bad shape.
     """
     _check_finite("target", target)
     _check_finite("q0", q0)
@@ -399,14 +423,12 @@ def ik_dls(
         raise ValueError(
             f"ik_dls: q0 must be (n,) and screws (n, 6), got {q0.shape}, {screws.shape}"
         )
-    if target.shape == (3,):
-        residual, residual_value = _position_residual(screws, M_home, target, point)
-        target_point = target
-    elif target.shape == (4, 4):
-        residual, residual_value = _pose_residual(screws, M_home, target)
-        target_point, point = target[:3, 3], None
-    else:
+    if target.shape not in ((3,), (4, 4)):
         raise ValueError(f"ik_dls: target must have shape (3,) or (4, 4), got {target.shape}")
+    pose = target.shape == (4, 4)
+    if pose:
+        check_rigid_targets("ik_dls", "target", target)
+        point = None
     if not (isinstance(restarts, int) and restarts >= 0):
         raise ValueError(f"ik_dls: restarts must be an int ≥ 0, got {restarts!r}")
     if tol is None:
@@ -414,11 +436,97 @@ def ik_dls(
     if stationary_tol is None:
         stationary_tol = 10 * float(jnp.finfo(dtype).eps) ** 0.5
     key = jax.random.PRNGKey(0) if key is None else key
+    options = (tol, max_iters, mu0, damping_floor, stationary_tol, newton_switch)
+
+    def residuals(diff):
+        """(q ↦ (r, J), q ↦ r) of the chain and target in ``diff``."""
+        screws, M_home, target, point = diff
+        if pose:
+            return _pose_residual(screws, M_home, target)
+        return _position_residual(screws, M_home, target, point)
+
+    # the solve as a function of what it is differentiated with respect to (the chain and
+    # the target) and of the rest; every traced value is an argument, none a closure value
+    @jax.custom_jvp
+    def solve(diff, rest):
+        return _solve_dls(residuals, diff, rest, pose, restarts)
+
+    @solve.defjvp
+    def solve_jvp(primals, tangents):
+        (diff, rest), (ddiff, _) = primals, tangents
+        res, stationary = solve(diff, rest)
+        lower, upper = rest[1], rest[2]
+        dq = _implicit_tangent(residuals, res, stationary, diff, ddiff, lower, upper)
+        zero = jax.tree_util.tree_map(
+            lambda x: (
+                jnp.zeros_like(x)
+                if jnp.issubdtype(x.dtype, jnp.floating)
+                else np.zeros(x.shape, jax.dtypes.float0)
+            ),
+            (res, stationary),
+        )
+        return (res, stationary), (zero[0]._replace(q=dq), zero[1])
+
+    res, _ = solve((screws, M_home, target, point), (q0, lower, upper, key, options))
+    return res
+
+
+def _implicit_tangent(residuals, res, stationary, diff, ddiff, lower, upper):
+    """dq* for a tangent ``ddiff`` of (screws, M_home, target, point) (see :func:`ik_dls`).
+
+    CONVERGED, r(q*, θ) = 0:  J_F dq = ∂r/∂θ dθ  (least squares, minimum norm; J = −∂r/∂q)
+    over the joints not at a limit. A stationary point of f = ½‖r‖² (LOCAL_MINIMUM, or
+    UNREACHABLE where the start stopped there), ∇_q f(q*, θ) = 0 on the free joints F:
+    ∇²_FF f dq_F = −∂(∇_F f)/∂θ dθ (pseudo-inverse: minimum norm where the point is not
+    isolated), with the exact Hessian by autodiff. Any other status: NaN.
+    """
+    q = res.q
+
+    def r_of(q_, d):
+        return residuals(d)[1](q_)
+
+    def g_of(q_, d):  # ∇_q f
+        return jax.grad(lambda x: 0.5 * jnp.sum(r_of(x, d) ** 2))(q_)
+
+    r = r_of(q, diff)
+    J = -jax.jacfwd(r_of)(q, diff)
+    at_limit = jnp.zeros(q.shape, bool)
+    if lower is not None:
+        at_limit = at_limit | (q <= lower)
+    if upper is not None:
+        at_limit = at_limit | (q >= upper)
+    held = (~at_limit).astype(q.dtype)
+    r_dot = jax.jvp(lambda d: r_of(q, d), (diff,), (ddiff,))[1]
+    dq_solution = jnp.linalg.pinv(J * held[None, :]) @ r_dot
+
+    free = _free_mask(q, _mm(J.T, r), lower, upper)
+    H = jax.jacfwd(g_of)(q, diff)
+    H = H * free[:, None] * free[None, :] + jnp.diag(1.0 - free)
+    g_dot = jax.jvp(lambda d: g_of(q, d), (diff,), (ddiff,))[1]
+    dq_stationary = -(jnp.linalg.pinv(H) @ (g_dot * free))
+
+    converged = res.status == IKStatus.CONVERGED
+    defined = converged | stationary
+    # a factor, not a select with a constant: the tangent stays linear in ddiff
+    mask = jnp.where(defined, 1.0, jnp.nan).astype(q.dtype)
+    return mask * jnp.where(converged, dq_solution, dq_stationary)
+
+
+def _solve_dls(residuals, diff, rest, pose, restarts):
+    """The multi-start solve of :func:`ik_dls`: (IKResult, whether q is a stationary point)."""
+    screws, M_home, target, point = diff
+    q0, lower, upper, key, options = rest
+    tol, max_iters, mu0, damping_floor, stationary_tol, newton_switch = options
+    dtype = q0.dtype
+    residual, residual_value = residuals(diff)
+    target_point = target[:3, 3] if pose else target
     centre, radius = reach_ball(screws, M_home, lower=lower, upper=upper, point=point)
     eps = jnp.finfo(dtype).eps
     gap = _safe_norm(target_point - centre) - radius
     out_of_reach = gap > tol + 1e3 * eps * (radius + _safe_norm(centre) + 1.0)
     invalid = ~(jnp.all(jnp.isfinite(target)) & jnp.all(jnp.isfinite(q0)))
+    if pose:
+        invalid = invalid | ~is_rigid_transform(target)
     solve = _attempt(
         residual,
         residual_value,
@@ -463,11 +571,12 @@ def ik_dls(
         return s._replace(it=it), k + 1
 
     best, _ = jax.lax.while_loop(lambda c: needs_start(*c), body, (none, 0))
+    stationary = (best.status == _STATIONARY) & ~invalid
     status = jnp.where(best.status == _STATIONARY, IKStatus.LOCAL_MINIMUM, best.status)
     status = jnp.where(out_of_reach & (status != IKStatus.CONVERGED), IKStatus.UNREACHABLE, status)
     status = jnp.where(invalid, IKStatus.INVALID_INPUT, status).astype(jnp.int32)
     err = jnp.where(invalid, jnp.nan, best.err)
-    return IKResult(best.q, status, err, best.it)
+    return IKResult(best.q, status, err, best.it), stationary
 
 
 _STATIONARY = 5  # internal: a start that stopped at a stationary point
@@ -583,7 +692,8 @@ def ik_dls_batch(screws, M_home, targets, q0, *, batch_size=32, **options):
         :class:`IKResult` with a leading batch axis (B = 0 gives empty arrays).
 
     Raises:
-        ValueError: (outside ``jit``) non-finite targets or guesses, bad shapes.
+        ValueError: (outside ``jit``) non-finite targets or guesses, a pose target that
+            is not a rigid transform (naming its index), bad shapes.
     """
     _check_finite("targets", targets)
     _check_finite("q0", q0)
@@ -591,6 +701,8 @@ def ik_dls_batch(screws, M_home, targets, q0, *, batch_size=32, **options):
     targets = _as_float(targets, q0.dtype)
     if targets.ndim not in (2, 3) or targets.shape[1:] not in ((3,), (4, 4)):
         raise ValueError(f"ik_dls_batch: targets must be (B, 3) or (B, 4, 4), got {targets.shape}")
+    if targets.ndim == 3:
+        check_rigid_targets("ik_dls_batch", "targets", targets)
     B = targets.shape[0]
     if q0.ndim == 1:
         q0 = jnp.broadcast_to(q0, (B, q0.shape[0]))
@@ -639,6 +751,10 @@ def ik_optax(cost, q0, optimizer, *, steps=200, lower=None, upper=None):
         u, s ← optimizer.update(∇c(q), s, q);  q ← clip(q + u, lower, upper)
 
     run for a fixed number of steps in one ``lax.scan`` (batch with ``vmap``).
+    There is no convergence test and no status: read the cost history. Its
+    derivative is that of the ``steps`` updates (differentiated through the
+    scan), which equals the derivative of a minimiser only as far as the steps
+    have converged to one.
 
     Args:
         cost: differentiable ``cost(q) -> scalar``, e.g. :func:`position_posture_cost`.

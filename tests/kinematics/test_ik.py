@@ -138,15 +138,18 @@ def test_tool_point_offset_reachable_targets_all_converge():
     np.testing.assert_allclose(np.asarray(got)[ok], P[ok], atol=1e-10)
 
 
+# one compiled UR5 pose solver (a batch of targets and guesses) for the pose tests
+_UR5_POSE = jax.jit(
+    jax.vmap(lambda t, q0: screw.ik_dls(UR5_SCREWS, UR5_HOME, t, q0, max_iters=50, restarts=0))
+)
+
+
 def test_ur5_pose_ik_against_ikinspace():
     rng = np.random.default_rng(5)
     Qt = rng.uniform(-2, 2, size=(8, 6))
     Q0s = Qt + rng.normal(scale=0.2, size=Qt.shape)
     T = np.stack([mr.FKinSpace(UR5_HOME, UR5_SCREWS.T, q) for q in Qt])
-    solve = jax.vmap(
-        lambda t, q0: screw.ik_dls(UR5_SCREWS, UR5_HOME, t, q0, max_iters=50, restarts=0)
-    )
-    res = jax.jit(solve)(T, Q0s)
+    res = _UR5_POSE(T, Q0s)
     assert np.all(np.asarray(res.status) == rbx.kinematics.IKStatus.CONVERGED)
     T_got = np.asarray(jax.vmap(lambda q: screw.fk_space(UR5_SCREWS, UR5_HOME, q))(res.q))
     np.testing.assert_allclose(T_got, T, atol=1e-9)
@@ -247,3 +250,89 @@ def test_float32():
     assert res.q.dtype == jnp.float32 and res.error.dtype == jnp.float32
     assert np.mean(np.asarray(res.status) == 0) >= 0.95
     assert np.asarray(res.error).max() < 1e-4
+
+
+# the leg's Jacobian dq*/dp* by forward mode, one compilation for every test case
+_JACOBIAN = jax.jit(jax.jacfwd(lambda p, mi: _SOLVE_ONE(p, ORIGIN, mi).q))
+
+
+def _central_differences(p, max_iters, eps=1e-4):
+    """Re-solves stop at a relative gradient of 1.5e-7: their noise in the quotient is
+    ~1e-10 / eps at a solution, up to ~1e-9 / eps at the leg's inner stationary points."""
+    cols = [
+        (
+            _SOLVE_ONE(p + eps * u, ORIGIN, max_iters).q
+            - _SOLVE_ONE(p - eps * u, ORIGIN, max_iters).q
+        )
+        / (2 * eps)
+        for u in np.eye(3)
+    ]
+    return np.stack(cols, axis=1)
+
+
+def test_derivative_is_the_implicit_one_where_defined_and_nan_where_not():
+    """On the leg: a reachable target (CONVERGED), one beyond the reach (UNREACHABLE, the
+    stationary point with q3 at its upper limit) and one inside the inner sphere
+    (LOCAL_MINIMUM) have dq*/dp* equal to central differences of re-solves (forward and
+    reverse mode). A solve cut off after 2 iterations (MAX_ITERS) has no solution to
+    differentiate: its derivative is NaN, not the derivative of the last iterate."""
+    S = rbx.kinematics.IKStatus
+    d = np.array([0.3, -0.4, 0.8]) / np.linalg.norm([0.3, -0.4, 0.8])
+    for p, status in [(0.8 * d, S.CONVERGED), (1.5 * d, S.UNREACHABLE), (0.1 * d, S.LOCAL_MINIMUM)]:
+        assert int(_SOLVE_ONE(p, ORIGIN, 30).status) == status
+        J = np.asarray(_JACOBIAN(p, 30))
+        np.testing.assert_allclose(J, _central_differences(p, 30), atol=2e-5, rtol=1e-5)
+        grad = jax.grad(lambda p_: jnp.sum(_SOLVE_ONE(p_, ORIGIN, 30).q))(p)
+        np.testing.assert_allclose(grad, J.sum(0), atol=1e-12, rtol=1e-10)
+    p = np.asarray(leg.fk(np.array([1.2, -1.0, 0.9])))
+    assert int(_SOLVE_ONE(p, ORIGIN, 2).status) == S.MAX_ITERS
+    assert np.all(np.isnan(np.asarray(_JACOBIAN(p, 2))))
+    assert np.all(np.isfinite(_central_differences(p, 2)))  # the iterate does move
+
+
+@pytest.mark.slow
+def test_pose_derivative_at_a_stationary_point_matches_re_solves():
+    """The 5-joint UR5 cannot reach a general pose: the derivative of the least-squares
+    stationary point (exact Hessian of ½‖r‖²) against central differences of re-solves
+    started at q* and stopped at a tight stationary tolerance."""
+    S5 = UR5_SCREWS[:5]
+    rng = np.random.default_rng(3)
+    q_true = rng.uniform(-2, 2, size=6)
+    T = mr.FKinSpace(UR5_HOME, UR5_SCREWS.T, q_true)
+    solve = jax.jit(
+        lambda t, q: screw.ik_dls(
+            S5, UR5_HOME, t, q, max_iters=200, restarts=0, stationary_tol=1e-12
+        )
+    )
+    res = solve(T, q_true[:5] + rng.normal(scale=0.1, size=5))
+    assert int(res.status) == rbx.kinematics.IKStatus.LOCAL_MINIMUM and float(res.error) > 0.1
+    twist = np.array([0.1, -0.2, 0.3, 0.02, 0.01, -0.03])
+    dq = jax.jvp(lambda t: solve(t, res.q).q, (jnp.asarray(T),), (T @ screw.hat(twist),))[1]
+    eps = 1e-4
+    step = lambda s: T @ scipy.linalg.expm(s * np.asarray(screw.hat(twist)))  # noqa: E731
+    fd = (solve(step(eps), res.q).q - solve(step(-eps), res.q).q) / (2 * eps)
+    np.testing.assert_allclose(dq, fd, atol=1e-7)
+
+
+def test_pose_target_that_is_not_a_rigid_transform_is_refused():
+    """A sheared or reflected rotation block, or a bottom row other than [0, 0, 0, 1]:
+    ValueError naming what is wrong (and the batch index) when concrete, INVALID_INPUT
+    under jit, while a pose rounded to 1e-9 is still accepted."""
+    T = mr.FKinSpace(UR5_HOME, UR5_SCREWS.T, np.array([0.3, -0.8, 1.0, 0.2, -0.5, 0.4]))
+    q0 = np.array([0.3, -0.8, 1.0, 0.2, -0.5, 0.4]) + 0.05
+    sheared = T @ np.array([[1, 0.1, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+    reflected = T.copy()
+    reflected[:3, 0] *= -1
+    bottom = T.copy()
+    bottom[3, 2] = 0.01
+    cases = {"not orthonormal": sheared, "reflection": reflected, "bottom row": bottom}
+    for match, bad in cases.items():
+        with pytest.raises(ValueError, match=f"ik_dls: target is not a rigid.*{match}"):
+            screw.ik_dls(UR5_SCREWS, UR5_HOME, bad, q0)
+        with pytest.raises(ValueError, match=rf"ik_dls_batch: targets\[1\] is not.*{match}"):
+            screw.ik_dls_batch(UR5_SCREWS, UR5_HOME, np.stack([T, bad]), q0)
+        batch = np.stack([np.round(T, 9), bad] * 4)  # 8 targets, as _UR5_POSE was compiled
+        res = _UR5_POSE(batch, np.tile(q0, (8, 1)))
+        S = rbx.kinematics.IKStatus
+        assert [int(s) for s in res.status] == [S.CONVERGED, S.INVALID_INPUT] * 4
+        assert np.all(np.isnan(np.asarray(res.error[1::2])))
