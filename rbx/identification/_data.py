@@ -8,7 +8,9 @@ problem, instead of letting a fit run on bad data.
 
 CSV layout: a header line, then one row per sample. Columns ``time``,
 ``position``, ``velocity`` (optional), ``torque`` for one joint; for n joints
-``position_1 … position_n`` (likewise ``velocity_i``, ``torque_i``).
+``position_1 … position_n`` (likewise ``velocity_i``, ``torque_i``). The file is
+UTF-8 text; a leading byte-order mark (as spreadsheet programs write it) is
+ignored.
 """
 
 from __future__ import annotations
@@ -143,14 +145,17 @@ def load_recording(path, *, n_q: int | None = None, min_samples: int = 2) -> Rec
         min_samples: the fewest samples accepted.
 
     Raises:
-        DataError: the file is missing or unreadable, a column is missing, or
-            the data fail :func:`make_recording`'s checks.
+        DataError: the file is missing, unreadable or not UTF-8, a column is
+            missing, or the data fail :func:`make_recording`'s checks.
     """
     path = Path(path)
     if not path.is_file():
         raise DataError(f"recording not found: {path}")
-    with path.open() as f:
-        header = [h.strip() for h in f.readline().strip().split(",")]
+    try:  # utf-8-sig: a byte-order mark (as spreadsheet programs write it) is not a name
+        with path.open(encoding="utf-8-sig") as f:
+            header = [h.strip() for h in f.readline().strip().split(",")]
+    except UnicodeDecodeError as e:
+        raise DataError(f"{path}: not a UTF-8 text file ({e.reason} at byte {e.start})") from e
     if "time" not in header:
         raise DataError(f"{path}: column time missing; the header has {', '.join(header)}")
     try:

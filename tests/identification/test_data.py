@@ -58,6 +58,26 @@ def test_missing_column_is_named(tmp_path):
         rbx.identification.load_recording(_write(tmp_path, "t,position,torque\n0,0,0\n", "b.csv"))
 
 
+def test_a_byte_order_mark_before_the_header_is_not_part_of_a_name(tmp_path):
+    """Spreadsheet programs start UTF-8 CSV files with a byte-order mark (EF BB BF): the
+    first column is still ``time``, and the data are those of the file without it."""
+    t, q, qd, tau = _good()
+    rows = "".join(f"{a},{b},{c},{d}\n" for a, b, c, d in zip(t, q, qd, tau, strict=True))
+    text = "time,position,velocity,torque\n" + rows
+    plain = tmp_path / "plain.csv"
+    plain.write_bytes(text.encode())
+    bom = tmp_path / "bom.csv"
+    bom.write_bytes(b"\xef\xbb\xbf" + text.encode())
+    a, b = (rbx.identification.load_recording(p) for p in (plain, bom))
+    for x, y in [(a.t, b.t), (a.q, b.q), (a.qd, b.qd), (a.tau, b.tau)]:
+        np.testing.assert_array_equal(x, y)
+    np.testing.assert_array_equal(b.t, t)
+    latin = tmp_path / "latin.csv"
+    latin.write_bytes("temps\xe9,position,torque\n0,0,0\n".encode("latin-1"))
+    with pytest.raises(rbx.identification.DataError, match="latin.csv: not a UTF-8 text file"):
+        rbx.identification.load_recording(latin)
+
+
 def test_too_few_samples_for_window_and_filter():
     t, q, qd, tau = _good(20)
     rec = rbx.identification.make_recording(t, q, tau, qd)
