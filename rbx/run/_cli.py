@@ -1,7 +1,9 @@
 """The ``rbx`` command: ``rbx run CONFIG`` and ``rbx list``.
 
-User errors (bad config keys, types, ranges, missing files) exit with status 2
-and one message naming the problem; no traceback.
+User errors (bad config keys, types, ranges, missing files, an ``--out`` that
+cannot hold directories, a resume whose config or sweep store no longer
+matches the run) exit with status 2 and one message naming the problem; no
+traceback.
 """
 
 from __future__ import annotations
@@ -82,19 +84,24 @@ def run_config(config_path, overrides=(), out="runs", *, resume=None):
     """Run one config (or continue the unfinished run ``resume``); returns the run directory."""
     import jax
 
+    from ..sim._checkpoint import CheckpointMismatch
     from ._rundir import Run, metrics_to_json, provenance
 
     if resume is not None:
         resume = _longrun.check_resumable(resume)
         config_path = resume / "config.toml" if config_path is None else config_path
+    else:
+        out = _longrun.check_output_root(out)
     settings, module, cfg = resolve(config_path, overrides)
     jax.config.update("jax_enable_x64", settings.precision == "float64")
     resolved = {**to_dict(settings), **to_dict(cfg)}
-    if resume is not None:
+    if resume is not None:  # before anything in the run directory is touched
         _longrun.check_same_config(resume, resolved, dumps_toml, read_toml)
     run = _longrun.open_run(Run, out, settings, resume)
     if resume is None:
-        run.save_text("config.toml", dumps_toml(resolved))
+        text = dumps_toml(resolved)
+        run.save_text("config.toml", text)
+        run.save_text(_longrun.ORIGINAL_CONFIG, text)
     prov = provenance(seed=settings.seed, precision=settings.precision)
     run.log(f"output will go to {run._parent / run._final_stem}")
     t0 = time.perf_counter()
@@ -111,12 +118,28 @@ def run_config(config_path, overrides=(), out="runs", *, resume=None):
     except ConfigError:
         if resume is None:
             shutil.rmtree(run.path, ignore_errors=True)  # a user error: nothing worth keeping
+        else:
+            _longrun.restore_previous(run.path)
         raise
+    except CheckpointMismatch as e:  # the run's sweep store holds another sweep
+        before = str(run.path)
+        if resume is not None:
+            _longrun.restore_previous(run.path)
+        failed = run.fail()
+        raise ConfigError(
+            f"{str(e).replace(before, str(failed))}. The code of the experiment (or rbx) "
+            f"computes another sweep than the one this run started; the run is kept "
+            f"unchanged in {failed}: start a new run"
+        ) from e
     except BaseException as e:
+        if resume is not None:
+            _longrun.restore_previous(run.path)
         e.run_dir = failed = run.fail()
         if not isinstance(e, KeyboardInterrupt):
             print(f"rbx: run failed; partial output kept in {failed}", file=sys.stderr)
         raise
+    if resume is not None:
+        _longrun.drop_previous(run.path)
     final = _longrun.close_run(run)
     if final is None:  # a process other than 0 of a multi-process run
         return None

@@ -2,11 +2,15 @@
 
 - **Resume.** ``rbx run --resume RUN_DIR`` reopens a run directory left by a
   killed or interrupted run (the hidden ``.<stem>.partial-…`` name or
-  ``<stem>-failed``), checks that the config resolves exactly as the one
-  stored there, keeps its sweep stores (``sweeps/<label>/``, see
-  :class:`rbx.sim.SweepStore`) and runs the experiment again: every
+  ``<stem>-failed``), checks that the config resolves exactly as the one the
+  run started with (kept as ``.config.original.toml`` next to
+  ``config.toml``; an edited ``config.toml`` is refused, naming the keys,
+  before anything is touched), keeps its sweep stores (``sweeps/<label>/``,
+  see :class:`rbx.sim.SweepStore`) and runs the experiment again: every
   checkpointed sweep computes only its missing chunks; the rest (plots,
-  metrics) is recomputed from scratch.
+  metrics) is recomputed. The earlier outputs are set aside in
+  ``.resume-previous/`` meanwhile: removed when the resumed run succeeds, put
+  back when it fails.
 - **Ctrl-C.** While a checkpointed sweep computes, the first SIGINT lets
   the chunks in flight finish and be written, then the run stops with status
   130 and says how to resume; a second SIGINT (or one outside a sweep)
@@ -30,7 +34,9 @@ from ._config import ConfigError
 
 _PARTIAL_RE = re.compile(r"^\.(?P<stem>.+)\.partial-[^/]+$")
 _FAILED_RE = re.compile(r"^(?P<stem>.+)-failed(-\d+)?$")
-KEEP_ON_RESUME = ("config.toml", "sweeps")
+ORIGINAL_CONFIG = ".config.original.toml"  # config.toml as the run started (never edited)
+PREVIOUS = ".resume-previous"  # the earlier outputs, while a resumed run recomputes them
+KEEP_ON_RESUME = ("config.toml", ORIGINAL_CONFIG, "sweeps", PREVIOUS)
 
 
 # ------------------------------------------------------------------ resume
@@ -60,27 +66,66 @@ def check_resumable(path: str | Path) -> Path:
     return path
 
 
-def config_difference(stored: dict, resolved: dict, prefix: str = "") -> list[str]:
+def config_difference(
+    stored: dict,
+    resolved: dict,
+    prefix: str = "",
+    *,
+    labels: tuple[str, str] = ("in the run", "now"),
+) -> list[str]:
     """Dotted keys whose values differ between two resolved configs, with both values."""
     out = []
     for key in sorted(set(stored) | set(resolved)):
         a, b = stored.get(key, "(absent)"), resolved.get(key, "(absent)")
         if isinstance(a, dict) and isinstance(b, dict):
-            out += config_difference(a, b, f"{prefix}{key}.")
+            out += config_difference(a, b, f"{prefix}{key}.", labels=labels)
         elif a != b:
-            out.append(f"{prefix}{key}: {a!r} in the run, {b!r} now")
+            out.append(f"{prefix}{key}: {a!r} {labels[0]}, {b!r} {labels[1]}")
     return out
 
 
-def clear_for_resume(path: Path):
-    """Remove what a run wrote besides its config and sweep stores (it is written again)."""
+def _remove(p: Path):
+    if p.is_dir() and not p.is_symlink():
+        shutil.rmtree(p)
+    else:
+        p.unlink()
+
+
+def set_aside_for_resume(path: Path) -> Path:
+    """Move what a run wrote besides its config and sweep stores into ``PREVIOUS``.
+
+    The resumed run writes those files again; :func:`restore_previous` puts the
+    earlier ones back if it fails, :func:`drop_previous` removes them once it has
+    succeeded. Left over from a resume that was killed, ``PREVIOUS`` already holds
+    the outputs from before it, and what that resume wrote is removed instead.
+    """
+    held = path / PREVIOUS
+    held.mkdir(exist_ok=True)
     for p in path.iterdir():
         if p.name in KEEP_ON_RESUME:
             continue
-        if p.is_dir() and not p.is_symlink():
-            shutil.rmtree(p)
+        if os.path.lexists(held / p.name):
+            _remove(p)
         else:
-            p.unlink()
+            os.replace(p, held / p.name)
+    return held
+
+
+def restore_previous(path: Path):
+    """Put the outputs set aside by :func:`set_aside_for_resume` back (the resume failed)."""
+    held = path / PREVIOUS
+    if not held.is_dir():
+        return
+    for p in held.iterdir():
+        if os.path.lexists(path / p.name):
+            _remove(path / p.name)
+        os.replace(p, path / p.name)
+    held.rmdir()
+
+
+def drop_previous(path: Path):
+    """Remove the outputs set aside for a resume (it succeeded and wrote them again)."""
+    shutil.rmtree(path / PREVIOUS, ignore_errors=True)
 
 
 def resume_command(path: Path) -> str:
@@ -186,17 +231,57 @@ def enable_compile_cache(path: str | Path, *, min_compile_time_s: float = 0.0):
 
 
 def check_same_config(run_dir: Path, resolved: dict, dumps_toml, read_toml):
-    """Raise :class:`ConfigError` unless ``resolved`` equals the run's stored config."""
+    """Raise :class:`ConfigError` unless ``resolved`` equals the config the run started with.
+
+    That is ``.config.original.toml`` (written with ``config.toml`` when the run
+    starts; runs written before it existed have only ``config.toml``). An edited
+    ``config.toml`` is refused first, naming each key that differs from the
+    original. Nothing in the run directory is touched.
+    """
     import tomllib
 
     stored = read_toml(run_dir / "config.toml")
-    diff = config_difference(stored, tomllib.loads(dumps_toml(resolved)))
+    original_path = run_dir / ORIGINAL_CONFIG
+    original = read_toml(original_path) if original_path.is_file() else stored
+    edited = config_difference(
+        original, stored, labels=("when the run started", "in its config.toml")
+    )
+    if edited:
+        raise ConfigError(
+            f"--resume {run_dir}: config.toml was edited after the run started "
+            f"({'; '.join(edited)}); a resumed run continues the computation it began. "
+            f"Undo the edit (the original is {original_path}), or start a new run from the "
+            f"edited config (rbx run {run_dir / 'config.toml'})"
+        )
+    diff = config_difference(original, tomllib.loads(dumps_toml(resolved)))
     if diff:
         raise ConfigError(
             f"--resume {run_dir}: the config resolves differently from the run's config.toml "
             f"({'; '.join(diff)}); resume with the same config and --set values, or start a "
             "new run"
         )
+
+
+def check_output_root(out) -> Path:
+    """``out`` as a Path, after checking that run directories can be created under it.
+
+    Raises :class:`ConfigError` naming the path when ``out`` or one of its
+    existing ancestors is not a directory, or when the nearest existing one is
+    not writable.
+    """
+    out = Path(out)
+    p = out
+    while not os.path.lexists(p) and p.parent != p:
+        p = p.parent
+    if os.path.lexists(p) and not p.is_dir():
+        what = "is" if p == out else f"lies under {p}, which is"
+        raise ConfigError(
+            f"--out {out}: {what} {'a file' if p.is_file() else 'not a directory'}, not a "
+            "directory; choose another --out"
+        )
+    if p.is_dir() and not os.access(p, os.W_OK | os.X_OK):
+        raise ConfigError(f"--out {out}: cannot create directories in {p} (permission denied)")
+    return out
 
 
 def open_run(run_class, out, settings, resume: Path | None):
@@ -215,8 +300,10 @@ def open_run(run_class, out, settings, resume: Path | None):
     if primary:
         run = run_class(out, settings.experiment, settings.name, resume=resume, **kw)
         if resume is not None:
-            clear_for_resume(run.path)
+            set_aside_for_resume(run.path)
             run.files.append("config.toml")
+            if (run.path / ORIGINAL_CONFIG).is_file():
+                run.files.append(ORIGINAL_CONFIG)
     shared = dist.broadcast_text(str(Path(run.path).resolve()) if primary else None)
     if not primary:
         scratch = tempfile.mkdtemp(prefix=f"rbx-process-{dist.process_index()}-")

@@ -255,7 +255,12 @@ class Run:
         raise RuntimeError(f"could not find a free run directory name for {self._final_stem}")
 
     def fail(self) -> Path:
-        """Keep a crashed run's partial output as ``…-failed``."""
+        """Keep a crashed run's partial output as ``…-failed`` (a resumed ``…-failed``
+        directory keeps its name)."""
+        from ._longrun import _FAILED_RE
+
+        if _FAILED_RE.match(self.path.name) and self.path.parent == self._parent:
+            return self.path
         final = self._parent / f"{self._final_stem}-failed"
         i = 1
         while final.exists():

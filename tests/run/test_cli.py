@@ -339,3 +339,126 @@ def test_a_run_with_non_finite_metrics_is_written(capsys, tmp_path, plugin):
     assert json.loads(out)["non_finite"]["limit"] == "inf"
     cfg = tomllib.loads((run_dir / "config.toml").read_text())
     assert cfg["limit"] == float("inf")
+
+
+def test_out_under_a_regular_file_exits_2_naming_the_path(capsys, tmp_path, plugin):
+    (tmp_path / "afile").write_text("not a directory\n")
+    for out, what in [
+        (tmp_path / "afile" / "sub", f"lies under {tmp_path / 'afile'}, which is a file"),
+        (tmp_path / "afile", "is a file"),
+    ]:
+        code, out_, err = _run(capsys, "run", plugin, "--out", out)
+        assert code == 2, err
+        assert f"--out {out}: {what}" in err
+        assert "Traceback" not in err + out_
+    assert (tmp_path / "afile").read_text() == "not a directory\n"
+
+
+def _snapshot(d: Path) -> dict:
+    return {str(p.relative_to(d)): p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file()}
+
+
+def _failed_run(capsys, tmp_path, config) -> Path:
+    """A finished run renamed as a failed one (what a crash leaves), to resume."""
+    code, _, err = _run(capsys, "run", config, "--out", tmp_path / "runs")
+    assert code == 0, err
+    (done,) = [p for p in (tmp_path / "runs").glob("*/*") if p.is_dir()]
+    return done.rename(done.with_name(done.name + "-failed"))
+
+
+def test_resume_after_config_toml_was_edited_exits_2_naming_the_keys(capsys, tmp_path, plugin):
+    """The run keeps the config it started with: an edited config.toml is refused (exit 2,
+    each differing key with both values) before anything in the run directory changes;
+    with the edit undone the run resumes."""
+    failed = _failed_run(capsys, tmp_path, plugin)
+    config = failed / "config.toml"
+    original = config.read_text()
+    config.write_text(original.replace("x = 3.0", "x = 4.0"))
+    before = _snapshot(failed)
+    code, out, err = _run(capsys, "run", "--resume", failed)
+    assert code == 2, err
+    assert "config.toml was edited after the run started" in err
+    assert "x: 3.0 when the run started, 4.0 in its config.toml" in err
+    assert "Traceback" not in err + out
+    assert _snapshot(failed) == before  # nothing deleted, renamed or written
+    code, _, err = _run(capsys, "run", plugin, "--set", "x=4.0", "--resume", failed)
+    assert code == 2 and "x: 3.0 when the run started, 4.0 in its config.toml" in err
+    config.write_text(original)
+    code, _, err = _run(capsys, "run", "--resume", failed)
+    assert code == 0, err
+    final = failed.with_name(failed.name.removesuffix("-failed"))
+    assert (final / "note.txt").read_text() == "x = 3.0"
+    assert not (final / ".resume-previous").exists()
+
+
+SWEEP_PLUGIN = '''
+"""A user's experiment with a checkpointed sweep (test plugin)."""
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+
+import rbx
+from rbx.run import option
+from rbx.systems import pendulum
+
+LEVEL = 0.1  # a number the reduction's code names: part of the sweep's fingerprint
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    damping: float = option(0.2, ge=0, doc="b [N·m·s/rad]")
+
+
+def peak_above(params, carry, state, t):
+    return jnp.maximum(carry, jnp.abs(state.qd[0]) - LEVEL)
+
+
+def run(cfg, run):
+    s = rbx.sim.grid_states([-1.0, 1.0], [0.0, 0.0], (4, 1))
+    res = rbx.sweep(
+        pendulum.system, pendulum.Params(damping=cfg.damping), s.q, s.qd, dt=0.01, steps=20,
+        reduce=peak_above, init=jnp.zeros(()), chunk_size=2, checkpoint=run.sweep_store("s"),
+    )
+    run.save_arrays("peaks", peak=np.asarray(res.carry))
+    return {"peak": float(np.max(res.carry))}
+'''
+
+
+@pytest.fixture
+def sweep_plugin(tmp_path, monkeypatch):
+    """Install the kind ``my_sweep`` (a sweep checkpointed in the run directory)."""
+    import importlib
+
+    site = tmp_path / "site_sweep"
+    (site / "my_sweep_plugin").mkdir(parents=True)
+    (site / "my_sweep_plugin" / "__init__.py").write_text(SWEEP_PLUGIN)
+    info = site / "my_sweep_plugin-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: my-sweep-plugin\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text("[rbx.experiments]\nmy_sweep = my_sweep_plugin\n")
+    monkeypatch.syspath_prepend(str(site))
+    importlib.invalidate_caches()
+    yield _write(tmp_path, 'experiment = "my_sweep"\n', "sweep.toml")
+    sys.modules.pop("my_sweep_plugin", None)
+
+
+def test_resume_whose_sweep_store_holds_another_sweep_exits_2_and_keeps_the_run(
+    capsys, tmp_path, sweep_plugin
+):
+    """Between the run and its resume the experiment's code changed (a number its reduction
+    names): the store refuses the sweep. Exit 2 naming the store's input and the run
+    directory as it is, no traceback, and the earlier outputs are put back unchanged."""
+    failed = _failed_run(capsys, tmp_path, sweep_plugin)
+    before = _snapshot(failed)
+    sys.modules["my_sweep_plugin"].LEVEL = 0.2
+    code, out, err = _run(capsys, "run", "--resume", failed)
+    assert code == 2, err
+    assert f"{failed}/sweeps/s holds chunks of a different sweep: inputs.reduce was" in err
+    assert f"the run is kept unchanged in {failed}" in err
+    assert "Traceback" not in err + out
+    assert _snapshot(failed) == before
+    sys.modules["my_sweep_plugin"].LEVEL = 0.1
+    code, _, err = _run(capsys, "run", "--resume", failed)
+    assert code == 0, err
+    assert any("result complete on disk, nothing to compute" in line for line in err.splitlines())
