@@ -47,7 +47,9 @@ def output_error_solver(
     """A pure, jit/vmap-able ``solve(windows, theta0) -> Estimate`` for the output error.
 
     Residuals: q_meas − q_sim at every real sample after each window's start
-    (and, with ``estimate_initial_states``, at the start too), plus
+    (and, with ``estimate_initial_states``, at the start too, unless that sample
+    is the end of another active window of the same recording, as with
+    contiguous windows: every measurement counts once), plus
     w (q̇_meas − q̇_sim) when ``velocity_weight`` w > 0 [rad, rad/s].
     ``windows`` must be complete (:func:`rbx.identification.complete_windows`).
 
@@ -71,6 +73,8 @@ def output_error_solver(
         vscale = jnp.maximum(jnp.std(windows.qd), 1e-12)
         qscale = jnp.maximum(jnp.std(windows.q[:, 1:] - windows.q[:, :1]), 1e-12)
         keep = (windows.weight > 0)[:, None] & (windows.mask[:, first:] > 0)
+        if estimate_initial_states:
+            keep = keep.at[:, 0].set(keep[:, 0] & ~_shared_start(windows))
         sw = jnp.sqrt(jnp.where(keep, windows.weight[:, None], 0.0))[..., None]
 
         def masked(e):  # zero-weight rows are exactly 0, even where a prediction diverged
@@ -107,6 +111,25 @@ def output_error_solver(
         )
 
     return solve
+
+
+def _shared_start(windows: Windows):
+    """Windows whose first sample is the last sample of another active window of the same
+    recording (contiguous windows share it), shape ``(W,)`` bool.
+
+    That sample is one measurement: its residual is counted once, at the end of the
+    earlier window, not again at the start of this one (counted twice, its noise
+    would enter as two independent errors and the intervals would be too narrow).
+    Padding repeats a window's last sample, so ``t[:, -1]`` is its last real time.
+    """
+    W = windows.q.shape[0]
+    same = (
+        (windows.recording[:, None] == windows.recording[None, :])
+        & (windows.t[:, :1] == windows.t[None, :, -1])
+        & (windows.weight[None, :] > 0)
+        & ~jnp.eye(W, dtype=bool)
+    )
+    return jnp.any(same, axis=1)
 
 
 def fit_output_error(

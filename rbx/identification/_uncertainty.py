@@ -7,12 +7,13 @@ With J = ∂r/∂θ at the optimum, N residuals and p parameters,
 
 This assumes independent residuals of equal variance; equation-error
 residuals of filtered data are correlated over the filter window, so their
-intervals are optimistic (use output error with estimated initial states for
-calibrated intervals). **Identifiability**: the singular values of the
-column-normalised Jacobian J diag(|θ̂|) (relative sensitivities); a
-near-zero one marks a combination of parameters that the data cannot
-separate, given by the matching right singular vector (e.g. a pendulum
-parameterised by m and l separately: only m·l enters the dynamics).
+intervals are optimistic (use output error with estimated initial states, which
+counts every recorded sample once, for calibrated intervals).
+**Identifiability**: the singular values of the column-normalised Jacobian
+J diag(|θ̂|) (relative sensitivities); a near-zero one marks a combination
+of parameters that the data cannot separate, given by the matching right
+singular vector (e.g. a pendulum parameterised by m and l separately: only
+m·l enters the dynamics).
 
 **Information criteria** (Gaussian residuals, k free parameters including
 nuisance ones): AIC = N ln(RSS/N) + 2k, BIC = N ln(RSS/N) + k ln N; lower is

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy_reference as ref
-from scipy.stats import binom
+from scipy.stats import binom, norm
 
 import rbx
 from rbx.systems import pendulum, planar_2r
@@ -155,20 +155,49 @@ def test_mujoco_pendulum_every_parameter(frictionloss):
     assert np.all(rel < tol), dict(zip(names, rel, strict=True))
 
 
-def _coverage_threshold(n, level=0.95, p_false=1e-3):
-    """The smallest fraction f with P(Binomial(n, level) < f n) ≤ p_false."""
-    k = int(binom.ppf(p_false, n, level))
-    return k / n
+N_DRAWS = 500
+LEVEL = 0.95
+P_FALSE = 1e-3  # chance that a calibrated interval fails the coverage band, per parameter
+WIDTH_BOUND = 1.15  # mean width / empirical spread must lie in [1/1.15, 1.15]
+
+
+def _coverage_band(n, level=LEVEL, p_false=P_FALSE):
+    """Counts [k_lo, k_hi] holding Binomial(n, level) but for p_false/2 on either side."""
+    k_lo = int(binom.ppf(p_false / 2, n, level))
+    k_hi = int(binom.isf(p_false / 2, n, level))
+    return k_lo, k_hi
+
+
+def _coverage_if_scaled(c, level=LEVEL):
+    """True coverage of intervals c× the right width: P(|Z| ≤ c z)."""
+    z = norm.ppf(0.5 * (1 + level))
+    return 2 * norm.cdf(c * z) - 1
 
 
 @pytest.mark.slow
-def test_interval_calibration_50_noise_draws(clean, param):
-    """σ = 1e-3 rad position noise: the truth inside the 95 % interval in most of 50 draws.
+def test_intervals_are_calibrated_neither_too_narrow_nor_too_wide(clean, param):
+    """σ = 1e-3 rad position noise, estimated window initial states, 500 noise draws fitted
+    in one vmapped, compiled solve: each parameter's 95 % interval holds the truth in a
+    fraction of draws inside the band of Binomial(500, 0.95) (its 0.05 % and 99.95 %
+    quantiles, 0.914–0.978), and the intervals' mean half-width / 1.96 is the empirical
+    spread of the estimates within a factor 1.15.
 
-    Seed-independent by construction: the bound is the 0.1 % quantile of
-    Binomial(50, 0.95), so a calibrated interval fails it with probability ≤ 1e-3 per
-    parameter whatever the key; the key is fixed only for reproducibility.
+    Why 500: intervals 1.3× too narrow cover 86.8 %, 1.3× too wide 98.9 %; with 500 draws
+    the band rejects the first with probability 0.9990 and the second with 0.961 (computed
+    below from the binomial), and a calibrated interval passes with probability 0.9993
+    (fewer draws cannot do both at this false-alarm rate: 480 is the least). The width
+    ratio scatters by 1/√(2·500) ≈ 3.2 %, so 1.15 is 4.4 standard deviations for a
+    calibrated interval and a 1.3× error (ratio 1.3 or 0.77) never passes. The same
+    recorded sample ends one window and starts the next: it is one measurement (one noise
+    value, one residual); counted twice the damping and offset intervals were 7–9 % too
+    narrow (coverage 0.925). Every fit starts at the truth and converges in 6
+    Gauss–Newton steps (10 give the same estimates to 1e-8); 2 RK4 substeps per 10 ms
+    sample keep the model error far below the noise.
     """
+    k_lo, k_hi = _coverage_band(N_DRAWS)
+    narrow, wide = _coverage_if_scaled(1 / 1.3), _coverage_if_scaled(1.3)
+    assert binom.cdf(k_hi, N_DRAWS, narrow) - binom.cdf(k_lo - 1, N_DRAWS, narrow) <= 0.05
+    assert binom.cdf(k_hi, N_DRAWS, wide) - binom.cdf(k_lo - 1, N_DRAWS, wide) <= 0.05
     t, q, qd, tau = clean
     rec = rbx.identification.make_recording(t, q, tau, qd)
     w = rbx.identification.complete_windows(rbx.identification.make_windows(rec, window=0.5))
@@ -176,12 +205,13 @@ def test_interval_calibration_50_noise_draws(clean, param):
     solve = rbx.identification.output_error_solver(
         pendulum.system,
         param,
-        substeps=4,
+        substeps=2,
         estimate_initial_states=True,
         method="gauss_newton",
-        steps=20,
+        steps=6,
     )
-    keys = jax.random.split(jax.random.PRNGKey(0), 50)
+    truth = np.array([ref.PENDULUM[n] for n in param.names])
+    keys = jax.random.split(jax.random.PRNGKey(0), N_DRAWS)
 
     def one(key):
         k1, k2 = jax.random.split(key)
@@ -189,14 +219,40 @@ def test_interval_calibration_50_noise_draws(clean, param):
             q=w.q + 1e-3 * jax.random.normal(k1, w.q.shape),
             qd=w.qd + 1e-2 * jax.random.normal(k2, w.qd.shape),
         )
-        # windows overlap at their end/start sample: use the same noisy sample
+        # windows overlap at their end/start sample: the same noisy sample
         wn = wn._replace(q=wn.q.at[1:, 0].set(wn.q[:-1, -1]))
-        est = solve(wn, jnp.asarray(param.initial))
-        lo, hi = rbx.identification.confidence_interval(est)
-        return est.theta, lo, hi
+        est = solve(wn, jnp.asarray(truth))
+        return est.theta, est.std_error, est.n_residuals
 
-    th, lo, hi = jax.jit(jax.vmap(one))(keys)
-    truth = np.array([ref.PENDULUM[n] for n in param.names])
-    frac = np.asarray((lo <= truth) & (truth <= hi)).mean(axis=0)
-    assert np.all(np.isfinite(np.asarray(th)))
-    assert np.all(frac >= _coverage_threshold(50)), dict(zip(param.names, frac, strict=True))
+    th, se, n_res = (np.asarray(x) for x in jax.jit(jax.vmap(one))(keys))
+    assert np.all(np.isfinite(th)) and np.all(se > 0)
+    # every recorded sample the windows cover is one residual, none twice (295 here)
+    assert np.all(n_res == np.unique(np.asarray(w.t)).size)
+    z = jax.scipy.special.ndtri(0.5 * (1 + LEVEL))
+    inside = np.abs(th - truth) <= z * se
+    count = dict(zip(param.names, inside.sum(0).tolist(), strict=True))
+    assert np.all((inside.sum(0) >= k_lo) & (inside.sum(0) <= k_hi)), (count, k_lo, k_hi)
+    ratio = se.mean(0) / th.std(0, ddof=1)
+    named = dict(zip(param.names, ratio.round(3).tolist(), strict=True))
+    assert np.all((ratio >= 1 / WIDTH_BOUND) & (ratio <= WIDTH_BOUND)), named
+
+
+def test_a_sample_shared_by_two_windows_counts_once():
+    """Contiguous windows share their boundary sample: with estimated initial states its
+    residual is kept at the earlier window's end only. Not across recordings (two
+    recordings both starting at t = 0 share nothing), and not after a window of weight 0
+    (a trimmed window's end is no residual, so the next window keeps its start)."""
+    from rbx.identification._output_error import _shared_start
+
+    t, q, qd, tau = ref.pendulum_recording(T=120)
+    rec = rbx.identification.make_recording(t, q, tau, qd)
+    a = rbx.identification.make_windows(rec, window=0.3, recording=0)
+    joined = rbx.identification.concat_windows(a, a)  # a second recording, the same times
+    W = a.q.shape[0]
+    w = rbx.identification.complete_windows(joined)
+    w = rbx.identification.Windows(*(jnp.asarray(x) for x in w))
+    first = [False] + [True] * (W - 1)
+    np.testing.assert_array_equal(_shared_start(w), first + first)
+    trimmed = w._replace(weight=w.weight.at[1].set(0.0))
+    expect = [False, True, False] + [True] * (W - 3) + first
+    np.testing.assert_array_equal(_shared_start(trimmed), expect)
