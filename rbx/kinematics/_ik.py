@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..core._compiled import eager_jit
 from ..core._linalg import cholesky_solve
 from ._lie import (
     _mm,
@@ -437,6 +438,14 @@ def ik_dls(
         stationary_tol = 10 * float(jnp.finfo(dtype).eps) ** 0.5
     key = jax.random.PRNGKey(0) if key is None else key
     options = (tol, max_iters, mu0, damping_floor, stationary_tol, newton_switch)
+    diff = (screws, M_home, target, point)
+    return _ik_dls(diff, (q0, lower, upper, key, options), pose=pose, restarts=restarts)
+
+
+@eager_jit(static_argnames=("pose", "restarts"))
+def _ik_dls(diff, rest, *, pose: bool, restarts: int) -> IKResult:
+    """:func:`ik_dls` after its checks, with its derivative rule: one executable per
+    target kind, restart count, shapes and dtype."""
 
     def residuals(diff):
         """(q ↦ (r, J), q ↦ r) of the chain and target in ``diff``."""
@@ -467,7 +476,7 @@ def ik_dls(
         )
         return (res, stationary), (zero[0]._replace(q=dq), zero[1])
 
-    res, _ = solve((screws, M_home, target, point), (q0, lower, upper, key, options))
+    res, _ = solve(diff, rest)
     return res
 
 

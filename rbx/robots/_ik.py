@@ -65,6 +65,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..core._compiled import eager_jit
 from ..core._linalg import ldl_solve_scalars
 from ..kinematics._ik import IKStatus, check_rigid_targets, is_rigid_transform, reach_ball
 from ..kinematics._lie import inverse_transform, log_se3
@@ -528,21 +529,57 @@ def solve_ik(
     starts = jnp.asarray(starts, target.dtype).reshape(-1, robot.n_q)
     if nearest + starts.shape[0] == 0:
         raise ValueError("no starts: give starts, n_starts >= 1 or nearest >= 1")
+    T = target if target.ndim == 3 else target[None]
+    res = _solve(
+        robot,
+        T,
+        starts,
+        link=i,
+        nearest=int(nearest),
+        table_size=int(table_size),
+        seed=int(seed),
+        max_iters=int(max_iters),
+        position_tol=float(position_tol),
+        rotation_tol=float(rotation_tol),
+        slots=int(slots),
+    )
+    return res if target.ndim == 3 else jax.tree_util.tree_map(lambda x: x[0], res)
+
+
+@eager_jit(
+    static_argnames=(
+        "link", "nearest", "table_size", "seed", "max_iters", "position_tol", "rotation_tol",
+        "slots",
+    )
+)  # fmt: skip
+def _solve(
+    robot,
+    T,
+    starts,
+    *,
+    link,
+    nearest,
+    table_size,
+    seed,
+    max_iters,
+    position_tol,
+    rotation_tol,
+    slots,
+):
+    """:func:`solve_ik` of a batch ``(B, 4, 4)`` after its checks: one executable per robot,
+    link, options, batch size and dtype."""
     pb = _Problem(
         robot,
-        i,
-        jnp.asarray(robot.limits.lower, target.dtype),
-        jnp.asarray(robot.limits.upper, target.dtype),
+        link,
+        jnp.asarray(robot.limits.lower, T.dtype),
+        jnp.asarray(robot.limits.upper, T.dtype),
         jnp.asarray(_wrappable(robot)),
-        workspace_length(robot, i),
-        int(max_iters),
-        float(position_tol),
-        float(rotation_tol),
+        workspace_length(robot, link),
+        max_iters,
+        position_tol,
+        rotation_tol,
     )
-    table = (int(nearest), int(table_size), int(seed) + 7919)
-    T = target if target.ndim == 3 else target[None]
-    res = _differentiable_solve(pb, starts, table, int(slots), T)
-    return res if target.ndim == 3 else jax.tree_util.tree_map(lambda x: x[0], res)
+    return _differentiable_solve(pb, starts, (nearest, table_size, seed + 7919), slots, T)
 
 
 def _differentiable_solve(pb, starts, table, slots, targets):
