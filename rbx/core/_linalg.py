@@ -12,7 +12,7 @@ from ._types import Array
 
 # Up to this size the factorisation is unrolled into scalar expressions, which
 # XLA fuses into one loop kernel across a vmapped batch; larger systems use
-# LAPACK through jax.scipy.
+# LAPACK through jax.lax.linalg.
 _UNROLL_MAX = 6
 
 
@@ -74,7 +74,7 @@ def cholesky_solve(A: Array, b: Array) -> Array:
 
     No inverse is formed. For n ≤ 6 the square-root-free form A = L D Lᵀ is
     unrolled into scalar expressions (:func:`ldl_solve_scalars`); larger
-    systems use LAPACK's A = L Lᵀ (``jax.scipy.linalg.cho_solve``).
+    systems use LAPACK's A = L Lᵀ and two triangular solves (:func:`lapack_cholesky_solve`).
 
     Args:
         A: SPD matrix, shape ``(n, n)``.
@@ -86,6 +86,18 @@ def cholesky_solve(A: Array, b: Array) -> Array:
     """
     n = A.shape[-1]
     if n > _UNROLL_MAX:
-        c = jax.scipy.linalg.cho_factor(A, lower=True)
-        return jax.scipy.linalg.cho_solve(c, b)
+        return lapack_cholesky_solve(A, b)
     return jnp.stack(ldl_solve_scalars(A, b))
+
+
+def lapack_cholesky_solve(A: Array, b: Array) -> Array:
+    """x = A⁻¹ b for SPD A ``(n, n)``, b ``(n,)``: A = L Lᵀ (LAPACK), L y = b, Lᵀ x = y.
+
+    The operations of ``jax.scipy.linalg.cho_solve``, through ``jax.lax.linalg``
+    (which, unlike ``jax.scipy``, does not import SciPy on first use). NaN where A
+    is not positive definite.
+    """
+    L = jnp.linalg.cholesky(A)
+    y = jax.lax.linalg.triangular_solve(L, b[:, None], left_side=True, lower=True)
+    x = jax.lax.linalg.triangular_solve(L, y, left_side=True, lower=True, transpose_a=True)
+    return x[:, 0]

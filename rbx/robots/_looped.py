@@ -40,6 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core._compiled import eager_entry
+from ..core._linalg import lapack_cholesky_solve
 from ..core._trig import sincos
 from ._lagrangian import joint_friction_force, joint_spring_torque
 from ._model import PRISMATIC, Robot, RobotParams, body_inertias
@@ -224,10 +225,11 @@ def _aba(robot: Robot, params: RobotParams, q, qd, tau_theta):
     return acc
 
 
-def _rnea_theta(robot: Robot, params: RobotParams, q, qd, qdd, *, gravity=True):
-    """Looped Newton–Euler: joint-space forces S_b·F_b (+ a_b θ̈_b) per moving body."""
+def _rnea_theta(robot: Robot, params: RobotParams, q, qd, qdd, *, gravity=True, passed=None):
+    """Looped Newton–Euler: joint-space forces S_b·F_b (+ a_b θ̈_b) per moving body
+    (``passed``: the kinematic pass at (q, q̇), if already made)."""
     dt = q.dtype
-    tree, (S, V, cvel, In), _ = _kinematic_pass(robot, params, q, qd)
+    tree, (S, V, cvel, In), _ = passed or _kinematic_pass(robot, params, q, qd)
     nb = len(robot.bodies)
     acc = _joint_values(robot, qdd)
     parent = tree["parent"]
@@ -265,11 +267,12 @@ def _ancestor_mask(robot: Robot) -> np.ndarray:
     return A
 
 
-def _crba_theta(robot: Robot, params: RobotParams, q):
+def _crba_theta(robot: Robot, params: RobotParams, q, *, passed=None):
     """Looped composite-rigid-body algorithm over the moving bodies, ``(n_m, n_m)``:
-    M_θ[i, j] = S_j · 𝕀ᶜ_i S_i for j an ancestor of i (or i), symmetric."""
+    M_θ[i, j] = S_j · 𝕀ᶜ_i S_i for j an ancestor of i (or i), symmetric (``passed``: a
+    kinematic pass at q, any q̇: S and 𝕀 do not depend on it)."""
     dt = q.dtype
-    tree, (S, _, _, In), _ = _kinematic_pass(robot, params, q, jnp.zeros_like(q))
+    tree, (S, _, _, In), _ = passed or _kinematic_pass(robot, params, q, jnp.zeros_like(q))
     nb = len(robot.bodies)
     Ic = jnp.zeros((nb, 6, 6), dt).at[1:].set(In)
 
@@ -317,7 +320,7 @@ def looped_forward_dynamics(robot: Robot, params: RobotParams, q, qd, tau):
 
     The articulated-body algorithm (module docstring) when every moving joint
     owns its coordinate; with mimic joints, the looped CRBA and Newton–Euler
-    passes and a Cholesky solve. Q_nc is the joint damping and Coulomb friction;
+    passes and a Cholesky solve (LAPACK). Q_nc is the joint damping and Coulomb friction;
     the joint springs' force −∂V_s/∂q is added to it (V_s in the potential energy).
     """
     q, qd = jnp.asarray(q), jnp.asarray(qd)
@@ -327,10 +330,12 @@ def looped_forward_dynamics(robot: Robot, params: RobotParams, q, qd, tau):
         order = np.array([b.coordinate for b in robot.bodies[1:]])
         acc = _aba(robot, params, q, qd, (tau + Q)[order])
         return jnp.zeros_like(qd).at[order].set(acc)
-    M = looped_mass_matrix(robot, params, q)
-    h = _to_coordinates(robot, _rnea_theta(robot, params, q, qd, jnp.zeros_like(qd)))
-    L = jnp.linalg.cholesky(M)
-    return jax.scipy.linalg.cho_solve((L, True), tau + Q - h)
+    passed = _kinematic_pass(robot, params, q, qd)  # one pass for M and h
+    E = _mimic_matrix(robot, q.dtype)
+    M = E.T @ _crba_theta(robot, params, q, passed=passed) @ E
+    h = _rnea_theta(robot, params, q, qd, jnp.zeros_like(qd), passed=passed)
+    h = _to_coordinates(robot, h)
+    return lapack_cholesky_solve(M, tau + Q - h)
 
 
 def _link_frames(robot: Robot, Rs, ps):
