@@ -42,6 +42,25 @@ import numpy as np
 
 _NUMBERS = (jax.Array, np.ndarray, np.generic, bool, int, float, complex)
 
+EAGER_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+"""XLA options of the executables of eager entries, where the caller waits for the
+compile. XLA:CPU's legacy loop emitters compile a robot's looped dynamics in half the
+time of its MLIR fusion emitters (docs/results.md, "First answers"); an option this
+XLA does not know is dropped."""
+
+
+@functools.cache
+def _eager_options() -> tuple:
+    """The :data:`EAGER_COMPILER_OPTIONS` that this XLA accepts (checked once)."""
+    ok = []
+    for k, v in EAGER_COMPILER_OPTIONS.items():
+        try:
+            jax.jit(lambda x: x + 1, compiler_options={k: v})(np.float32(0))
+            ok.append((k, v))
+        except Exception:  # an option a newer or older XLA does not have
+            pass
+    return tuple(ok)
+
 
 _context = threading.local()
 
@@ -110,8 +129,9 @@ def eager_jit(
         fun: the function (single-example, pure).
         static_argnames: parameters read as Python values (counts, shapes,
             tolerances, indices); their values must be hashable.
-        compiler_options: XLA options for the eager executable (``jax.jit``'s
-            ``compiler_options``); under a caller's ``jit`` the caller's apply.
+        compiler_options: XLA options (``jax.jit``'s ``compiler_options``) of the
+            program of a concrete call, added to :data:`EAGER_COMPILER_OPTIONS`; a
+            call traced into a caller's program gets the caller's.
 
     The wrapper keeps ``fun``'s signature, name and docstring; ``wrapper.__wrapped__``
     is ``fun``.
@@ -126,17 +146,20 @@ def eager_jit(
     if unknown:
         raise ValueError(f"{fun.__qualname__} has no parameter(s) {sorted(unknown)}")
 
-    executables = {}  # (key, entered eagerly) → jax.jit of fun with the static part bound
+    executables = {}  # (key, (eager entry, concrete)) → jax.jit of fun, static part bound
 
     def executable(key):
-        (structure, n, static), eager = key
+        (structure, n, static), (eager, top) = key
 
         def run(dynamic):
             args, kwargs = structure.unflatten(_merge(n, static, dynamic))
             with _tracing_eager_entry(eager):
                 return fun(*args, **kwargs)
 
-        exe = executables[key] = jax.jit(run, compiler_options=compiler_options)
+        # a concrete call compiles a program of its own (its options apply there); any
+        # other call is traced into its caller's program, which carries the options
+        options = {**dict(_eager_options()), **(compiler_options or {})} if top else None
+        exe = executables[key] = jax.jit(run, compiler_options=options)
         return exe
 
     @functools.wraps(fun)
@@ -153,7 +176,10 @@ def eager_jit(
         leaves, treedef = jax.tree_util.tree_flatten(tree)
         dynamic, static, concrete = _split(leaves)
         try:
-            key = ((_Key(treedef, statics), len(leaves), static), concrete or eager_entry())
+            key = (
+                (_Key(treedef, statics), len(leaves), static),
+                (concrete or eager_entry(), concrete),
+            )
             exe = executables.get(key) or executable(key)
         except TypeError:  # an unhashable static argument
             return fun(*args, **kwargs)

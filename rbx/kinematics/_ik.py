@@ -141,9 +141,17 @@ def _pose_residual(screws, M_home, target):
 
 def _safe_norm(x):
     """‖x‖ with a zero (not NaN) derivative at x = 0."""
-    n2 = jnp.sum(x * x)
+    xp = _array_module(x)
+    n2 = xp.sum(x * x)
     zero = n2 == 0
-    return jnp.where(zero, 0.0, jnp.sqrt(jnp.where(zero, 1.0, n2)))
+    return xp.where(zero, 0.0, xp.sqrt(xp.where(zero, 1.0, n2)))
+
+
+def _array_module(*xs):
+    """NumPy when every array given is a NumPy one (host computations: no compile), else
+    ``jax.numpy``."""
+    host = all(isinstance(x, np.ndarray | np.generic) for x in xs if x is not None)
+    return np if host else jnp
 
 
 def reach_ball(screws, M_home, *, lower=None, upper=None, point=None):
@@ -159,7 +167,7 @@ def reach_ball(screws, M_home, *, lower=None, upper=None, point=None):
 
     max|q_k| = max(|lower_k|, |upper_k|) (inf without limits, so an unlimited
     prismatic or helical joint gives ρ = inf). A target farther than ρ from a
-    is out of reach.
+    is out of reach. Given NumPy arrays only, it computes in NumPy (no compile).
 
     Args:
         screws: ``(n, 6)``; M_home: ``(4, 4)``; lower, upper: ``(n,)`` or None.
@@ -168,29 +176,31 @@ def reach_ball(screws, M_home, *, lower=None, upper=None, point=None):
     Returns:
         (centre ``(3,)`` [m], radius [m]).
     """
-    screws = jnp.asarray(screws)
+    xp = _array_module(screws, M_home, lower, upper, point)
+    screws = xp.asarray(screws)
     dtype = screws.dtype
-    M_home = jnp.asarray(M_home, dtype)
+    M_home = xp.asarray(M_home, dtype)
     n = screws.shape[0]
-    lo = jnp.full(n, -jnp.inf, dtype) if lower is None else jnp.asarray(lower, dtype)
-    hi = jnp.full(n, jnp.inf, dtype) if upper is None else jnp.asarray(upper, dtype)
-    qmax = jnp.maximum(jnp.abs(lo), jnp.abs(hi))
-    a = M_home[:3, 3] if point is None else _mm(M_home[:3, :3], jnp.asarray(point, dtype))
+    lo = xp.full(n, -xp.inf, dtype) if lower is None else xp.asarray(lower, dtype)
+    hi = xp.full(n, xp.inf, dtype) if upper is None else xp.asarray(upper, dtype)
+    qmax = xp.maximum(xp.abs(lo), xp.abs(hi))
+    a = M_home[:3, 3] if point is None else M_home[:3, :3] @ xp.asarray(point, dtype)
     a = a + (0 if point is None else M_home[:3, 3])
-    rho = jnp.zeros((), dtype)
+    rho = xp.zeros((), dtype)
     for k in range(n - 1, -1, -1):
         w, v = screws[k, :3], screws[k, 3:]
-        w2 = jnp.dot(w, w)
+        w2 = xp.dot(w, w)
         revolute = w2 > 0
-        w2s = jnp.where(revolute, w2, 1.0)
-        w_hat = w / jnp.sqrt(w2s)
-        c0 = jnp.cross(w, v) / w2s
-        a_axis = c0 + w_hat * jnp.dot(a - c0, w_hat)
-        along = jnp.abs(jnp.dot(w, v)) / jnp.sqrt(w2s)  # translation per unit q (helical)
-        slide = jnp.where(revolute, along, _safe_norm(v))
-        grow = jnp.where(slide > 0, slide * qmax[k], 0.0)
-        rho = rho + jnp.where(revolute, _safe_norm(a - a_axis), 0.0) + grow
-        a = jnp.where(revolute, a_axis, a)
+        w2s = xp.where(revolute, w2, 1.0)
+        w_hat = w / xp.sqrt(w2s)
+        c0 = xp.cross(w, v) / w2s
+        a_axis = c0 + w_hat * xp.dot(a - c0, w_hat)
+        along = xp.abs(xp.dot(w, v)) / xp.sqrt(w2s)  # translation per unit q (helical)
+        slide = xp.where(revolute, along, _safe_norm(v))
+        with np.errstate(invalid="ignore"):  # 0 · inf of a joint that does not slide
+            grow = xp.where(slide > 0, slide * qmax[k], 0.0)
+        rho = rho + xp.where(revolute, _safe_norm(a - a_axis), 0.0) + grow
+        a = xp.where(revolute, a_axis, a)
     return a, rho
 
 
@@ -257,16 +267,17 @@ def rigid_transform_errors(T):
 
     R is the upper-left 3×3 block and T₃ the bottom row; T ∈ SE(3) has the
     first = 0, the second = 1 and the third = 0. Elementwise (no matrix
-    products, whose precision some backends lower for float32); traceable.
-    Shapes ``(…,)`` each.
+    products, whose precision some backends lower for float32); traceable, and
+    in NumPy for a NumPy ``T``. Shapes ``(…,)`` each.
     """
-    T = jnp.asarray(T)
+    xp = _array_module(T)
+    T = xp.asarray(T)
     R = T[..., :3, :3]
-    gram = jnp.sum(R[..., :, :, None] * R[..., :, None, :], axis=-3)  # RᵀR
-    orth = jnp.max(jnp.abs(gram - jnp.eye(3, dtype=T.dtype)), axis=(-2, -1))
+    gram = xp.sum(R[..., :, :, None] * R[..., :, None, :], axis=-3)  # RᵀR
+    orth = xp.max(xp.abs(gram - xp.eye(3, dtype=T.dtype)), axis=(-2, -1))
     c0, c1, c2 = R[..., :, 0], R[..., :, 1], R[..., :, 2]
-    det = jnp.sum(c0 * jnp.cross(c1, c2), axis=-1)
-    bottom = jnp.max(jnp.abs(T[..., 3, :] - jnp.eye(4, dtype=T.dtype)[3]), axis=-1)
+    det = xp.sum(c0 * xp.cross(c1, c2), axis=-1)
+    bottom = xp.max(xp.abs(T[..., 3, :] - xp.eye(4, dtype=T.dtype)[3]), axis=-1)
     return orth, det, bottom
 
 
@@ -292,9 +303,10 @@ def check_rigid_targets(caller: str, name: str, T):
     if a.ndim < 2 or a.shape[-2:] != (4, 4) or not np.issubdtype(a.dtype, np.number):
         return
     flat = a.reshape(-1, 4, 4)
-    with jax.ensure_compile_time_eval():
-        orth, det, bottom = (np.asarray(x) for x in rigid_transform_errors(jnp.asarray(flat)))
-    tol = rigid_tolerance(jnp.asarray(flat).dtype)
+    if not np.issubdtype(flat.dtype, np.floating):
+        flat = flat.astype(np.float64)
+    orth, det, bottom = rigid_transform_errors(flat)
+    tol = rigid_tolerance(flat.dtype)
     finite = np.all(np.isfinite(flat), axis=(1, 2))
     bad = finite & ~((orth <= tol) & (det > 0) & (bottom <= tol))
     if not bad.any():

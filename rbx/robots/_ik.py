@@ -75,7 +75,7 @@ from ._kinematics import (
     _pose_matrix,
     _stack_jacobian,
     body_frames,
-    link_pose,
+    host_link_poses,
     screw_axes,
 )
 from ._model import PRISMATIC, Robot
@@ -160,13 +160,9 @@ def _reach_ball(robot: Robot, link: int):
         ends = np.nan_to_num(
             mult[:, None] * np.stack([robot.limits.lower[k], robot.limits.upper[k]], 1)
         )
-    with jax.ensure_compile_time_eval():
-        centre, radius = reach_ball(
-            jnp.asarray(np.stack([screws[b] for b in path])),
-            jnp.asarray(M),
-            lower=jnp.asarray(ends.min(1)),
-            upper=jnp.asarray(ends.max(1)),
-        )
+    centre, radius = reach_ball(  # in NumPy: NumPy inputs
+        np.stack([screws[b] for b in path]), M, lower=ends.min(1), upper=ends.max(1)
+    )
     return np.asarray(centre, float), float(radius)
 
 
@@ -207,10 +203,7 @@ def _wrappable(robot: Robot) -> np.ndarray:
 def _seed_table(robot: Robot, link: int, size: int, seed: int):
     """``size`` configurations uniform within the limits and their link poses (NumPy)."""
     q = _uniform_configurations(robot, size, seed)[0]
-    with jax.ensure_compile_time_eval():
-        params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, float), robot.params)
-        T = jax.vmap(lambda x: link_pose(robot, params, x, link))(jnp.asarray(q, float))
-    return q, np.asarray(T, np.float64)
+    return q, host_link_poses(robot, q)[:, link]
 
 
 def workspace_length(robot: Robot, link) -> float:
@@ -542,14 +535,15 @@ def solve_ik(
         position_tol=float(position_tol),
         rotation_tol=float(rotation_tol),
         slots=int(slots),
+        single=target.ndim == 2,
     )
-    return res if target.ndim == 3 else jax.tree_util.tree_map(lambda x: x[0], res)
+    return res
 
 
 @eager_jit(
     static_argnames=(
         "link", "nearest", "table_size", "seed", "max_iters", "position_tol", "rotation_tol",
-        "slots",
+        "slots", "single",
     )
 )  # fmt: skip
 def _solve(
@@ -565,9 +559,11 @@ def _solve(
     position_tol,
     rotation_tol,
     slots,
+    single,
 ):
-    """:func:`solve_ik` of a batch ``(B, 4, 4)`` after its checks: one executable per robot,
-    link, options, batch size and dtype."""
+    """:func:`solve_ik` of a batch ``(B, 4, 4)`` after its checks (``single``: return the
+    one target's result without the batch axis): one executable per robot, link,
+    options, batch size and dtype."""
     pb = _Problem(
         robot,
         link,
@@ -579,7 +575,8 @@ def _solve(
         position_tol,
         rotation_tol,
     )
-    return _differentiable_solve(pb, starts, (nearest, table_size, seed + 7919), slots, T)
+    res = _differentiable_solve(pb, starts, (nearest, table_size, seed + 7919), slots, T)
+    return jax.tree_util.tree_map(lambda x: x[0], res) if single else res
 
 
 def _differentiable_solve(pb, starts, table, slots, targets):

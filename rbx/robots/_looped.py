@@ -146,45 +146,54 @@ def _world_inertia(m, h, I, R, p):
     return jnp.block([[Iw, X], [X.T, m * eye]])
 
 
-def _kinematic_pass(robot: Robot, params: RobotParams, q, qd):
-    """Scan 1: world poses, screw axes, twists, velocity-product accelerations c_b and
-    world inertias of every moving body (stacked over bodies, body b at index b − 1)."""
+def _frame_pass(robot: Robot, q):
+    """The one walk down the tree: world rotation R_b, origin p_b and screw axis S_b of
+    every body, in one scan (S stacked over the moving bodies, body b at index b − 1;
+    R ``(B, 3, 3)`` and p ``(B, 3)`` over all bodies, the base at index 0)."""
     dt = q.dtype
     tree = _static_tree(robot, dt)
     nb = len(robot.bodies)
-    mass, h, I = body_inertias(robot, params)
     offset = jnp.asarray([b.offset for b in robot.bodies[1:]], dt)
     theta = _joint_values(robot, q) + offset
-    rate = _joint_values(robot, qd)
     s, c = sincos(theta)
     xs = (tree["parent"], tree["R0"], tree["p0"], tree["axis"], tree["revolute"])
-    xs = xs + (theta, rate, s, c, mass[1:], h[1:], I[1:], jnp.arange(1, nb))
+    xs = xs + (theta, s, c, jnp.arange(1, nb))
     z = _zero_like(q)
     init = (
         (jnp.zeros((nb, 3, 3), dt) + z).at[0].set(jnp.eye(3, dtype=dt)),
         jnp.zeros((nb, 3), dt) + z,
-        jnp.zeros((nb, 6), dt) + z,
     )
 
     def step(carry, x):
-        Rs, ps, Vs = carry
-        par, R0, p0, a, rev, th, rd, sn, cs, m, hb, Ib, b = x
+        Rs, ps = carry
+        par, R0, p0, a, rev, th, sn, cs, b = x
         Ro = Rs[par] @ R0
         po = ps[par] + Rs[par] @ p0
         aw = Ro @ a
         K = _skew(a)
-        Rj = jnp.eye(3, dtype=dt) + rev * (sn * K + (1.0 - cs) * (K @ K))
-        R = Ro @ Rj
+        R = Ro @ (jnp.eye(3, dtype=dt) + rev * (sn * K + (1.0 - cs) * (K @ K)))
         p = po + (1.0 - rev) * th * aw
         S = jnp.concatenate([rev * aw, rev * jnp.cross(p, aw) + (1.0 - rev) * aw])
-        V = Vs[par] + S * rd
-        cvel = _mcross(V, S * rd)
-        In = _world_inertia(m, hb, Ib, R, p)
-        carry = (Rs.at[b].set(R), ps.at[b].set(p), Vs.at[b].set(V))
-        return carry, (S, V, cvel, In)
+        return (Rs.at[b].set(R), ps.at[b].set(p)), S
 
-    (Rs, ps, _), out = jax.lax.scan(step, init, xs)
-    return tree, out, (Rs, ps)
+    (Rs, ps), S = jax.lax.scan(step, init, xs)
+    return tree, S, Rs, ps
+
+
+def _kinematic_pass(robot: Robot, params: RobotParams, q, qd):
+    """World poses, screw axes S_b, twists V_b = Σ_{j on the path to b} S_j θ̇_j,
+    velocity-product accelerations c_b = V_b × S_b θ̇_b and world inertias of every
+    moving body (stacked over bodies, body b at index b − 1): the frames from
+    :func:`_frame_pass`, the rest vectorised over the bodies (the ancestor sum as a
+    product with the static ancestor mask)."""
+    tree, S, Rs, ps = _frame_pass(robot, q)
+    mass, h, I = body_inertias(robot, params)
+    rate = _joint_values(robot, qd)
+    Sd = S * rate[:, None]
+    V = jnp.asarray(_ancestor_mask(robot), q.dtype) @ Sd
+    cvel = jax.vmap(_mcross)(V, Sd)
+    In = jax.vmap(_world_inertia)(mass[1:], h[1:], I[1:], Rs[1:], ps[1:])
+    return tree, (S, V, cvel, In), (Rs, ps)
 
 
 def _aba(robot: Robot, params: RobotParams, q, qd, tau_theta):
@@ -350,7 +359,7 @@ def _link_frames(robot: Robot, Rs, ps):
 def looped_link_poses(robot: Robot, params: RobotParams, q):
     """World pose of every link, ``(L, 4, 4)``, from one looped kinematic pass."""
     q = jnp.asarray(q)
-    _, _, (Rs, ps) = _kinematic_pass(robot, params, q, jnp.zeros_like(q))
+    _, _, Rs, ps = _frame_pass(robot, q)
     R, p = _link_frames(robot, Rs, ps)
     L = len(robot.link_names)
     bottom = jnp.broadcast_to(jnp.asarray([0, 0, 0, 1], q.dtype), (L, 1, 4))
@@ -364,7 +373,7 @@ def looped_link_jacobians(robot: Robot, params: RobotParams, q, *, frame: str = 
     if frame not in ("space", "body"):
         raise ValueError(f"frame must be one of ('space', 'body'), got {frame!r}")
     q = jnp.asarray(q)
-    _, (S, _, _, _), (Rs, ps) = _kinematic_pass(robot, params, q, jnp.zeros_like(q))
+    _, S, Rs, ps = _frame_pass(robot, q)
     A = _ancestor_mask(robot)  # (n_m, n_m): body i+1 is below body j+1
     lb = np.asarray(robot.link_body)
     mask = np.zeros((len(lb), A.shape[1]))
