@@ -54,7 +54,7 @@ import jax
 import jax.numpy as jnp
 
 from ..core._types import Array
-from ._boxqp import box_qp, is_positive_definite, small_solve
+from ._boxqp import box_qp, check_bounds, is_positive_definite, small_solve
 from ._discrete import open_loop_rollout, trajectory_cost
 
 
@@ -70,10 +70,15 @@ class Solution(NamedTuple):
         cost: J(X, U).
         iterations: outer iterations used.
         converged: True when the expected or actual decrease fell below
-            ``tolerance · (1 + |J|)`` or the step below ``step_tolerance``.
+            ``tolerance · (1 + |J|)`` or the step below ``step_tolerance``,
+            with every stage's box QP of that backward pass converged and the
+            bounds ordered (lower ≤ upper); False at the iteration limit, when
+            μ exceeded ``reg_max``, or when the cost is not finite.
         regularization: final μ.
         cost_history: J after each iteration, shape ``(max_iterations,)``
             (NaN past the last).
+        qp_failures: stages whose box QP (:func:`box_qp`) ended not converged
+            in the backward pass that gave K and k (0 when converged is True).
     """
 
     X: Array
@@ -85,6 +90,7 @@ class Solution(NamedTuple):
     converged: Array
     regularization: Array
     cost_history: Array
+    qp_failures: Array
 
 
 class _Derivs(NamedTuple):
@@ -109,11 +115,10 @@ def _derivatives(dynamics, running_cost, terminal_cost, X, U):
 
 
 def _backward(dynamics, d, X, U, lo, hi, k_prev, mu, second_order, qp_iterations):
-    """One backward pass; returns (k, K, ΔV₁, ΔV₂, ok)."""
-    nx = X.shape[1]
+    """One backward pass; returns (k, K, ΔV₁, ΔV₂, ok, box QPs not converged)."""
 
     def step(carry, inp):
-        vx, vxx, dv1, dv2, ok = carry
+        vx, vxx, dv1, dv2, ok, fails = carry
         fx, fu, lx, lu, lxx, luu, lux, x, u, l, h, kp = inp
         qx = lx + fx.T @ vx
         qu = lu + fu.T @ vx
@@ -143,14 +148,15 @@ def _backward(dynamics, d, X, U, lo, hi, k_prev, mu, second_order, qp_iterations
         vxx_new = qxx + KK.T @ quu_v @ KK + KK.T @ qux + qux.T @ KK
         vxx_new = 0.5 * (vxx_new + vxx_new.T)
         ok = ok & pd & jnp.all(jnp.isfinite(vxx_new))
-        return (vx_new, vxx_new, dv1 + kk @ qu, dv2 + 0.5 * kk @ quu_v @ kk, ok), (kk, KK)
+        fails = fails + (~qp.converged).astype(fails.dtype)
+        carry = (vx_new, vxx_new, dv1 + kk @ qu, dv2 + 0.5 * kk @ quu_v @ kk, ok, fails)
+        return carry, (kk, KK)
 
     zero = jnp.zeros((), X.dtype)
-    init = (d.vx, d.vxx, zero, zero, jnp.asarray(True))
+    init = (d.vx, d.vxx, zero, zero, jnp.asarray(True), jnp.asarray(0))
     inp = (d.fx, d.fu, d.lx, d.lu, d.lxx, d.luu, d.lux, X[:-1], U, lo, hi, k_prev)
-    (_, _, dv1, dv2, ok), (k, K) = jax.lax.scan(step, init, inp, reverse=True)
-    del nx
-    return k, K, dv1, dv2, ok
+    (_, _, dv1, dv2, ok, fails), (k, K) = jax.lax.scan(step, init, inp, reverse=True)
+    return k, K, dv1, dv2, ok, fails
 
 
 def _forward(dynamics, running_cost, terminal_cost, x0, X, U, k, K, lo, hi, alpha):
@@ -201,7 +207,7 @@ def _backward_with_retries(problem, opts, d, X, U, lo, hi, k_prev, reg):
     )
 
     def cond(c):
-        *_, ok, r = c
+        ok, r = c[4], c[-1]
         return (~ok) & (r.mu < opts.reg_max)
 
     def body(c):
@@ -231,18 +237,23 @@ def _line_search(problem, opts, x0, X, U, J, k, K, lo, hi, dv1, dv2, skip):
 
 
 def _iteration(problem, opts, x0, lo, hi, carry):
-    X, U, J, k_prev, K_prev, reg, it, done, converged, hist = carry
+    X, U, J, k_prev, K_prev, reg, it, done, converged, hist, fails_prev = carry
     d = _derivatives(*problem, X, U)
-    k, K, dv1, dv2, ok, reg = _backward_with_retries(problem, opts, d, X, U, lo, hi, k_prev, reg)
+    k, K, dv1, dv2, ok, fails, reg = _backward_with_retries(
+        problem, opts, d, X, U, lo, hi, k_prev, reg
+    )
+    # a backward pass with an unconverged box QP is used for its step but cannot
+    # prove convergence: its k is not the constrained Newton step
+    qp_ok = fails == 0
     scale = opts.tolerance * (1.0 + jnp.abs(J))
     step = jnp.max(jnp.abs(k)) <= opts.step_tolerance * (1.0 + jnp.max(jnp.abs(U)))
-    small = ok & ((-(dv1 + dv2) < scale) | step)
+    small = ok & qp_ok & ((-(dv1 + dv2) < scale) | step)
     accepted, Xn, Un, Jn = _line_search(
         problem, opts, x0, X, U, J, k, K, lo, hi, dv1, dv2, small | ~ok
     )
     X = jnp.where(accepted, Xn, X)
     U = jnp.where(accepted, Un, U)
-    conv = small | (accepted & (J - Jn < scale))
+    conv = (small | (accepted & qp_ok & (J - Jn < scale))) & jnp.isfinite(J)
     J = jnp.where(accepted, Jn, J)
     reg = jax.tree.map(
         lambda a, b: jnp.where(accepted, a, b),
@@ -253,7 +264,8 @@ def _iteration(problem, opts, x0, lo, hi, carry):
     hist = hist.at[it].set(J)
     k = jnp.where(ok, k, k_prev)
     K = jnp.where(ok, K, K_prev)
-    return X, U, J, k, K, reg, it + 1, conv | failed, conv, hist
+    fails = jnp.where(ok, fails, fails_prev)
+    return X, U, J, k, K, reg, it + 1, conv | failed, conv, hist, fails
 
 
 @functools.partial(jax.jit, static_argnames=("opts",))
@@ -268,15 +280,16 @@ def _solve(dynamics, running_cost, terminal_cost, x0, U0, lo, hi, opts: _Options
     hist = jnp.full((opts.max_iterations,), jnp.nan, dtype)
     K0 = jnp.zeros((N, m, X0.shape[1]), dtype)
     init = (X0, U0, J0, jnp.zeros_like(U0), K0, reg, jnp.asarray(0), jnp.asarray(False))
-    init = (*init, jnp.asarray(False), hist)
+    init = (*init, jnp.asarray(False), hist, jnp.asarray(0))
 
     def cond(c):
         return (~c[7]) & (c[6] < opts.max_iterations)
 
-    X, U, J, k, K, reg, it, _, conv, hist = jax.lax.while_loop(
+    X, U, J, k, K, reg, it, _, conv, hist, fails = jax.lax.while_loop(
         cond, lambda c: _iteration(problem, opts, x0, lo, hi, c), init
     )
-    return Solution(X, U, K, k, J, it, conv, reg.mu, hist)
+    conv = conv & jnp.all(lo <= hi)  # traced unordered bounds (concrete ones raise)
+    return Solution(X, U, K, k, J, it, conv, reg.mu, hist, fails)
 
 
 def _check(dynamics, x0, U0, lower, upper):
@@ -286,6 +299,7 @@ def _check(dynamics, x0, U0, lower, upper):
         raise ValueError(f"x0 must have shape (2n,), got {x0.shape}")
     if U0.ndim != 2:
         raise ValueError(f"U0 must have shape (N, m), got {U0.shape}")
+    check_bounds(lower, upper)
     lo = jnp.broadcast_to(jnp.asarray(lower, x0.dtype), U0.shape)
     hi = jnp.broadcast_to(jnp.asarray(upper, x0.dtype), U0.shape)
     return x0, U0, lo, hi
@@ -321,7 +335,10 @@ def ilqr(
             this package return them) so their numbers stay traced.
         x0: initial state, shape ``(2n,)``.
         U0: initial inputs (the warm start), shape ``(N, m)``; clipped into the box.
-        lower, upper: input bounds, broadcastable to ``(N, m)`` (±inf: none).
+        lower, upper: input bounds, broadcastable to ``(N, m)`` (±inf: none),
+            lower ≤ upper: concrete bounds violating it (or NaN) raise
+            ValueError naming the first index, traced ones give
+            ``converged = False``.
         max_iterations: outer iterations (static).
         tolerance: stop when the expected or the achieved decrease is below
             ``tolerance · (1 + |J|)`` (0 disables this test) ...
@@ -331,7 +348,9 @@ def ilqr(
         reg_init, reg_factor, reg_min, reg_max: the μ schedule.
         line_search_steps: step lengths α = 1, ½, … tried; armijo: the
             accepted fraction of the expected decrease.
-        qp_iterations: projected-Newton iterations of the box QP.
+        qp_iterations: projected-Newton iterations of the box QP (a stage
+            whose QP does not converge in them is counted in
+            ``Solution.qp_failures`` and blocks convergence).
 
     Works under ``jax.vmap`` (over x0, U0, and over the numbers inside the
     dynamics and costs, e.g. targets or parameter samples).

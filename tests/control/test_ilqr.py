@@ -211,3 +211,37 @@ def test_ensemble_dynamics_and_cost_are_the_stacked_copies():
         np.testing.assert_allclose(out[i], Fi(x[2 * i : 2 * i + 2], u), rtol=1e-14)
     ref = np.mean([float(lf(x[2 * i : 2 * i + 2])) for i in range(3)])
     assert float(ensemble_cost(lf, 3)(x)) == pytest.approx(ref, rel=1e-14)
+
+
+@pytest.mark.parametrize("solver", [ilqr, ddp])
+def test_unconverged_box_qps_prevent_convergence(solver):
+    # with no box-QP iterations every stage's QP stops at its warm start (k = 0, not the
+    # constrained minimiser): the step test max|k| <= step_tolerance must not read that as
+    # convergence, and the solution says how many stages failed
+    N, lim = 25, 0.6
+    F, l, lf = _lq_problem()
+    kw = dict(lower=-lim, upper=lim, tolerance=0.0, step_tolerance=1e-12, max_iterations=30)
+    s = solver(F, l, lf, X0, jnp.zeros((N, 2)), qp_iterations=0, **kw)
+    assert not bool(s.converged)
+    assert int(s.qp_failures) > 0
+    assert np.all(np.isfinite(s.U)) and np.all(np.abs(np.asarray(s.U)) <= lim)
+    ok = solver(F, l, lf, X0, jnp.zeros((N, 2)), **kw)
+    assert bool(ok.converged) and int(ok.qp_failures) == 0
+
+
+@pytest.mark.parametrize("solver", [ilqr, ddp])
+def test_unordered_bounds_are_refused_or_flagged(solver):
+    F, l, lf = _lq_problem()
+    U0 = jnp.zeros((10, 2))
+    lower = np.full((10, 2), -1.0)
+    lower[3, 1] = 2.0
+    with pytest.raises(ValueError, match=r"lower must be <= upper.*2\.0.*1\.0.*index \(3, 1\)"):
+        solver(F, l, lf, X0, U0, lower=lower, upper=1.0)
+    with pytest.raises(ValueError, match="lower must be <= upper"):
+        solver(F, l, lf, X0, U0, lower=-1.0, upper=jnp.array([1.0, jnp.nan]))
+    # traced bounds cannot be checked: the solution is flagged, and finite
+    s = jax.jit(lambda lo, hi: solver(F, l, lf, X0, U0, lower=lo, upper=hi))(0.5, -0.5)
+    assert not bool(s.converged)
+    assert np.all(np.isfinite(s.U)) and np.isfinite(float(s.cost))
+    s = jax.jit(lambda lo, hi: solver(F, l, lf, X0, U0, lower=lo, upper=hi))(-0.5, 0.5)
+    assert bool(s.converged)

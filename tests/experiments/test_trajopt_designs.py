@@ -56,7 +56,7 @@ def _solutions(cost, U):
     z = jnp.zeros((G,))
     return control.Solution(
         jnp.zeros((G, 3, 4)), U, jnp.zeros((G, 2, 1, 4)), jnp.zeros((G, 2, 1)),
-        jnp.asarray(cost), z, z > 0, z, jnp.zeros((G, 5)),
+        jnp.asarray(cost), z, z > 0, z, jnp.zeros((G, 5)), z.astype(int),
     )  # fmt: skip
 
 
