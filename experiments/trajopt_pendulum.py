@@ -369,6 +369,8 @@ def summarize(r: TrajoptPendulumResult) -> dict:
         "defect": float(c.defect),
         "bound_violation": float(c.bound_violation),
         "outer_iterations": int(c.outer_iterations),
+        "stationarity": float(c.stationarity),
+        "converged": bool(c.converged),
         "time_s_incl_compile": d.times["collocation"],
         "relative_cost_difference_to_ilqr": float((c.cost - d.ilqr.cost) / d.ilqr.cost),
     }

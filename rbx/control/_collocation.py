@@ -66,7 +66,12 @@ class Collocation(NamedTuple):
         defect: max |defect| (dynamics and final-state equality) [state units].
         bound_violation: max violation of the box bounds.
         outer_iterations: augmented-Lagrangian iterations used.
-        converged: violation ≤ ``tolerance`` at the end.
+        stationarity: ‖∇_z L_ρ‖∞ at the end of the last inner solve, which is the
+            gradient of the Lagrangian J + λᵀc + μᵀg at the updated multipliers
+            [cost per unit of z] (0 at a KKT point).
+        converged: violation ≤ ``tolerance`` and stationarity ≤ 1 % of it (the
+            inner L-BFGS tolerance), both finite: a feasible point where the
+            last inner solve stopped at its iteration limit is not converged.
     """
 
     X: Array
@@ -78,6 +83,7 @@ class Collocation(NamedTuple):
     defect: Array
     bound_violation: Array
     outer_iterations: Array
+    stationarity: Array
     converged: Array
 
 
@@ -152,7 +158,8 @@ class _Opts(NamedTuple):
 
 
 def _inner(fun, z, iterations, gtol):
-    """Minimise ``fun`` from z by optax L-BFGS (zoom line search) until ‖∇‖∞ ≤ gtol."""
+    """Minimise ``fun`` from z by optax L-BFGS (zoom line search) until ‖∇‖∞ ≤ gtol;
+    returns z and ‖∇fun(z)‖∞ at the returned z."""
     opt = optax.lbfgs()
     vg = optax.value_and_grad_from_state(fun)
 
@@ -166,8 +173,9 @@ def _inner(fun, z, iterations, gtol):
         return (c[2] > gtol) & (c[3] < iterations)
 
     init = (z, opt.init(z), jnp.asarray(jnp.inf, z.dtype), jnp.asarray(0))
-    z, *_ = jax.lax.while_loop(cond, body, init)
-    return z
+    z, state, *_ = jax.lax.while_loop(cond, body, init)
+    _, grad = vg(z, state=state)
+    return z, jnp.max(jnp.abs(grad))
 
 
 @functools.partial(jax.jit, static_argnames=("opts",))
@@ -178,12 +186,13 @@ def _solve(pb: _Problem, z0, opts: _Opts):
     n_eq = tr(z0)[1].shape[0]
     n_in = 2 * z0.shape[0]
     dtype = z0.dtype
+    gtol = opts.tolerance * 1e-2
 
     def violation(z):
         return jnp.maximum(jnp.max(jnp.abs(tr(z)[1])), jnp.max(_inequalities(pb, z)))
 
     def outer(c):
-        z, lam, mu, rho, viol, it = c
+        z, lam, mu, rho, viol, _, it = c
 
         def aug(z_):
             cost, eq = tr(z_)
@@ -191,26 +200,30 @@ def _solve(pb: _Problem, z0, opts: _Opts):
             pen = jnp.sum(jnp.maximum(0.0, mu + rho * g) ** 2 - mu**2) / (2 * rho)
             return cost + lam @ eq + 0.5 * rho * eq @ eq + pen
 
-        z = _inner(aug, z, opts.inner_iterations, opts.tolerance * 1e-2)
+        z, gnorm = _inner(aug, z, opts.inner_iterations, gtol)
         eq = tr(z)[1]
         lam = lam + rho * eq
         mu = jnp.maximum(0.0, mu + rho * _inequalities(pb, z))
         v = violation(z)
         rho = jnp.where(v > 0.25 * viol, jnp.minimum(10 * rho, opts.rho_max), rho)
-        return z, lam, mu, rho, v, it + 1
+        return z, lam, mu, rho, v, gnorm, it + 1
+
+    def done(v, gnorm):
+        return (v <= opts.tolerance) & (gnorm <= gtol)
 
     def cond(c):
-        return (c[4] > opts.tolerance) & (c[5] < opts.outer_iterations)
+        return ~done(c[4], c[5]) & (c[6] < opts.outer_iterations)
 
     init = (z0, jnp.zeros(n_eq, dtype), jnp.zeros(n_in, dtype), jnp.asarray(opts.rho_init, dtype))
-    init = (*init, jnp.asarray(jnp.inf, dtype), jnp.asarray(0))
-    z, _, _, _, v, it = jax.lax.while_loop(cond, outer, init)
+    init = (*init, jnp.asarray(jnp.inf, dtype), jnp.asarray(jnp.inf, dtype), jnp.asarray(0))
+    z, _, _, _, v, gnorm, it = jax.lax.while_loop(cond, outer, init)
     cost, eq = tr(z)
     Xr, U, Um, T = _unpack(z, opts.N, opts.nx, opts.m)
     X = jnp.concatenate([pb.x0[None], Xr], axis=0)
     t = T * jnp.linspace(0.0, 1.0, opts.N + 1, dtype=dtype)
     bound = jnp.maximum(0.0, jnp.max(_inequalities(pb, z)))
-    return Collocation(X, U, Um, T, t, cost, jnp.max(jnp.abs(eq)), bound, it, v <= opts.tolerance)
+    defect = jnp.max(jnp.abs(eq))
+    return Collocation(X, U, Um, T, t, cost, defect, bound, it, gnorm, done(v, gnorm))
 
 
 def _bounds(N, nx, m, u_bounds, x_bounds, T_bounds, dtype):

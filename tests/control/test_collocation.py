@@ -44,7 +44,7 @@ def test_minimum_time_double_integrator(method, tol):
         u_bounds=(-1.0, 1.0),
         method=method,
     )
-    assert bool(s.converged)
+    assert bool(s.converged) and float(s.stationarity) <= 1e-8  # 1 % of the tolerance
     assert float(s.defect) < 1e-6 and float(s.bound_violation) < 1e-6
     assert abs(float(s.T) - 2.0 * np.sqrt(d)) < tol
     assert float(s.U[0, 0]) == pytest.approx(1.0, abs=1e-4)
@@ -105,3 +105,33 @@ def test_bad_method_is_named():
             T=1.0,
             method="euler",
         )
+
+
+def test_feasible_guess_without_inner_iterations_is_not_converged():
+    # ẍ = u rest to rest over distance 1 in T = 1 s, min ∫ ½u² (trapezoidal, N = 10), from
+    # a guess that satisfies every defect (sin-shaped velocity, inputs from the defects) but
+    # is far from the optimum: with no L-BFGS iterations the violation is 0 at the start,
+    # which alone used to be reported as converged
+    N, h = 10, 0.1
+    v = np.sin(np.pi * np.arange(N + 1) / N)
+    p = np.concatenate([[0.0], np.cumsum(0.5 * h * (v[:-1] + v[1:]))])
+    v, p = v / p[-1], p / p[-1]
+    u = np.zeros(N + 1)
+    for i in range(N):
+        u[i + 1] = 2 * (v[i + 1] - v[i]) / h - u[i]
+    args = (
+        Partial(_double_integrator),
+        effort_cost(R=jnp.array([1.0])),
+        Partial(_zero_terminal),
+        jnp.zeros(2),
+        jnp.asarray(np.stack([p, v], 1)),
+        jnp.asarray(u[:, None]),
+    )
+    kw = dict(T=1.0, x_final=jnp.array([1.0, 0.0]), method="trapezoidal")
+    stuck = collocate(*args, inner_iterations=0, **kw)
+    assert float(stuck.defect) < 1e-12  # feasible ...
+    assert not bool(stuck.converged)  # ... but not a minimiser, and flagged
+    assert float(stuck.stationarity) > 0.1
+    s = collocate(*args, **kw)
+    assert bool(s.converged) and float(s.stationarity) <= 1e-8
+    assert float(s.cost) < 0.5 * float(stuck.cost)  # measured 6.23 against 18.9
