@@ -62,32 +62,9 @@ def _lyapunov(A: Array, C: Array) -> Array:
 
 
 @functools.partial(jax.jit, static_argnames=("sign_iterations", "newton_steps"))
-def solve_continuous_are(
-    A: Array, B: Array, Q: Array, R: Array, *, sign_iterations: int = 60, newton_steps: int = 3
-) -> Array:
-    """Stabilising solution X of the continuous algebraic Riccati equation.
-
-        Aᵀ X + X A − X B R⁻¹ Bᵀ X + Q = 0
-
-    Pure JAX: the matrix-sign function of the Hamiltonian
-    H = [[A, −B R⁻¹ Bᵀ], [−Q, −Aᵀ]] (scaled Newton iteration
-    Z ← ½ (Z/c + c Z⁻¹), c = |det Z|^{1/2n}) gives the stable invariant
-    subspace [I; X] from (W + I) [I; X] = 0, W = sign(H); a few
-    Newton–Kleinman steps (Lyapunov solves) then polish X. Requires (A, B)
-    stabilisable and (Q^{1/2}, A) detectable (no eigenvalue of H on the
-    imaginary axis).
-
-    Args:
-        A: shape ``(m, m)``; B: shape ``(m, k)``; Q: ``(m, m)`` ⪰ 0; R: ``(k, k)`` ≻ 0.
-        sign_iterations, newton_steps: iteration counts (static).
-
-    Returns:
-        X, shape ``(m, m)``, symmetric positive semidefinite.
-    """
-    A, B, Q, R = (jnp.asarray(x) for x in (A, B, Q, R))
-    dtype = jnp.result_type(A, B, Q, R)
-    A, B, Q, R = (x.astype(dtype) for x in (A, B, Q, R))
+def _care(A, B, Q, R, sign_iterations, newton_steps):
     m = A.shape[0]
+    dtype = A.dtype
     S = B @ jnp.linalg.solve(R, B.T)
     H = jnp.block([[A, -S], [-Q, -A.T]])
 
@@ -107,6 +84,66 @@ def solve_continuous_are(
         K = jnp.linalg.solve(R, B.T @ X)
         Ac = A - B @ K
         X = _lyapunov(Ac, Q + K.T @ R @ K)
+    return X, _care_ok(A, B, Q, R, X)
+
+
+def _care_ok(A, B, Q, R, X):
+    """(X finite, relative CARE residual ≤ √ε, A − B R⁻¹BᵀX Hurwitz): the last by a
+    Lyapunov certificate, Acᵀ P + P Ac = −I with P ≻ 0 (no eigenvalue solver)."""
+    dtype = X.dtype
+    K = jnp.linalg.solve(R, B.T @ X)
+    res = A.T @ X + X @ A - X @ B @ K + Q
+    size = jnp.linalg.norm(Q) + 2 * jnp.linalg.norm(A) * jnp.linalg.norm(X)
+    size = size + jnp.linalg.norm(B @ K) * jnp.linalg.norm(X)
+    small = jnp.linalg.norm(res) <= jnp.sqrt(jnp.finfo(dtype).eps) * size
+    P = _lyapunov(A - B @ K, jnp.eye(A.shape[0], dtype=dtype))
+    hurwitz = jnp.all(jnp.isfinite(jnp.linalg.cholesky(P)))
+    return jnp.all(jnp.isfinite(X)) & small & hurwitz
+
+
+def _traced(*xs) -> bool:
+    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(xs))
+
+
+def solve_continuous_are(
+    A: Array, B: Array, Q: Array, R: Array, *, sign_iterations: int = 60, newton_steps: int = 3
+) -> Array:
+    """Stabilising solution X of the continuous algebraic Riccati equation.
+
+        Aᵀ X + X A − X B R⁻¹ Bᵀ X + Q = 0
+
+    Pure JAX: the matrix-sign function of the Hamiltonian
+    H = [[A, −B R⁻¹ Bᵀ], [−Q, −Aᵀ]] (scaled Newton iteration
+    Z ← ½ (Z/c + c Z⁻¹), c = |det Z|^{1/2n}) gives the stable invariant
+    subspace [I; X] from (W + I) [I; X] = 0, W = sign(H); a few
+    Newton–Kleinman steps (Lyapunov solves) then polish X. A stabilising
+    solution exists when (A, B) is stabilisable, (Q^{1/2}, A) detectable
+    (no eigenvalue of H on the imaginary axis) and R ≻ 0.
+
+    The result is checked: X finite, the residual ‖AᵀX + XA − XBR⁻¹BᵀX + Q‖_F at
+    most √ε times the norms of its terms, and A − BR⁻¹BᵀX Hurwitz (by the
+    Lyapunov certificate Acᵀ P + P Ac = −I, P ≻ 0). With concrete inputs a
+    failed check raises ValueError; under ``jit`` / ``vmap`` it cannot, and
+    :attr:`LQR.converged` of :func:`lqr_design` carries it.
+
+    Args:
+        A: shape ``(m, m)``; B: shape ``(m, k)``; Q: ``(m, m)`` ⪰ 0; R: ``(k, k)`` ≻ 0.
+        sign_iterations, newton_steps: iteration counts (static).
+
+    Returns:
+        X, shape ``(m, m)``, symmetric positive semidefinite.
+    """
+    A, B, Q, R = (jnp.asarray(x) for x in (A, B, Q, R))
+    dtype = jnp.result_type(A, B, Q, R)
+    A, B, Q, R = (x.astype(dtype) for x in (A, B, Q, R))
+    X, ok = _care(A, B, Q, R, int(sign_iterations), int(newton_steps))
+    if not _traced(X) and not bool(ok):
+        raise ValueError(
+            "solve_continuous_are: no stabilising solution found for these (A, B, Q, R) "
+            f"(X finite: {bool(jnp.all(jnp.isfinite(X)))}); it needs (A, B) stabilisable, "
+            "(Q^1/2, A) detectable (no eigenvalue of the Hamiltonian on the imaginary axis) "
+            "and R positive definite"
+        )
     return X
 
 
@@ -119,6 +156,8 @@ class LQR(NamedTuple):
         A, B: the linearisation, shapes ``(2n, 2n)``, ``(2n, n)``.
         q_eq: equilibrium configuration, shape ``(n,)``.
         tau_eq: equilibrium input, shape ``(n,)``.
+        converged: P is a stabilising Riccati solution: finite, relative residual
+            ≤ √ε, A − BK Hurwitz (see :func:`solve_continuous_are`).
     """
 
     K: Array
@@ -127,10 +166,12 @@ class LQR(NamedTuple):
     B: Array
     q_eq: Array
     tau_eq: Array
+    converged: Array
 
 
 def lqr_gain(A: Array, B: Array, Q: Array, R: Array) -> tuple[Array, Array]:
-    """Continuous LQR: K = R⁻¹ Bᵀ X with X from :func:`solve_continuous_are`; returns (K, X)."""
+    """Continuous LQR: K = R⁻¹ Bᵀ X with X from :func:`solve_continuous_are` (which
+    raises for concrete inputs without a stabilising solution); returns (K, X)."""
     X = solve_continuous_are(A, B, Q, R)
     return jnp.linalg.solve(jnp.asarray(R, X.dtype), jnp.asarray(B, X.dtype).T @ X), X
 
@@ -140,6 +181,8 @@ def lqr_design(system: System, params: PyTree, *, q_eq, Q, R) -> LQR:
     """Linearise about (q_eq, q̇ = 0) with :func:`linearize` and solve the LQR.
 
     Minimises ∫ (x̃ᵀ Q x̃ + τ̃ᵀ R τ̃) dt for x̃ = (q − q_eq, q̇), τ̃ = τ − τ_eq.
+    ``LQR.converged`` is False when the Riccati solve found no stabilising
+    solution (see :func:`solve_continuous_are`; e.g. an uncontrollable unstable mode).
 
     Args:
         system, params: the system (design-time params).
@@ -155,5 +198,6 @@ def lqr_design(system: System, params: PyTree, *, q_eq, Q, R) -> LQR:
     R = jnp.asarray(R, A.dtype)
     Q = jnp.diag(Q) if Q.ndim < 2 else Q
     R = jnp.diag(jnp.broadcast_to(R, (n,))) if R.ndim < 2 else R
-    K, P = lqr_gain(A, B, Q, R)
-    return LQR(K, P, A, B, q_eq, tau_eq)
+    P, ok = _care(A, B, Q, R, 60, 3)
+    K = jnp.linalg.solve(R, B.T @ P)
+    return LQR(K, P, A, B, q_eq, tau_eq, ok)

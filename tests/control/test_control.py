@@ -56,6 +56,30 @@ def test_lqr_matches_scipy(which):
     np.testing.assert_allclose(design.K, K, rtol=1e-9, atol=1e-10)
     assert design.K.shape == (n, 2 * n)
     assert np.all(np.linalg.eigvals(A - B @ K).real < 0)
+    assert bool(design.converged)
+
+
+def test_care_without_a_stabilising_solution_raises_or_is_flagged():
+    di = np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]])
+    # Q = 0 on the double integrator: the Hamiltonian's eigenvalues are all 0 (the sign
+    # iteration returned NaN); an uncontrollable unstable mode: it returned an indefinite X
+    # (eigenvalue −0.5) whose closed loop keeps the eigenvalue +1; R = 0
+    cases = [
+        (*di, np.zeros((2, 2)), np.eye(1)),
+        (np.diag([1.0, -1.0]), np.array([[0.0], [1.0]]), np.eye(2), np.eye(1)),
+        (*di, np.eye(2), np.zeros((1, 1))),
+    ]
+    for A, B, Q, R in cases:
+        with pytest.raises(ValueError, match="no stabilising solution"):
+            rbx.control.solve_continuous_are(A, B, Q, R)
+        with pytest.raises(ValueError, match="no stabilising solution"):
+            rbx.control.lqr_gain(A, B, Q, R)
+    jax.jit(rbx.control.solve_continuous_are)(*cases[1])  # traced: no check, no raise
+    # lqr_design (jitted) flags it instead: R = 0 on the upright pendulum
+    bad = rbx.control.lqr_design(
+        SYS_P, rbx.actuation.WithRotor(PEND, MOTOR), q_eq=UP, Q=[10.0, 1.0], R=[0.0]
+    )
+    assert not bool(bad.converged)
 
 
 def test_care_random_systems_vs_scipy_and_float32():
