@@ -21,6 +21,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ..core._types import Array
 
@@ -46,15 +47,26 @@ def _weights(W, size, dtype):
     return jnp.diag(jnp.broadcast_to(W, (size,))) if W.ndim < 2 else W
 
 
-@jax.jit
-def tvlqr(dynamics, X: Array, U: Array, Q, R, Qf) -> TVLQR:
-    """Discrete TVLQR along (X, U) of ``dynamics`` (see the module docstring).
+def _check_weight(name, W, size, definite):
+    """Raise ValueError unless W (``(size, size)``, or a diagonal ``(size,)`` / scalar) is
+    finite, symmetric and positive (semi)definite; traced weights pass unchecked."""
+    if any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(W)):
+        return
+    W = np.asarray(W, float)
+    M = np.diag(np.broadcast_to(W, (size,))) if W.ndim < 2 else W
+    if M.shape != (size, size):
+        raise ValueError(f"{name} must have shape ({size}, {size}) or ({size},), got {W.shape}")
+    if not np.all(np.isfinite(M)) or not np.allclose(M, M.T, rtol=1e-12, atol=0):
+        raise ValueError(f"{name} must be finite and symmetric, got {M.tolist()}")
+    low = float(np.linalg.eigvalsh(M).min())
+    scale = float(np.abs(M).max())
+    if (definite and low <= 0) or (not definite and low < -1e-12 * scale):
+        kind = "positive definite" if definite else "positive semidefinite"
+        raise ValueError(f"{name} must be {kind}; its smallest eigenvalue is {low:.3g}")
 
-    Args:
-        dynamics: ``F(x, u) -> x⁺`` (a :class:`~jax.tree_util.Partial`).
-        X: nominal states, shape ``(N+1, 2n)``; U: nominal inputs ``(N, m)``.
-        Q, Qf: state weights ``(2n, 2n)`` or ``(2n,)``; R: input weight ``(m, m)`` or ``(m,)``.
-    """
+
+@jax.jit
+def _tvlqr(dynamics, X, U, Q, R, Qf):
     nx, m = X.shape[1], U.shape[1]
     Q, Qf, R = _weights(Q, nx, X.dtype), _weights(Qf, nx, X.dtype), _weights(R, m, X.dtype)
     A, B = jax.vmap(jax.jacfwd(dynamics, argnums=(0, 1)))(X[:-1], U)
@@ -67,6 +79,26 @@ def tvlqr(dynamics, X: Array, U: Array, Q, R, Qf) -> TVLQR:
 
     _, (K, P) = jax.lax.scan(step, Qf, (A, B), reverse=True)
     return TVLQR(K, jnp.concatenate([P, Qf[None]], axis=0), X, U)
+
+
+def tvlqr(dynamics, X: Array, U: Array, Q, R, Qf) -> TVLQR:
+    """Discrete TVLQR along (X, U) of ``dynamics`` (see the module docstring).
+
+    Args:
+        dynamics: ``F(x, u) -> x⁺`` (a :class:`~jax.tree_util.Partial`).
+        X: nominal states, shape ``(N+1, 2n)``; U: nominal inputs ``(N, m)``.
+        Q, Qf: state weights ``(2n, 2n)`` or ``(2n,)``, symmetric positive
+            semidefinite; R: input weight ``(m, m)`` or ``(m,)``, symmetric
+            positive definite (so every R + B_kᵀ P_{k+1} B_k is invertible).
+            Concrete weights that are not raise ValueError naming the weight;
+            traced ones are not checked.
+    """
+    X, U = jnp.asarray(X), jnp.asarray(U)
+    nx, m = X.shape[1], U.shape[1]
+    _check_weight("Q", Q, nx, definite=False)
+    _check_weight("Qf", Qf, nx, definite=False)
+    _check_weight("R", R, m, definite=True)
+    return _tvlqr(dynamics, X, U, Q, R, Qf)
 
 
 def tvlqr_input(design: TVLQR, k, x: Array, *, lower=-jnp.inf, upper=jnp.inf) -> Array:

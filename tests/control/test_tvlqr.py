@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from jax.tree_util import Partial
 from scipy.integrate import solve_ivp
 
@@ -101,3 +102,21 @@ def test_tvlqr_feedback_interpolates_the_reference_between_knots():
     late = feedback(2 * n * h, X[-1])
     np.testing.assert_allclose(late, U[-1], atol=1e-14)
     assert float(tvlqr_feedback(design, 0.0, X[0] + 10.0, dt=h, lower=-0.5, upper=0.5)[0]) == -0.5
+
+
+def test_weights_that_make_the_recursion_singular_are_refused():
+    # R = 0 with Q_f = 0 makes R + B_Nᵀ P_N B_N = 0: the gains came back NaN without a word
+    p = pendulum.Params(mass=ML / 0.5, length=0.5, inertia=J, damping=B_VISC)
+    F = rk4_dynamics(pendulum.system, p, dt=H)
+    U = jnp.zeros((5, 1))
+    X = open_loop_rollout(F, jnp.array([0.2, 0.0]), U)
+    with pytest.raises(ValueError, match=r"R must be positive definite.*eigenvalue is 0"):
+        tvlqr(F, X, U, Q, np.zeros((1, 1)), np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="Qf must be positive semidefinite"):
+        tvlqr(F, X, U, Q, R, np.diag([1.0, -1.0]))
+    with pytest.raises(ValueError, match=r"Q must have shape \(2, 2\)"):
+        tvlqr(F, X, U, np.eye(3), R, QF)
+    with pytest.raises(ValueError, match="R must be finite and symmetric"):
+        tvlqr(F, X, U, Q, np.array([[np.nan]]), QF)
+    design = tvlqr(F, X, U, [10.0, 1.0], 0.5, QF)  # diagonal and scalar forms are accepted
+    assert np.all(np.isfinite(design.K))
