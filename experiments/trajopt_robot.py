@@ -12,21 +12,27 @@ through its box QP). The state limits enter as an exterior penalty
 ½ h w Σ (max(0, q − q_hi)² + max(0, q_lo − q)²) (and the same on q̇) and the
 final state as ½ w_f |x_N − x_b|²; w and w_f grow by ``penalty_growth`` over
 ``rounds`` warm-started solves (continuation), so the violation falls like
-1/w while every solve reuses one compiled iLQR (the weights are traced).
+1/w while every solve reuses one compiled iLQR (the weights are traced). The
+first solve starts from the torques of the minimum-jerk motion q_a → q_b
+(:func:`minimum_jerk_guess`); every round runs until iLQR converges
+(``iterations`` is only a limit) and the result's ``converged`` says whether
+all of them did: a round cut off at its limit leaves an iterate that depends
+on the path of the iterations, hence on rounding.
 Collocation with state bounds (:func:`rbx.control.collocate`) would treat the
 joint limits as hard constraints, but its augmented-Lagrangian / L-BFGS
 program on the 6-DoF recursive dynamics took 26 min to compile on a loaded
 2-core CPU (iLQR: 40 s); iLQR differentiates the dynamics once per iteration
 (``jax.jacfwd`` of F, whose RK4 stages and substeps are ``lax.scan`` loops, so the
 dynamics appear once in the compiled graph). With one RK4 step per h = 0.05 s the
-open-loop flow of the designed torques drifts 0.28 rad from the design by the end
+open-loop flow of designed torques drifts tenths of a radian from the design by the end
 (the error grows about ×1.4 per step on this unstable motion); 4 substeps bring it
-to 8e-4.
+to ~6e-4.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from pathlib import Path
 from typing import NamedTuple
@@ -64,11 +70,11 @@ class Config:
     q_upper: tuple[float, ...] = option(
         (6.3, 6.3, 2.5, 6.3, 6.3, 6.3), doc="position upper limits, tightening the URDF's"
     )
-    torque_scale: float = option(0.35, gt=0, le=1, doc="u_max = scale · URDF effort")
+    torque_scale: float = option(0.33, gt=0, le=1, doc="u_max = scale · URDF effort")
     duration: float = option(1.5, gt=0, doc="T [s], the fixed motion time")
     steps: int = option(30, ge=2, doc="N control steps (h = T/N)")
     substeps: int = option(4, ge=1, doc="RK4 steps per control step (accuracy of F)")
-    iterations: int = option(150, ge=1, doc="iLQR iterations per continuation round")
+    iterations: int = option(1000, ge=1, doc="iLQR iterations per continuation round (limit)")
     rounds: int = option(4, ge=1, doc="continuation rounds of the penalty weights")
     penalty: float = option(1e3, gt=0, doc="initial state-limit weight w [1/(rad² s)]")
     final_weight: float = option(1e3, gt=0, doc="initial final-state weight w_f")
@@ -173,12 +179,21 @@ def effort(pb: Problem, U) -> float:
     return float(0.5 * pb.h * np.einsum("ki,ij,kj->", U, np.asarray(pb.R), U))
 
 
-def gravity_guess(pb: Problem, steps: int) -> np.ndarray:
-    """U⁰: the torques holding the straight-line interpolation q_a → q_b at rest, (N, 6)."""
-    s = np.linspace(0.0, 1.0, steps)[:, None]
-    Q = pb.x_start[:6] + s * (pb.x_goal[:6] - pb.x_start[:6])
-    G = jax.vmap(lambda q: rr.rnea(pb.robot, pb.robot.params, q, 0 * q, 0 * q))(jnp.asarray(Q))
-    return np.clip(np.asarray(G), -pb.u_max, pb.u_max)
+def minimum_jerk_guess(pb: Problem, steps: int, duration: float) -> np.ndarray:
+    """U⁰, (N, 6): the torques of the rest-to-rest minimum-jerk motion q_a → q_b, clipped.
+
+    q(t) = q_a + (q_b − q_a) σ(t/T), σ(s) = 10s³ − 15s⁴ + 6s⁵, and u_k the inverse
+    dynamics ID(q, q̇, q̈) at the step's midpoint t = (k + ½) h.
+    """
+    s = (np.arange(steps) + 0.5) / steps
+    d = pb.x_goal[:6] - pb.x_start[:6]
+    sig = 10 * s**3 - 15 * s**4 + 6 * s**5
+    dsig = (30 * s**2 - 60 * s**3 + 30 * s**4) / duration
+    ddsig = (60 * s - 180 * s**2 + 120 * s**3) / duration**2
+    q, qd, qdd = (jnp.asarray(c[:, None] * d) for c in (sig, dsig, ddsig))
+    q = q + jnp.asarray(pb.x_start[:6])
+    tau = jax.vmap(lambda *a: rr.rnea(pb.robot, pb.robot.params, *a))(q, qd, qdd)
+    return np.clip(np.asarray(tau), -pb.u_max, pb.u_max)
 
 
 class TrajoptRobotResult(NamedTuple):
@@ -193,12 +208,12 @@ class TrajoptRobotResult(NamedTuple):
     u_max: np.ndarray  # (6,)
     ee_path: np.ndarray  # (N+1, 3) end-effector positions [m]
     effort: float  # the objective at the solution
-    history: list  # per round: weights, cost, violation, final error, iterations
-    kkt: float  # max |projected gradient| of the last round's penalised problem
+    history: list  # per round: weights, cost, violation, final error, iterations, converged
+    kkt: float | None  # max |projected gradient| of the last round's problem; None: not computed
     newton_step: float  # max |k|, the last backward pass's box-QP step [N·m]
     compile_s: float
     solve_s: float
-    converged: bool
+    converged: bool  # every round's iLQR converged
 
 
 def limit_violation(X, U, x_lower, x_upper, u_max) -> dict:
@@ -211,7 +226,19 @@ def limit_violation(X, U, x_lower, x_upper, u_max) -> dict:
     }
 
 
-def _solve_rounds(cfg: Config, pb: Problem, log, kkt: bool):
+def weights(cfg: Config, r: int) -> tuple[float, float]:
+    """(w, w_f) of continuation round r: the initial weights times ``penalty_growth``^r."""
+    return cfg.penalty * cfg.penalty_growth**r, cfg.final_weight * cfg.penalty_growth**r
+
+
+@functools.lru_cache(maxsize=2)
+def compiled_solver(cfg: Config):
+    """(problem, compiled ``(x0, U0, w, w_f) -> Solution``, compile seconds) for ``cfg``.
+
+    One iLQR program serves every round (the weights are traced); it is kept per config so
+    that a second caller (a test restarting a round) does not compile it again.
+    """
+    pb = problem(cfg)
     solve = jax.jit(
         lambda x0, U0, w, wf: control.ilqr(
             pb.dynamics,
@@ -223,13 +250,20 @@ def _solve_rounds(cfg: Config, pb: Problem, log, kkt: bool):
             max_iterations=cfg.iterations,
         )
     )
-    x0, U = jnp.asarray(pb.x_start), jnp.asarray(gravity_guess(pb, cfg.steps))
+    x0, U = jnp.asarray(pb.x_start), jnp.zeros((cfg.steps, 6))
     t = time.perf_counter()
     compiled = solve.lower(x0, U, 1.0, 1.0).compile()
-    compile_s, history = time.perf_counter() - t, []
+    return pb, compiled, time.perf_counter() - t
+
+
+def _solve_rounds(cfg: Config, log, kkt: bool):
+    pb, compiled, compile_s = compiled_solver(cfg)
+    x0 = jnp.asarray(pb.x_start)
+    U = jnp.asarray(minimum_jerk_guess(pb, cfg.steps, cfg.duration))
+    history = []
     t = time.perf_counter()
     for r in range(cfg.rounds):
-        w, wf = cfg.penalty * cfg.penalty_growth**r, cfg.final_weight * cfg.penalty_growth**r
+        w, wf = weights(cfg, r)
         sol = jax.block_until_ready(compiled(x0, U, w, wf))
         U, X = sol.U, np.asarray(sol.X)
         v = limit_violation(X, np.asarray(U), pb.x_lower, pb.x_upper, pb.u_max)
@@ -247,25 +281,32 @@ def _solve_rounds(cfg: Config, pb: Problem, log, kkt: bool):
         )
         log(
             f"round {r}: w = {w:.0e}, effort {history[-1]['effort']:.4f}, final error "
-            f"{err:.1e}, violation {max(v.values()):.1e}, {int(sol.iterations)} iterations"
+            f"{err:.1e}, violation {max(v.values()):.1e}, {int(sol.iterations)} iterations, "
+            + ("converged" if sol.converged else "NOT converged")
         )
     solve_s = time.perf_counter() - t
     if not kkt:
-        return sol, history, float("nan"), compile_s, solve_s
+        return pb, sol, history, None, compile_s, solve_s
     g = control.control_gradient(pb.dynamics, *_costs(pb, w, wf), x0, U)
-    res = control.kkt_residual(U, g, lower=-pb.u_max, upper=pb.u_max)
-    return sol, history, float(jnp.max(jnp.abs(res))), compile_s, solve_s
+    res = float(jnp.max(jnp.abs(control.kkt_residual(U, g, lower=-pb.u_max, upper=pb.u_max))))
+    if not np.isfinite(res):
+        raise FloatingPointError(
+            f"the reverse-mode gradient of the last round's cost is not finite (max "
+            f"|projected gradient| = {res}) at the returned torques"
+        )
+    return pb, sol, history, res, compile_s, solve_s
 
 
 def compute(cfg: Config, *, log=print, kkt: bool = True) -> TrajoptRobotResult:
-    """Solve the rounds; ``kkt``: also the projected gradient by reverse mode (one more compile)."""
-    pb = problem(cfg)
-    sol, history, kkt, compile_s, solve_s = _solve_rounds(cfg, pb, log, kkt)
+    """Solve the rounds; ``kkt``: also the projected gradient by reverse mode (one more
+    compile; ``kkt`` is None in the result when it is not computed)."""
+    pb, sol, history, kkt, compile_s, solve_s = _solve_rounds(cfg, log, kkt)
     X, U = np.asarray(sol.X), np.asarray(sol.U)
     ee = jax.vmap(lambda q: rr.link_pose(pb.robot, pb.robot.params, q, cfg.link)[:3, 3])(
         jnp.asarray(X[:, :6])
     )
-    log(f"compile {compile_s:.1f} s, {cfg.rounds} solves {solve_s:.1f} s, KKT {kkt:.1e}")
+    kkt_text = "not computed" if kkt is None else f"{kkt:.1e}"
+    log(f"compile {compile_s:.1f} s, {cfg.rounds} solves {solve_s:.1f} s, KKT {kkt_text}")
     return TrajoptRobotResult(
         pb.h * np.arange(cfg.steps + 1),
         X,
@@ -281,7 +322,7 @@ def compute(cfg: Config, *, log=print, kkt: bool = True) -> TrajoptRobotResult:
         float(jnp.max(jnp.abs(sol.k))),
         compile_s,
         solve_s,
-        bool(sol.converged),
+        all(h["converged"] for h in history),
     )
 
 

@@ -5,6 +5,7 @@ The independent check integrates the zero-order-hold torques with scipy's ``solv
 the design's to the RK4 discretisation error at h = T/N, and be at the goal at rest.
 """
 
+import jax.numpy as jnp
 import numpy as np
 import pinocchio as pin  # the test extra installs it; never skipped
 import pytest
@@ -13,12 +14,33 @@ from scipy.integrate import solve_ivp
 
 # configs/trajopt_ur5.toml's problem (the Config defaults): four rounds, w up to 1e6.
 CFG = tr.Config()
-POS_TOL = 1e-5  # [rad, rad/s] the penalty at w = 1e6 leaves violations ~ force / w (measured 4e-7)
+POS_TOL = 1e-5  # [rad, rad/s] the penalty at w = 1e6 leaves violations ~ force / w (measured 7e-7)
 
 
 @pytest.fixture(scope="module")
 def result():
     return tr.compute(CFG, log=lambda _: None, kkt=False)  # the run reports the KKT residual
+
+
+@pytest.mark.slow
+def test_every_round_converges_and_a_perturbed_guess_gives_the_same_solution(result):
+    # the claims below are about converged solves: an iterate cut off at the iteration
+    # limit depends on the path of the iterations, and so on rounding
+    assert result.converged, result.history
+    assert all(h["converged"] for h in result.history), result.history
+    assert result.kkt is None  # not computed here: reported as such, not as NaN
+    # the whole continuation again from the initial guess times (1 + 1e-12 ξ): every round
+    # converges, with no failed box QP, to the same torques (measured max |ΔU| = 5e-9 N·m
+    # for two draws of ξ, against the tolerance 1e-6 u_max below)
+    pb, solve, _ = tr.compiled_solver(CFG)  # the fixture's compiled program
+    rng = np.random.default_rng(0)
+    U = tr.minimum_jerk_guess(pb, CFG.steps, CFG.duration)
+    U = jnp.asarray(U * (1.0 + 1e-12 * rng.standard_normal(U.shape)))
+    for r in range(CFG.rounds):
+        sol = solve(jnp.asarray(pb.x_start), U, *tr.weights(CFG, r))
+        assert bool(sol.converged) and int(sol.qp_failures) == 0, (r, int(sol.iterations))
+        U = sol.U
+    assert np.max(np.abs(np.asarray(U) - result.U)) <= 1e-6 * np.max(result.u_max)
 
 
 @pytest.mark.slow
@@ -76,6 +98,6 @@ def test_torques_resimulated_on_pinocchio_reach_the_same_state(result):
     # Pinocchio's dynamics under the design's own integrator: the same states to round-off
     assert np.max(np.abs(same - result.X)) <= 1e-9
     # the exact flow differs by RK4's global error at h/s = 12.5 ms, amplified along this
-    # unstable open-loop motion: measured 8e-4 at the final state (0.28 with s = 1)
+    # unstable open-loop motion: measured 5.8e-4 at the final state
     err = np.max(np.abs(exact[-1] - result.X[-1]))
     assert err <= 5e-3, err
