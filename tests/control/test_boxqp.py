@@ -122,12 +122,13 @@ def test_random_ill_conditioned_problems_are_optimal_or_flagged(max_iterations):
 
 def test_float32_keeps_the_dtype_and_converges():
     rng = np.random.default_rng(5)
+    solve = jax.jit(box_qp)  # one compile per size m
     for _ in range(20):
         H, g, lo, hi, x0, cond = _random_problem(rng)
         if cond > 1e3:
             continue
         args = [jnp.asarray(a, jnp.float32) for a in (H, g, lo, hi, x0)]
-        res = box_qp(*args)
+        res = solve(*args)
         assert res.x.dtype == jnp.float32 and res.projected_gradient.dtype == jnp.float32
         assert bool(res.converged)
         H32, g32, lo32, hi32 = (np.asarray(a, np.float64) for a in args[:4])
