@@ -6,12 +6,12 @@ One run, float64, all CPU cores. Robots: UR5 (6 joints), Panda arm (7: the
 fingers welded), full Panda (9: both fingers as coordinates). For each, forward
 dynamics (FD) and the mass matrix (M) over a batch of random states:
 
-- rbx recursive: ``rbx.robots.recursive_forward_dynamics(..., method="unrolled")``
-  (the fenced CRBA, Newton–Euler and LDLᵀ solve; ``"auto"`` takes the
-  articulated-body loop on these robots, whose derivatives compile faster) and
-  ``crba`` with ``method="auto"`` (unrolled here), jit + vmap over chunks of
-  ``--chunk`` states (``lax.map``; chunks keep the intermediates in cache), the
-  batch split over the host devices (one per core).
+- rbx default: ``rbx.forward_dynamics`` / ``rbx.mass_matrix`` on ``robot.system``,
+  what a user gets without choosing a method (``"auto"``: under this jit + vmap the
+  fenced unrolled CRBA, Newton–Euler and LDLᵀ solve, differentiated through the
+  loops), and the looped articulated-body algorithm (``method="looped"``) beside it;
+  jit + vmap over chunks of ``--chunk`` states (``lax.map``; chunks keep the
+  intermediates in cache), the batch split over the host devices (one per core).
 - rbx Lagrangian: ``rbx.forward_dynamics`` / ``rbx.mass_matrix`` on the
   robot's energies alone (autodiff of the link-twist energies), same wrapper.
 - Pinocchio Python loop: ``pin.aba`` / ``pin.crba`` called once per state
@@ -290,12 +290,16 @@ def bench_robot(label, text, mimic, args, n_dev):
     N, n = args.states, robot.n_q
     q, qd, tau = (rng.uniform(-1, 1, (N, n)) for _ in range(3))
     lag = robot.system.without_shortcuts()  # energies only
+    system = robot.system
     fns = {
-        "FD: rbx recursive": lambda q, qd, t: rr.recursive_forward_dynamics(
-            robot, P, q, qd, t, method="unrolled"
+        "FD: rbx default (robot.system)": lambda q, qd, t: rbx.forward_dynamics(
+            system, P, q, qd, t
+        ),
+        "FD: rbx looped (articulated bodies)": lambda q, qd, t: rr.recursive_forward_dynamics(
+            robot, P, q, qd, t, method="looped"
         ),
         "FD: rbx Lagrangian": lambda q, qd, t: rbx.forward_dynamics(lag, P, q, qd, t),
-        "M: rbx recursive (CRBA)": lambda q, qd, t: rr.crba(robot, P, q),
+        "M: rbx default (robot.system, CRBA)": lambda q, qd, t: rbx.mass_matrix(system, P, q),
         "M: rbx Lagrangian": lambda q, qd, t: rbx.mass_matrix(lag, P, q),
     }
     if not args.lagrangian:
@@ -347,10 +351,10 @@ def bench_robot(label, text, mimic, args, n_dev):
         rate["FD: Pinocchio aba, C++ loop (1 core)"] = N / cpp["aba"]
         rate["M: Pinocchio crba, C++ loop (1 core)"] = N / cpp["crba"]
     for kind in ("FD", "M"):
-        ref = rate[f"{kind}: rbx recursive" + (" (CRBA)" if kind == "M" else "")]
+        ref = next(r for k, r in rate.items() if k.startswith(f"{kind}: rbx default"))
         for k, r in rate.items():
             if k.startswith(kind + ":"):
-                print(f"  {k:42s} {r:10.3g} states/s   rbx recursive / this = {ref / r:6.2f}")
+                print(f"  {k:42s} {r:10.3g} states/s   rbx default / this = {ref / r:6.2f}")
     return rate
 
 

@@ -40,6 +40,14 @@ from collections.abc import Callable, Iterable
 import jax
 import numpy as np
 
+try:  # whether no trace is running (a concrete call at top level)
+    from jax._src.core import trace_state_clean as _no_trace_running
+except ImportError:  # a JAX without it: every call is treated as traced (no options)
+
+    def _no_trace_running() -> bool:
+        return False
+
+
 _NUMBERS = (jax.Array, np.ndarray, np.generic, bool, int, float, complex)
 
 EAGER_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
@@ -175,10 +183,13 @@ def eager_jit(
             tree, statics = (args, kwargs), ()
         leaves, treedef = jax.tree_util.tree_flatten(tree)
         dynamic, static, concrete = _split(leaves)
+        # concrete arguments inside a caller's trace (constants under its jit or scan)
+        # make a nested call: it joins the caller's program and may not carry options
+        top = concrete and _no_trace_running()
         try:
             key = (
                 (_Key(treedef, statics), len(leaves), static),
-                (concrete or eager_entry(), concrete),
+                (top or eager_entry(), top),
             )
             exe = executables.get(key) or executable(key)
         except TypeError:  # an unhashable static argument
@@ -186,6 +197,7 @@ def eager_jit(
         return exe(dynamic)
 
     wrapper.__wrapped__ = fun
+    wrapper.__rbx_eager_jit__ = True  # computes what ``fun`` computes (content fingerprints)
     return wrapper
 
 

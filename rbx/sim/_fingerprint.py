@@ -15,7 +15,8 @@ input is reduced to a SHA-256 of everything that determines what it computes:
   of its own module, and closures, by their content);
 - ``functools.partial``, bound methods, ``jax.jit`` / ``functools.wraps``
   wrappers (``__wrapped__``), ``jax.custom_jvp`` / ``custom_vjp``: what they
-  wrap and bind; builtins, ufuncs, modules and classes: by name.
+  wrap and bind (an :func:`rbx.core.eager_jit` function by the function it
+  compiles); builtins, ufuncs, modules and classes: by name.
 
 Anything else (an object whose state rbx cannot see, such as an extension
 type, or a traced value) raises :class:`UnfingerprintableInput`: a store
@@ -108,6 +109,8 @@ class _Hasher:
             self.feed(x.func, f"{path}.func")
             self.feed(x.args, f"{path}.args")
             self.feed(x.keywords, f"{path}.keywords")
+        elif getattr(x, "__rbx_eager_jit__", False):  # computes what it wraps
+            self.feed(x.__wrapped__, f"{path}.__wrapped__")
         elif isinstance(x, types.FunctionType):
             self._function(x, path)
         elif isinstance(x, types.MethodType):
@@ -207,7 +210,9 @@ class _Hasher:
     def _global(self, value, owner, path):
         """A global named by ``owner``'s code: data by value, library code by name."""
         inner = value
-        while not isinstance(inner, types.FunctionType) and hasattr(inner, "__wrapped__"):
+        while hasattr(inner, "__wrapped__") and (
+            not isinstance(inner, types.FunctionType) or getattr(inner, "__rbx_eager_jit__", False)
+        ):
             inner = inner.__wrapped__
         if isinstance(inner, types.FunctionType):
             local = inner.__module__ == owner.__module__

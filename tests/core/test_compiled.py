@@ -113,3 +113,28 @@ def test_the_wrapper_keeps_name_doc_and_signature():
     assert f.__name__ == "_plain"
     assert inspect.signature(f) == inspect.signature(_plain)
     assert f.__wrapped__ is _plain
+
+
+def test_concrete_arguments_inside_a_callers_trace_join_its_program():
+    """Constants passed inside a caller's jit or scan body make a nested call (no
+    compiler options of its own, which JAX refuses on a nested jit); the values agree."""
+    a = np.array([0.1, 0.2])
+    want = _plain(a, [1.0])
+    under_jit = jax.jit(lambda y: f(a, [1.0], name="nested") + y)(0.0)
+    np.testing.assert_allclose(under_jit, want, rtol=1e-15)
+
+    def body(c, _):
+        return c + f(a, [1.0], name="nested"), None
+
+    summed, _ = jax.lax.scan(body, jnp.zeros(2), None, length=2)
+    np.testing.assert_allclose(summed, 2 * want, rtol=1e-15)
+
+
+def test_a_content_fingerprint_sees_through_the_wrapper():
+    """A sweep store fingerprints an eager_jit function by the function it compiles (its
+    executable cache is not part of what it computes)."""
+    from rbx.sim._fingerprint import describe
+
+    f(jnp.ones(2), [1.0])  # the cache now holds an executable
+    assert describe(f) == describe(eager_jit(_plain, static_argnames=("k",)))
+    assert describe(f) != describe(eager_jit(lambda a, b: a))
