@@ -15,6 +15,8 @@ one topic namespace each:
     rbx.systems         the shipped systems (pendulum, planar_2r, rrp_leg, slider_crank)
     rbx.robots          robots from URDF/MJCF: link kinematics, recursive dynamics, pose IK
     rbx.run             configs, run directories, the ``rbx`` command
+
+``core`` and ``sim`` load with ``import rbx``; the other namespaces on first use.
 """
 
 # ruff: noqa: I001  (the engine first, then the namespaces, lowest layer first)
@@ -39,11 +41,28 @@ from .sim._sweep import sweep as sweep
 
 from . import core as core
 from . import sim as sim
-from . import kinematics as kinematics
-from . import actuation as actuation
-from . import control as control
-from . import analysis as analysis
-from . import identification as identification
-from . import systems as systems
-from . import robots as robots
-from . import run as run
+
+# The other namespaces load on first use (``rbx.robots.load_urdf`` imports rbx.robots),
+# so ``import rbx`` costs the engine's modules only.
+_LAZY_NAMESPACES = (
+    "kinematics",
+    "actuation",
+    "control",
+    "analysis",
+    "identification",
+    "systems",
+    "robots",
+    "run",
+)
+
+
+def __getattr__(name: str):
+    if name in _LAZY_NAMESPACES:
+        import importlib
+
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module 'rbx' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY_NAMESPACES))
