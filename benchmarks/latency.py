@@ -86,6 +86,7 @@ def _worker(robot_name: str, case: str, reps: int) -> dict:
     jax.config.update("jax_enable_x64", True)
     t1 = time.perf_counter()
     import rbx
+    import rbx.robots  # loaded on first use by ``import rbx``; counted with it here
 
     t_rbx = time.perf_counter() - t1
     import jax.numpy as jnp
@@ -356,8 +357,8 @@ def main():
 
         ij = float(np.median([i[0] for i in imports]))
         ir = float(np.median([i[1] for i in imports]))
-        print(f"\nimport jax {ij:.2f} s, then import rbx {ir:.2f} s (medians over processes)")
-        verdict("import rbx beyond import jax", ir, "≤ 0.3 s", ir <= 0.3)
+        print(f"\nimport jax {ij:.2f} s, then import rbx + rbx.robots {ir:.2f} s (medians over processes)")
+        verdict("import rbx + rbx.robots beyond import jax", ir, "≤ 0.3 s", ir <= 0.3)
         for robot in args.robots:
             loads = [i[2] for i in imports if i[3] == robot]
             if loads:
