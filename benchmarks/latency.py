@@ -357,7 +357,7 @@ def main():
 
         ij = float(np.median([i[0] for i in imports]))
         ir = float(np.median([i[1] for i in imports]))
-        print(f"\nimport jax {ij:.2f} s, then import rbx + rbx.robots {ir:.2f} s (medians over processes)")
+        print(f"\nimport jax {ij:.2f} s, then import rbx + rbx.robots {ir:.2f} s (medians)")
         verdict("import rbx + rbx.robots beyond import jax", ir, "≤ 0.3 s", ir <= 0.3)
         for robot in args.robots:
             loads = [i[2] for i in imports if i[3] == robot]

@@ -83,7 +83,10 @@ def test_pendulum_swing_up_agrees_with_ilqr(method, rel):
         u_bounds=(-umax, umax),
         method=method,
     )
-    # constraint violation reported, and small against the state's scale (π rad)
+    # not converged (stationarity 0.16 after the 30 outer iterations, measured): the cost
+    # below is that of a feasible iterate, which moves with rounding by ~2 % (see
+    # docs/trajectory_optimisation.md); constraint violation reported, and small against
+    # the state's scale (π rad)
     assert float(s.defect) < 1e-4 and float(s.bound_violation) < 1e-5
     # same optimum: the costs of the two transcriptions differ by their O(h²)
     # discretisations (zero-order-hold RK4 vs piecewise-linear/quadratic inputs);

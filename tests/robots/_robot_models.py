@@ -157,6 +157,20 @@ def random_chain(n, *, seed=0, prismatic_every=7):
     return urdf(f"chain{n}", parts)
 
 
+# a link without <inertial> ("bare") between two moving joints: a massless body
+MASSLESS_FRAME = urdf(
+    "frame",
+    [
+        '<link name="base"/>',
+        link("a", 1.2, xyz="0.1 0 0"),
+        '<link name="bare"/>',
+        link("c", 0.7, xyz="0 0.1 0"),
+        joint("j1", "revolute", "base", "a"),
+        joint("j2", "revolute", "a", "bare", xyz="0.3 0 0", axis="0 1 0"),
+        joint("j3", "revolute", "bare", "c", xyz="0 0 0.2", axis="1 0 0"),
+    ],
+)
+
 UNSEEN = {
     "skew_chain": SKEW_CHAIN,
     "branched_mimic": BRANCHED_MIMIC,

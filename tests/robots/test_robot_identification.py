@@ -16,7 +16,7 @@ import numpy as np
 import pinocchio as pin  # the test extra installs it; never skipped
 import pytest
 from _identification_models import N_STATES, basis, robot, urdf_text
-from _robot_models import UNSEEN, random_states
+from _robot_models import MASSLESS_FRAME, UNSEEN, random_states
 
 import rbx.robots as rr
 from rbx.identification import FourierCoefficients
@@ -239,22 +239,9 @@ def test_a_massless_body_is_consistent_and_has_a_finite_log_cholesky_start():
     """A link without <inertial> between two joints makes a massless body (π = 0):
     physically consistent; its log-Cholesky point is the finite floor (a 1e-12 kg
     body), with finite derivatives, and the other bodies still round-trip."""
-    from _robot_models import joint, link, urdf
-
     from rbx.robots._identification import MASSLESS_FLOOR
 
-    text = urdf(
-        "frame",
-        [
-            '<link name="base"/>',
-            link("a", 1.2, xyz="0.1 0 0"),
-            '<link name="bare"/>',
-            link("c", 0.7, xyz="0 0.1 0"),
-            joint("j1", "revolute", "base", "a"),
-            joint("j2", "revolute", "a", "bare", xyz="0.3 0 0", axis="0 1 0"),
-            joint("j3", "revolute", "bare", "c", xyz="0 0 0.2", axis="1 0 0"),
-        ],
-    )
+    text = MASSLESS_FRAME
     rob = rr.load_urdf(text)
     pi = np.asarray(rr.inertial_parameters(rob, rob.params))
     assert not np.any(pi[1]) and np.all(pi[[0, 2], 0] > 0)

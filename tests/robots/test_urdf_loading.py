@@ -5,7 +5,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from _robot_models import BRANCHED_MIMIC, SHIPPED, SKEW_CHAIN, joint, link, urdf
+from _robot_models import BRANCHED_MIMIC, MASSLESS_FRAME, SHIPPED, SKEW_CHAIN, joint, link, urdf
 
 import rbx.robots as rr
 
@@ -325,18 +325,7 @@ def test_a_link_without_inertial_is_a_massless_frame_as_in_pinocchio():
     the dynamics of the tree match Pinocchio's, which loads it the same way."""
     import pinocchio as pin
 
-    text = urdf(
-        "frame",
-        [
-            '<link name="base"/>',
-            link("a", 1.2, xyz="0.1 0 0"),
-            '<link name="bare"/>',
-            link("c", 0.7, xyz="0 0.1 0"),
-            joint("j1", "revolute", "base", "a"),
-            joint("j2", "revolute", "a", "bare", xyz="0.3 0 0", axis="0 1 0"),
-            joint("j3", "revolute", "bare", "c", xyz="0 0 0.2", axis="1 0 0"),
-        ],
-    )
+    text = MASSLESS_FRAME
     robot = rr.load_urdf(text)
     i = robot.link_index("bare")
     assert float(robot.params.mass[i]) == 0.0
