@@ -154,7 +154,7 @@ def eager_jit(
     if unknown:
         raise ValueError(f"{fun.__qualname__} has no parameter(s) {sorted(unknown)}")
 
-    executables = {}  # (key, (eager entry, concrete)) → jax.jit of fun, static part bound
+    executables = {}  # (key, (eager entry, top level)) → jax.jit of fun, static part bound
 
     def executable(key):
         (structure, n, static), (eager, top) = key
