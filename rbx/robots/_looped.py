@@ -61,7 +61,8 @@ def uses_loops(robot: Robot, method: str) -> bool:
     :func:`rbx.core.eager_entry`) of ``"auto"`` loops from
     ``EAGER_LOOPED_MIN_BODIES`` bodies: it waits for the compile, and for one
     state the loops also run faster than the unrolled code (fewer kernels).
-    Forward dynamics differentiates the loops in every case
+    Under ``"auto"``, forward dynamics differentiates its implicit equation ID = τ with
+    the looped Newton–Euler passes in every case
     (:func:`rbx.robots.recursive_forward_dynamics`).
     """
     if method not in METHODS:

@@ -39,7 +39,7 @@ import jax.numpy as jnp
 
 from ..core._compiled import eager_jit
 from ..core._fence import fence, runtime_one
-from ..core._linalg import ldl_solve_scalars
+from ..core._linalg import lapack_cholesky_solve, ldl_solve_scalars
 from . import _scalar as s
 from ._kinematics import body_frames, screw_axes
 from ._lagrangian import joint_friction_force, joint_spring_torque
@@ -239,9 +239,47 @@ _auto_mass_matrix = _unrolled_value_looped_derivative(_unrolled_mass_matrix, loo
 _auto_inverse_dynamics = _unrolled_value_looped_derivative(
     _unrolled_inverse_dynamics, looped_inverse_dynamics
 )
-_auto_forward_dynamics = _unrolled_value_looped_derivative(
-    _unrolled_forward_dynamics, looped_forward_dynamics
-)
+
+
+def _derivative_through_inverse_dynamics(value):
+    """Forward dynamics with the value of ``value`` and the derivative of the implicit
+    equation ID(p, q, q̇, q̈) = τ at q̈ = FD(p, q, q̇, τ):
+
+        dq̈ = M⁻¹ (dτ − ∂ID/∂(p, q, q̇) · (dp, dq, dq̇)),
+
+    ID = RNEA + τ_s − Q_nc, all three looped: q̈ by the articulated-body algorithm, the
+    Newton–Euler passes differentiated by ``jax.jvp`` and M by the composite-body passes,
+    one Cholesky factorisation shared by every tangent of a ``jacfwd``. Newton–Euler
+    differentiates more cheaply than the articulated-body recursion (Carpentier & Mansard,
+    RSS 2018, compute the ABA derivatives the same way); higher orders differentiate
+    this rule, whose values are looped, so they compile in seconds.
+    """
+
+    @functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+    def f(robot, params, q, qd, tau):
+        return value(robot, params, q, qd, tau)
+
+    @f.defjvp
+    def f_jvp(robot, primals, tangents):
+        params, q, qd, tau = primals
+        dparams, dq, dqd, dtau = tangents
+        acc = _auto_looped_forward_dynamics(robot, params, q, qd, tau)
+
+        def inverse(p, q_, qd_):
+            rigid = looped_inverse_dynamics(robot, p, q_, qd_, acc)
+            return (
+                rigid + joint_spring_torque(robot, p, q_) - joint_friction_force(robot, p, q_, qd_)
+            )
+
+        _, d_id = jax.jvp(inverse, (params, q, qd), (dparams, dq, dqd))
+        M = looped_mass_matrix(robot, params, q)
+        return acc, lapack_cholesky_solve(M, dtau - d_id).astype(acc.dtype)
+
+    return f
+
+
+_auto_looped_forward_dynamics = _derivative_through_inverse_dynamics(looped_forward_dynamics)
+_auto_forward_dynamics = _derivative_through_inverse_dynamics(_unrolled_forward_dynamics)
 
 
 @eager_jit
@@ -292,12 +330,16 @@ def recursive_forward_dynamics(robot: Robot, params: RobotParams, q, qd, tau, *,
     rigid-body bias (Newton–Euler at q̈ = 0). Unrolled: CRBA + Newton–Euler + an
     unrolled Cholesky, written out as scalars; looped: the O(n) articulated-body
     algorithm (the looped CRBA and a Cholesky solve when mimic joints couple
-    bodies). ``method`` as in :func:`crba`.
+    bodies). ``method`` as in :func:`crba`, except the derivative under ``"auto"``
+    (unrolled or looped value): that of the implicit equation ID(p, q, q̇, q̈) = τ,
+    dq̈ = M⁻¹ (dτ − ∂ID/∂(p, q, q̇) · (dp, dq, dq̇)), by the looped Newton–Euler passes.
     """
     q, qd = jnp.asarray(q), jnp.asarray(qd)
     tau = jnp.broadcast_to(jnp.asarray(tau, qd.dtype), qd.shape)
+    if method == "auto":
+        if uses_loops(robot, method):
+            return _auto_looped_forward_dynamics(robot, params, q, qd, tau)
+        return _auto_forward_dynamics(robot, params, q, qd, tau)
     if uses_loops(robot, method):
         return looped_forward_dynamics(robot, params, q, qd, tau)
-    if method == "auto":
-        return _auto_forward_dynamics(robot, params, q, qd, tau)
     return _unrolled_forward_dynamics(robot, params, q, qd, tau)
