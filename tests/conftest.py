@@ -8,13 +8,27 @@ test files compile (a robot loaded in both, the same rollout) is compiled once a
 read back after. The cache is a fresh temporary folder per run, so the suite's
 time is that of a fresh clone; set ``RBX_TEST_COMPILE_CACHE=DIR`` to keep one
 between runs.
+
+Test processes compile with XLA:CPU's loop emitters and LLVM optimisation level 0
+(``XLA_FLAGS``, set here before JAX's backend starts, appended to any the caller
+set): the suite is bound by compile time, and these flags cut it by more than half
+(docs/results.md, "The test suite"). They change how XLA generates machine code,
+not what it computes: results move by rounding only, and the tests' tolerances are
+meant to hold on any CPU and code generator. ``RBX_TEST_XLA_DEFAULTS=1`` runs the
+suite with XLA's default code generation instead (it passed that way too).
 """
 
 import os
 import shutil
 import tempfile
 
-import jax
+_TEST_XLA_FLAGS = ("--xla_cpu_use_fusion_emitters=false", "--xla_backend_optimization_level=0")
+if os.environ.get("RBX_TEST_XLA_DEFAULTS", "") not in ("1", "true"):
+    _flags = os.environ.get("XLA_FLAGS", "")
+    _missing = [f for f in _TEST_XLA_FLAGS if f.split("=")[0] not in _flags]
+    os.environ["XLA_FLAGS"] = " ".join([_flags, *_missing]).strip()
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 

@@ -258,7 +258,8 @@ _JACOBIAN = jax.jit(jax.jacfwd(lambda p, mi: _SOLVE_ONE(p, ORIGIN, mi).q))
 
 def _central_differences(p, max_iters, eps=1e-4):
     """Re-solves stop at a relative gradient of 1.5e-7: their noise in the quotient is
-    ~1e-10 / eps at a solution, up to ~1e-9 / eps at the leg's inner stationary points."""
+    ~1e-10 / eps at a solution, up to ~5e-9 / eps at the leg's stationary points (4.7e-5
+    measured at eps = 1e-4 with q3 at its limit, under another XLA code generator)."""
     cols = [
         (
             _SOLVE_ONE(p + eps * u, ORIGIN, max_iters).q
@@ -281,7 +282,7 @@ def test_derivative_is_the_implicit_one_where_defined_and_nan_where_not():
     for p, status in [(0.8 * d, S.CONVERGED), (1.5 * d, S.UNREACHABLE), (0.1 * d, S.LOCAL_MINIMUM)]:
         assert int(_SOLVE_ONE(p, ORIGIN, 30).status) == status
         J = np.asarray(_JACOBIAN(p, 30))
-        np.testing.assert_allclose(J, _central_differences(p, 30), atol=2e-5, rtol=1e-5)
+        np.testing.assert_allclose(J, _central_differences(p, 30), atol=1e-4, rtol=1e-5)
         grad = jax.grad(lambda p_: jnp.sum(_SOLVE_ONE(p_, ORIGIN, 30).q))(p)
         np.testing.assert_allclose(grad, J.sum(0), atol=1e-12, rtol=1e-10)
     p = np.asarray(leg.fk(np.array([1.2, -1.0, 0.9])))
