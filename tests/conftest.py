@@ -11,8 +11,8 @@ between runs.
 
 Test processes compile with XLA:CPU's loop emitters and LLVM optimisation level 0
 (``XLA_FLAGS``, set here before JAX's backend starts, appended to any the caller
-set): the suite is bound by compile time, and these flags cut it by more than half
-(docs/results.md, "The test suite"). They change how XLA generates machine code,
+set): the suite is bound by compile time, and these flags cut its CPU time by about
+40 % (docs/results.md, "The test suite"). They change how XLA generates machine code,
 not what it computes: results move by rounding only, and the tests' tolerances are
 meant to hold on any CPU and code generator. ``RBX_TEST_XLA_DEFAULTS=1`` runs the
 suite with XLA's default code generation instead (it passed that way too).
@@ -34,6 +34,34 @@ jax.config.update("jax_enable_x64", True)
 
 _CACHE_VAR = "RBX_TEST_COMPILE_CACHE"
 _OWNED_VAR = "RBX_TEST_COMPILE_CACHE_OWNED"
+
+
+# Test files by their measured seconds (the suite under the flags above, 2-core box): the
+# longest start first so that no long file is left running alone at the end (xdist's own
+# order, by number of tests, put the 3-test, 4-minute trajectory file last). A stale or
+# missing entry only changes the order.
+_SECONDS = {
+    "experiments/test_trajopt_robot.py": 244,
+    "robots/test_vs_pinocchio.py": 242,
+    "kinematics/test_ik.py": 79,
+    "kinematics/test_singular_points.py": 77,
+    "identification/test_output_error.py": 74,
+    "experiments/test_identify_experiment.py": 70,
+    "control/test_collocation.py": 67,
+    "systems/test_structure.py": 65,
+    "control/test_ilqr.py": 40,
+    "robots/test_robot_identification.py": 39,
+    "robots/test_robot_ik.py": 34,
+    "run/test_faults.py": 33,
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    def seconds(item):
+        path = item.nodeid.split("::")[0].removeprefix("tests/")
+        return -_SECONDS.get(path, 0)
+
+    items.sort(key=seconds)  # stable: the rest keep their order
 
 
 def pytest_configure(config):
