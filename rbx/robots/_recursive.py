@@ -241,6 +241,14 @@ _auto_inverse_dynamics = _unrolled_value_looped_derivative(
 )
 
 
+def joint_space_inverse_dynamics(rigid, robot: Robot, params: RobotParams, q, qd, qdd):
+    """τ = ID_rigid(q, q̇, q̈) + τ_s(q) − Q_nc(q, q̇), shape ``(n,)``: the rigid-body inverse
+    dynamics ``rigid(robot, params, q, qd, qdd)`` with the joint springs' torque and the
+    joint damping and friction (what ``rbx.inverse_dynamics`` on ``robot.system`` returns)."""
+    tau = rigid(robot, params, q, qd, qdd) + joint_spring_torque(robot, params, q)
+    return tau - joint_friction_force(robot, params, q, qd)
+
+
 def _derivative_through_inverse_dynamics(value):
     """Forward dynamics with the value of ``value`` and the derivative of the implicit
     equation ID(p, q, q̇, q̈) = τ at q̈ = FD(p, q, q̇, τ):
@@ -266,10 +274,7 @@ def _derivative_through_inverse_dynamics(value):
         acc = _auto_looped_forward_dynamics(robot, params, q, qd, tau)
 
         def inverse(p, q_, qd_):
-            rigid = looped_inverse_dynamics(robot, p, q_, qd_, acc)
-            return (
-                rigid + joint_spring_torque(robot, p, q_) - joint_friction_force(robot, p, q_, qd_)
-            )
+            return joint_space_inverse_dynamics(looped_inverse_dynamics, robot, p, q_, qd_, acc)
 
         _, d_id = jax.jvp(inverse, (params, q, qd), (dparams, dq, dqd))
         M = looped_mass_matrix(robot, params, q)

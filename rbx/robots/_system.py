@@ -26,15 +26,14 @@ from ._lagrangian import (
     potential_energy,
 )
 from ._model import Robot
-from ._recursive import crba, recursive_forward_dynamics, rnea
+from ._recursive import crba, joint_space_inverse_dynamics, recursive_forward_dynamics, rnea
 
 
 def robot_system(robot: Robot) -> System:
     """The ``rbx.System`` of a robot over its coordinates q (names: ``robot.joint_names``)."""
 
     def inverse(params, q, qd, qdd):
-        tau = rnea(robot, params, q, qd, qdd) + joint_spring_torque(robot, params, q)
-        return tau - joint_friction_force(robot, params, q, qd)
+        return joint_space_inverse_dynamics(rnea, robot, params, q, qd, qdd)
 
     def bias(params, q, qd):
         h = rnea(robot, params, q, qd, jnp.zeros_like(qd))
