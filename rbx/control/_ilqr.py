@@ -39,7 +39,9 @@ backward pass the model of the constrained problem.
 
 Forward pass: u_k = clip(ū_k + α k_k + K_k (x_k − x̄_k), lo_k, hi_k),
 α ∈ {1, ½, ¼, …}, accepted when the actual decrease is ≥ c · the expected
-one, −(α ΔV₁ + α² ΔV₂). Regularisation schedule of Tassa, Erez & Todorov
+one, −(α ΔV₁ + α² ΔV₂). A rejected iteration keeps (X, U), so the next one
+reuses its derivatives (F_x, F_u, ℓ's) and only repeats the backward pass
+with the larger μ. Regularisation schedule of Tassa, Erez & Todorov
 2012 (μ multiplied by a growing factor on failure, shrunk on success, 0
 below μ_min). DDP differs by the second-order dynamics terms, obtained as
 the Hessian of (x, u) ↦ V_x'·F(x, u) by autodiff, and by the regularisation.
@@ -218,27 +220,27 @@ def _backward_with_retries(problem, opts, d, X, U, lo, hi, k_prev, reg):
 
 
 def _line_search(problem, opts, x0, X, U, J, k, K, lo, hi, dv1, dv2, skip):
-    def cond(c):
-        i, accepted, *_ = c
-        return (~accepted) & (i < opts.line_search_steps)
+    """Backtracking over α = 1, ½, …, 2^(1−L): the longest step whose decrease is at least
+    ``armijo`` times the expected one. The L rollouts run as one batched rollout (a
+    single trajectory's kernels are too small to fill the machine, so L at once cost
+    little more than one), then the first accepted α is taken."""
+    alphas = jnp.asarray(0.5, J.dtype) ** jnp.arange(opts.line_search_steps)
 
-    def body(c):
-        i, _, Xb, Ub, Jb = c
-        alpha = jnp.asarray(0.5, J.dtype) ** i
-        Xn, Un, Jn = _forward(*problem, x0, X, U, k, K, lo, hi, alpha)
-        expected = -(alpha * dv1 + alpha**2 * dv2)
-        actual = J - Jn
-        ok = jnp.isfinite(Jn) & (actual > 0) & (actual >= opts.armijo * expected)
-        return i + 1, ok, Xn, Un, Jn
+    def trial():
+        Xs, Us, Js = jax.vmap(lambda a: _forward(*problem, x0, X, U, k, K, lo, hi, a))(alphas)
+        expected = -(alphas * dv1 + alphas**2 * dv2)
+        actual = J - Js
+        ok = jnp.isfinite(Js) & (actual > 0) & (actual >= opts.armijo * expected)
+        i = jnp.argmax(ok)  # the first True: the longest accepted step
+        return ok[i], Xs[i], Us[i], Js[i]
 
-    init = (jnp.asarray(0), jnp.asarray(skip), X, U, J)
-    _, accepted, Xn, Un, Jn = jax.lax.while_loop(cond, body, init)
-    return accepted & ~skip, Xn, Un, Jn
+    return jax.lax.cond(skip, lambda: (jnp.asarray(False), X, U, J), trial)
 
 
 def _iteration(problem, opts, x0, lo, hi, carry):
-    X, U, J, k_prev, K_prev, reg, it, done, converged, hist, fails_prev = carry
-    d = _derivatives(*problem, X, U)
+    X, U, J, k_prev, K_prev, reg, it, done, converged, hist, fails_prev, d, fresh = carry
+    # a rejected iteration leaves (X, U) as they were: its derivatives still hold
+    d = jax.lax.cond(fresh, lambda: d, lambda: _derivatives(*problem, X, U))
     k, K, dv1, dv2, ok, fails, reg = _backward_with_retries(
         problem, opts, d, X, U, lo, hi, k_prev, reg
     )
@@ -265,7 +267,7 @@ def _iteration(problem, opts, x0, lo, hi, carry):
     k = jnp.where(ok, k, k_prev)
     K = jnp.where(ok, K, K_prev)
     fails = jnp.where(ok, fails, fails_prev)
-    return X, U, J, k, K, reg, it + 1, conv | failed, conv, hist, fails
+    return X, U, J, k, K, reg, it + 1, conv | failed, conv, hist, fails, d, ~accepted
 
 
 @functools.partial(jax.jit, static_argnames=("opts",))
@@ -280,12 +282,15 @@ def _solve(dynamics, running_cost, terminal_cost, x0, U0, lo, hi, opts: _Options
     hist = jnp.full((opts.max_iterations,), jnp.nan, dtype)
     K0 = jnp.zeros((N, m, X0.shape[1]), dtype)
     init = (X0, U0, J0, jnp.zeros_like(U0), K0, reg, jnp.asarray(0), jnp.asarray(False))
-    init = (*init, jnp.asarray(False), hist, jnp.asarray(0))
+    # placeholders: the first iteration computes the derivatives (traced once, in the loop)
+    shapes = jax.eval_shape(lambda: _derivatives(*problem, X0, U0))
+    d0 = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+    init = (*init, jnp.asarray(False), hist, jnp.asarray(0), d0, jnp.asarray(False))
 
     def cond(c):
         return (~c[7]) & (c[6] < opts.max_iterations)
 
-    X, U, J, k, K, reg, it, _, conv, hist, fails = jax.lax.while_loop(
+    X, U, J, k, K, reg, it, _, conv, hist, fails, _, _ = jax.lax.while_loop(
         cond, lambda c: _iteration(problem, opts, x0, lo, hi, c), init
     )
     conv = conv & jnp.all(lo <= hi)  # traced unordered bounds (concrete ones raise)
@@ -346,7 +351,8 @@ def ilqr(
             max|k| ≤ ``step_tolerance · (1 + max|U|)``.
         second_order: add the second-order dynamics terms (DDP); see :func:`ddp`.
         reg_init, reg_factor, reg_min, reg_max: the μ schedule.
-        line_search_steps: step lengths α = 1, ½, … tried; armijo: the
+        line_search_steps: step lengths α = 1, ½, … tried (as one batched
+            rollout; the longest accepted one is taken); armijo: the
             accepted fraction of the expected decrease.
         qp_iterations: projected-Newton iterations of the box QP (a stage
             whose QP does not converge in them is counted in
