@@ -46,8 +46,25 @@ def generalized_force(system: System, params: PyTree, q: Array, qd: Array) -> Ar
     return jnp.asarray(system.generalized_force(params, q, qd), dtype=qd.dtype).reshape(qd.shape)
 
 
-def _unrolled(q: Array) -> bool:
-    return q.shape[-1] <= _UNROLL_MAX
+# Entry by entry (one scalar directional derivative per entry of M and h, then the
+# unrolled L D Lᵀ) XLA fuses into one loop kernel under vmap; that pays while the
+# kinetic energy is a small expression. Beyond, the n² + 3n passes through T cost more
+# than the vector forms (one forward-over-reverse pass for M, one Jacobian-vector
+# product of the momentum for h and τ), which compile and run faster. Measured by
+# benchmarks/lagrangian_paths.py (docs/engine.md): the 2R arm's T, 55 equations, is
+# 14× faster entry by entry; the double pendulum's URDF, 149, and the UR5, 337, are
+# faster in vector form and compile in a fraction of the time.
+_ENTRYWISE_MAX_EQUATIONS = 100
+
+
+def _entrywise(system: System, params: PyTree, q: Array) -> bool:
+    """True for the entry-by-entry derivation: n ≤ 6 and a kinetic energy of at most
+    ``_ENTRYWISE_MAX_EQUATIONS`` top-level equations (traced on shapes only)."""
+    if q.shape[-1] > _UNROLL_MAX:
+        return False
+    spec = lambda x: jax.ShapeDtypeStruct(jnp.shape(x), jnp.result_type(x))
+    jaxpr = jax.make_jaxpr(system.kinetic_energy)(*jax.tree.map(spec, (params, q, q)))
+    return len(jaxpr.eqns) <= _ENTRYWISE_MAX_EQUATIONS
 
 
 def _mass_entries(system: System, params: PyTree, q: Array) -> list[list[Array]]:
@@ -91,18 +108,32 @@ def _bias_entries(system: System, params: PyTree, q: Array, qd: Array) -> list[A
     return h
 
 
+def _momentum_rate(system: System, params: PyTree, q: Array, qd: Array, qdd: Array) -> Array:
+    """d/dt ∂T/∂q̇ − ∂T/∂q + ∂V/∂q = M q̈ + C q̇ + G, shape ``(n,)``: one
+    Jacobian-vector product of the momentum p(q, q̇) = ∂T/∂q̇ along (q̇, q̈)."""
+    T = system.kinetic_energy
+    qd_q = qd.astype(q.dtype)
+
+    def p(q_, v):
+        return jax.grad(T, argnums=2)(params, q_, v)
+
+    _, dp = jax.jvp(p, (q, qd), (qd_q, qdd))
+    dT_dq = jax.grad(T, argnums=1)(params, q, qd)
+    return dp - dT_dq + gravity_vector(system, params, q)
+
+
 @eager_jit
 def mass_matrix(system: System, params: PyTree, q: Array) -> Array:
     """Mass (inertia) matrix M(q) = ∂²T/∂q̇², shape ``(n, n)`` [kg·m² for revolute joints].
 
-    T is quadratic in q̇, so the Hessian is taken at q̇ = 0 (forward-over-forward
-    autodiff, entry by entry for n ≤ 6; ``jax.hessian`` beyond). A system with a
-    ``mass_matrix`` route (``System.mass_matrix``, e.g. a robot's composite-rigid-body
-    algorithm) uses it.
+    T is quadratic in q̇, so the Hessian is taken at q̇ = 0 (``jax.hessian``: forward
+    over reverse; entry by entry, forward over forward, for a small system: see
+    ``_entrywise``). A system with a ``mass_matrix`` route (``System.mass_matrix``, e.g.
+    a robot's composite-rigid-body algorithm) uses it.
     """
     if system.mass_matrix is not None:
         return jnp.asarray(system.mass_matrix(params, q), dtype=q.dtype)
-    if _unrolled(q):
+    if _entrywise(system, params, q):
         return jnp.stack([jnp.stack(row) for row in _mass_entries(system, params, q)])
     qd0 = jnp.zeros_like(q)
     return jax.hessian(system.kinetic_energy, argnums=2)(params, q, qd0)
@@ -137,31 +168,23 @@ def bias_force(system: System, params: PyTree, q: Array, qd: Array) -> Array:
 
         h = (∂²T/∂q̇∂q) q̇ − ∂T/∂q + ∂V/∂q
 
-    (Jacobian-vector products of ∂T/∂q̇ along q̇; forward mode, entry by entry
-    for n ≤ 6). A system with a ``bias_force`` route (``System.bias_force``)
-    uses it.
+    (one Jacobian-vector product of the momentum ∂T/∂q̇ along q̇). A system with a
+    ``bias_force`` route (``System.bias_force``) uses it.
     """
     if system.bias_force is not None:
         return jnp.asarray(system.bias_force(params, q, qd), dtype=qd.dtype)
-    if _unrolled(q):
+    if _entrywise(system, params, q):
         return jnp.stack(_bias_entries(system, params, q, qd))
-    T = system.kinetic_energy
-
-    def p(q_):
-        return jax.grad(T, argnums=2)(params, q_, qd)
-
-    _, dp_dq_qd = jax.jvp(p, (q,), (qd,))
-    dT_dq = jax.grad(T, argnums=1)(params, q, qd)
-    return dp_dq_qd - dT_dq + gravity_vector(system, params, q)
+    return _momentum_rate(system, params, q, qd, jnp.zeros_like(qd))
 
 
 @eager_jit
 def forward_dynamics(system: System, params: PyTree, q: Array, qd: Array, tau: Array) -> Array:
     """Joint accelerations q̈ from M q̈ = τ + Q_nc − C q̇ − G, shape ``(n,)``.
 
-    M and the bias C q̇ + G are derived in one forward-mode pass and the system
-    is solved by Cholesky (square-root-free L D Lᵀ, unrolled, for n ≤ 6; LAPACK
-    beyond); no inverse is formed. A system that carries its own exact route
+    M (:func:`mass_matrix`) and the bias C q̇ + G (:func:`bias_force`) from the
+    energies, then M q̈ = rhs solved by Cholesky (square-root-free L D Lᵀ, unrolled,
+    for n ≤ 6; LAPACK beyond); no inverse is formed. A system that carries its own exact route
     (``System.forward_dynamics``, e.g. a robot's recursive algorithm) uses it.
 
     Args:
@@ -172,26 +195,40 @@ def forward_dynamics(system: System, params: PyTree, q: Array, qd: Array, tau: A
     if system.forward_dynamics is not None:
         return system.forward_dynamics(params, q, qd, tau).astype(qd.dtype)
     Q = generalized_force(system, params, q, qd)
-    if _unrolled(q):
+    n = q.shape[-1]
+    if _entrywise(system, params, q):
         M = _mass_entries(system, params, q)
         h = _bias_entries(system, params, q, qd)
-        rhs = [tau[i] + Q[i] - h[i] for i in range(q.shape[-1])]
+        rhs = [tau[i] + Q[i] - h[i] for i in range(n)]
         return jnp.stack(ldl_solve_scalars(M, rhs)).astype(qd.dtype)
     M = mass_matrix(system, params, q)
-    return cholesky_solve(M, tau + Q - bias_force(system, params, q, qd))
+    rhs = tau + Q - bias_force(system, params, q, qd)
+    if n <= _UNROLL_MAX:
+        rows = [[M[i, j] for j in range(n)] for i in range(n)]
+        return jnp.stack(ldl_solve_scalars(rows, [rhs[i] for i in range(n)])).astype(qd.dtype)
+    return cholesky_solve(M, rhs)
 
 
 @eager_jit
 def inverse_dynamics(system: System, params: PyTree, q: Array, qd: Array, qdd: Array) -> Array:
-    """Generalized force τ = M q̈ + C q̇ + G − Q_nc that produces ``qdd``, shape ``(n,)``."""
+    """Generalized force τ = M q̈ + C q̇ + G − Q_nc that produces ``qdd``, shape ``(n,)``.
+
+        τ = d/dt ∂T/∂q̇ − ∂T/∂q + ∂V/∂q − Q_nc
+
+    with d/dt ∂T/∂q̇ one Jacobian-vector product of the momentum along (q̇, q̈): M is
+    never formed. A system with an ``inverse_dynamics`` route uses it; one with a
+    ``mass_matrix`` or ``bias_force`` route gets M q̈ + h from them.
+    """
     if system.inverse_dynamics is not None:
         return system.inverse_dynamics(params, q, qd, qdd).astype(qd.dtype)
     Q = generalized_force(system, params, q, qd)
-    if _unrolled(q):
+    if _entrywise(system, params, q):
         n = q.shape[-1]
         M = _mass_entries(system, params, q)
         h = _bias_entries(system, params, q, qd)
-        tau = [sum(M[i][j] * qdd[j] for j in range(n)) + h[i] - Q[i] for i in range(n)]
-        return jnp.stack(tau).astype(qd.dtype)
-    M = mass_matrix(system, params, q)
-    return M @ qdd + bias_force(system, params, q, qd) - Q
+        tau = jnp.stack([sum(M[i][j] * qdd[j] for j in range(n)) + h[i] for i in range(n)])
+    elif system.mass_matrix is not None or system.bias_force is not None:  # their routes
+        tau = mass_matrix(system, params, q) @ qdd + bias_force(system, params, q, qd)
+    else:
+        tau = _momentum_rate(system, params, q, qd, qdd.astype(qd.dtype))
+    return (tau - Q).astype(qd.dtype)
