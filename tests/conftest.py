@@ -41,8 +41,8 @@ _OWNED_VAR = "RBX_TEST_COMPILE_CACHE_OWNED"
 # order, by number of tests, put the 3-test, 4-minute trajectory file last). A stale or
 # missing entry only changes the order.
 _SECONDS = {
-    "experiments/test_trajopt_robot.py": 244,
-    "robots/test_vs_pinocchio.py": 242,
+    "robots/test_vs_pinocchio.py": 190,
+    "experiments/test_trajopt_robot.py": 114,
     "kinematics/test_ik.py": 79,
     "kinematics/test_singular_points.py": 77,
     "identification/test_output_error.py": 74,
