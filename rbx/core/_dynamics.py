@@ -67,6 +67,28 @@ def _entrywise(system: System, params: PyTree, q: Array) -> bool:
     return len(jaxpr.eqns) <= _ENTRYWISE_MAX_EQUATIONS
 
 
+def _varying_axes(x: Array) -> frozenset:
+    """The ``shard_map`` mesh axes that ``x`` varies along (empty outside shard_map)."""
+    typeof = getattr(jax, "typeof", None)
+    if typeof is None:  # a JAX without varying-axis types
+        return frozenset()
+    aval = typeof(x)
+    mat = getattr(aval, "manual_axis_type", None)  # newer JAX; older: aval.vma
+    return frozenset(mat.varying if mat is not None else getattr(aval, "vma", ()))
+
+
+def _vary_like(x: Array, ref: Array) -> Array:
+    """``x`` marked as varying along the ``shard_map`` axes that ``ref`` varies along
+    (``jvp`` there needs primal and tangent alike); ``x`` itself outside shard_map, so
+    the constant basis vectors stay constants that XLA folds."""
+    axes = tuple(sorted(_varying_axes(ref) - _varying_axes(x)))
+    if not axes:
+        return x
+    if hasattr(jax.lax, "pcast"):
+        return jax.lax.pcast(x, axes, to="varying")
+    return jax.lax.pvary(x, axes)
+
+
 def _mass_entries(system: System, params: PyTree, q: Array) -> list[list[Array]]:
     """M_ij = ∂²T/∂q̇_i∂q̇_j at q̇ = 0 as nested lists of scalars (forward-over-forward).
 
@@ -75,8 +97,8 @@ def _mass_entries(system: System, params: PyTree, q: Array) -> list[list[Array]]
     """
     n = q.shape[-1]
     T = system.kinetic_energy
-    zero = jnp.zeros_like(q)
-    eye = jnp.eye(n, dtype=q.dtype)
+    zero = _vary_like(jnp.zeros_like(q), q)
+    eye = _vary_like(jnp.eye(n, dtype=q.dtype), q)
     M = [[None] * n for _ in range(n)]
     for i in range(n):
 
@@ -92,8 +114,8 @@ def _bias_entries(system: System, params: PyTree, q: Array, qd: Array) -> list[A
     """h_i = (∂²T/∂q̇_i∂q) q̇ − ∂T/∂q_i + ∂V/∂q_i as a list of scalars (forward mode)."""
     n = q.shape[-1]
     T, V = system.kinetic_energy, system.potential_energy
-    eye_q = jnp.eye(n, dtype=q.dtype)
-    eye_v = jnp.eye(n, dtype=qd.dtype)
+    eye_q = _vary_like(jnp.eye(n, dtype=q.dtype), q)
+    eye_v = _vary_like(jnp.eye(n, dtype=qd.dtype), qd)
     qd_q = qd.astype(q.dtype)
     h = []
     for i in range(n):
