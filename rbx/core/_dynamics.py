@@ -217,18 +217,13 @@ def forward_dynamics(system: System, params: PyTree, q: Array, qd: Array, tau: A
     if system.forward_dynamics is not None:
         return system.forward_dynamics(params, q, qd, tau).astype(qd.dtype)
     Q = generalized_force(system, params, q, qd)
-    n = q.shape[-1]
     if _entrywise(system, params, q):
         M = _mass_entries(system, params, q)
         h = _bias_entries(system, params, q, qd)
-        rhs = [tau[i] + Q[i] - h[i] for i in range(n)]
+        rhs = [tau[i] + Q[i] - h[i] for i in range(q.shape[-1])]
         return jnp.stack(ldl_solve_scalars(M, rhs)).astype(qd.dtype)
-    M = mass_matrix(system, params, q)
     rhs = tau + Q - bias_force(system, params, q, qd)
-    if n <= _UNROLL_MAX:
-        rows = [[M[i, j] for j in range(n)] for i in range(n)]
-        return jnp.stack(ldl_solve_scalars(rows, [rhs[i] for i in range(n)])).astype(qd.dtype)
-    return cholesky_solve(M, rhs)
+    return cholesky_solve(mass_matrix(system, params, q), rhs).astype(qd.dtype)
 
 
 @eager_jit
