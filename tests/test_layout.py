@@ -81,6 +81,48 @@ def test_imports_point_down(path):
         )
 
 
+def _cross_package_imports(source: str, own: str | None):
+    """(lineno, package, module path below it) for every import of another rbx package
+    in ``source``, a module of package ``own`` (None: outside rbx)."""
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.ImportFrom):
+            if node.level == 0 and node.module and node.module.split(".")[0] == "rbx":
+                parts = node.module.split(".")[1:]
+            elif node.level == 2 and node.module and own is not None:
+                parts = node.module.split(".")
+            else:
+                continue
+            if parts and parts[0] in LAYERS and parts[0] != own:
+                yield node.lineno, parts[0], parts[1:]
+        elif isinstance(node, ast.Import):
+            for alias in node.names:
+                parts = alias.name.split(".")
+                if parts[0] == "rbx" and len(parts) > 1 and parts[1] != own:
+                    yield node.lineno, parts[1], parts[2:]
+
+
+def _module_paths():
+    return _library_modules() + sorted((ROOT / "experiments").glob("*.py"))
+
+
+@pytest.mark.parametrize("path", _module_paths(), ids=lambda p: str(p.relative_to(ROOT)))
+def test_other_packages_only_through_their_faces(path):
+    # a package's face is its __init__; the names rbx's own packages share and users do
+    # not need live in an explicit internal face, <package>/internal.py
+    own = _package_of(path) if path.is_relative_to(RBX) else None
+    for lineno, target, below in _cross_package_imports(path.read_text(), own):
+        assert below in ([], ["internal"]), (
+            f"{path.relative_to(ROOT)}:{lineno} imports rbx.{'.'.join([target, *below])}: "
+            f"import from rbx.{target} or rbx.{target}.internal"
+        )
+
+
+def test_the_face_check_sees_private_imports():
+    src = "from ..core._system import System\nimport rbx.robots._urdf\nfrom . import _x\n"
+    found = [(t, b) for _, t, b in _cross_package_imports(src, "sim")]
+    assert found == [("core", ["_system"]), ("robots", ["_urdf"])]
+
+
 def test_every_package_is_installed():
     listed = set(
         tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]

@@ -25,9 +25,8 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from ..core._extend import base_params, on_base
-from ..core._system import System, params_dataclass
-from ..core._types import Array, FrictionLaw, PyTree
+from ..core import Array, FrictionLaw, PyTree, base_params, on_base
+from ..core.internal import System, params_dataclass
 
 SMOOTHINGS = ("tanh", "atan")
 """Names of the smooth approximations of sign(q̇)."""

@@ -38,9 +38,8 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from ..core._extend import base_params, on_base
-from ..core._system import System, params_dataclass
-from ..core._types import Array, PyTree
+from ..core import Array, PyTree, base_params, on_base
+from ..core.internal import System, params_dataclass
 
 
 @params_dataclass

@@ -20,9 +20,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core._dynamics import forward_dynamics
-from ..core._system import System
-from ..core._types import Array, PyTree, State
+from ..core import Array, PyTree
+from ..core.internal import State, System, forward_dynamics
 
 Candidate = Callable[[PyTree, Array, Array], Array]
 

@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core._types import Array
+from ..core import Array
 
 
 class BoxQPResult(NamedTuple):

@@ -34,9 +34,8 @@ import jax
 import jax.numpy as jnp
 from jax.tree_util import Partial
 
-from ..core._dynamics import forward_dynamics
-from ..core._system import System
-from ..core._types import Array, PyTree
+from ..core import Array, PyTree, descend
+from ..core.internal import System, forward_dynamics
 
 METHODS = ("trapezoidal", "hermite_simpson")
 
@@ -161,22 +160,8 @@ def _inner(fun, z, iterations, gtol):
     returns z and ‖∇fun(z)‖∞ at the returned z."""
     import optax  # imported where used: `import rbx` stays light
 
-    opt = optax.lbfgs()
-    vg = optax.value_and_grad_from_state(fun)
-
-    def body(c):
-        z, state, _, it = c
-        value, grad = vg(z, state=state)
-        updates, state = opt.update(grad, state, z, value=value, grad=grad, value_fn=fun)
-        return optax.apply_updates(z, updates), state, jnp.max(jnp.abs(grad)), it + 1
-
-    def cond(c):
-        return (c[2] > gtol) & (c[3] < iterations)
-
-    init = (z, opt.init(z), jnp.asarray(jnp.inf, z.dtype), jnp.asarray(0))
-    z, state, *_ = jax.lax.while_loop(cond, body, init)
-    _, grad = vg(z, state=state)
-    return z, jnp.max(jnp.abs(grad))
+    d = descend(fun, z, optax.lbfgs(), steps=iterations, tolerance=gtol)
+    return d.x, d.gradient_norm
 
 
 @functools.partial(jax.jit, static_argnames=("opts",))

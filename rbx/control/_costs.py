@@ -17,7 +17,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jax.tree_util import Partial
 
-from ..core._types import Array
+from ..core import Array
 
 
 def _as_matrix(W, size: int) -> Array:

@@ -18,10 +18,9 @@ import jax
 import jax.numpy as jnp
 from jax.tree_util import Partial
 
-from ..core._system import System
-from ..core._types import Array, PyTree, State
-from ..sim._integrators import rk4_step
-from ..sim._rollout import make_accel
+from ..core import Array, PyTree
+from ..core.internal import State, System
+from ..sim import make_accel, rk4_step
 
 
 @dataclasses.dataclass(frozen=True)

@@ -24,18 +24,17 @@ import math
 import jax
 import jax.numpy as jnp
 
-from ..actuation._motors import DCMotor, clip_to_motor_envelope
-from ..core._angles import wrap_angle
-from ..core._dynamics import (
+from ..actuation import DCMotor, clip_to_motor_envelope
+from ..core import Array, Controller, PyTree, Reference, as_tree_partial, tree_partial, wrap_angle
+from ..core.internal import (
+    State,
+    System,
     generalized_force,
     gravity_vector,
     inverse_dynamics,
     potential_energy,
     total_energy,
 )
-from ..core._partial import as_tree_partial, tree_partial
-from ..core._system import System
-from ..core._types import Array, Controller, PyTree, Reference, State
 from ._lqr import LQR
 
 Partial = jax.tree_util.Partial

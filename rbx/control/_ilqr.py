@@ -55,7 +55,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..core._types import Array
+from ..core import Array
 from ._boxqp import box_qp, check_bounds, is_positive_definite, small_solve
 from ._discrete import open_loop_rollout, trajectory_cost
 

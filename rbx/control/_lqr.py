@@ -8,9 +8,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..core._dynamics import forward_dynamics, inverse_dynamics
-from ..core._system import System
-from ..core._types import Array, PyTree
+from ..core import Array, PyTree
+from ..core.internal import System, forward_dynamics, inverse_dynamics
 
 
 @functools.partial(jax.jit, static_argnames=("system",))

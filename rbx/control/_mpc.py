@@ -25,7 +25,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..core._types import Array
+from ..core import Array
 from ._boxqp import check_bounds
 from ._ilqr import ilqr
 

@@ -29,9 +29,10 @@ import jax
 import jax.numpy as jnp
 from jax.tree_util import Partial
 
-from ..core._types import Array, State
-from ..sim._integrators import rk4_step
-from ..sim._rollout import make_accel, simulate
+from ..core import Array, descend
+from ..core.internal import State
+from ..sim import make_accel, rk4_step
+from ..sim.internal import simulate
 
 
 def mlp_init(key: Array, sizes: tuple[int, ...], *, dtype=jnp.float32) -> list:
@@ -80,28 +81,16 @@ def train_policy(
     """Minimise ``loss(θ)`` by optax: clip_by_global_norm(clip_norm) then Adam(learning_rate).
 
     The gradient norms are recorded before clipping (what the diagnostic wants to see).
-    ``keep_best``: return the θ of the lowest loss evaluated, min_i L(θ_i), instead of
-    the last iterate (for a loss that is not monotone along the iterates).
+    ``keep_best``: return the θ of the lowest finite loss evaluated, min_i L(θ_i) over
+    every iterate (the last one, after the final step, included), instead of the last
+    iterate (for a loss that is not monotone along the iterates); a step to a
+    non-finite θ or loss is undone (:func:`rbx.core.descend`).
     """
     import optax  # imported where used: `import rbx` stays light
 
     opt = optax.chain(optax.clip_by_global_norm(clip_norm), optax.adam(learning_rate))
-    vg = jax.value_and_grad(loss)
-
-    def step(carry, _):
-        theta, state, best, best_value = carry
-        value, grad = vg(theta)
-        better = value < best_value
-        best = jax.tree.map(lambda a, b: jnp.where(better, a, b), theta, best)
-        best_value = jnp.where(better, value, best_value)
-        updates, state = opt.update(grad, state, theta)
-        out = (value, optax.tree.norm(grad))
-        return (optax.apply_updates(theta, updates), state, best, best_value), out
-
-    inf = jnp.full((), jnp.inf, jax.eval_shape(loss, theta0).dtype)
-    init = (theta0, opt.init(theta0), theta0, inf)
-    (theta, _, best, _), (losses, norms) = jax.lax.scan(step, init, None, steps)
-    return Training(best if keep_best else theta, losses, norms)
+    d = descend(loss, theta0, opt, steps=steps, keep_best=keep_best)
+    return Training(d.x, d.history, d.gradient_norms)
 
 
 class GradientGrowth(NamedTuple):

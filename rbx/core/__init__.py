@@ -1,17 +1,22 @@
 """Building blocks under the engine: the shared type aliases and callable
 contracts, callables as pytrees, extended-system params, angle wrapping,
-small linear algebra, vectorisable trigonometry, and eager calls that compile
-once (:func:`eager_jit`).
+small linear algebra, vectorisable trigonometry, eager calls that compile
+once (:func:`eager_jit`), and the one driver of every gradient loop in rbx
+(:func:`descend`, over optax) with the least-squares minimisers built on it.
 
 The engine itself (``System``, ``mass_matrix``, ``forward_dynamics``, …) is
-re-exported at the top level, ``rbx.<name>``.
+re-exported at the top level, ``rbx.<name>``; rbx's own packages take it from
+``rbx.core.internal``.
 """
 
 from ._angles import wrap_angle as wrap_angle
 from ._compiled import eager_entry as eager_entry
 from ._compiled import eager_jit as eager_jit
+from ._descent import Descent as Descent
+from ._descent import descend as descend
 from ._extend import base_params as base_params
 from ._extend import on_base as on_base
+from ._least_squares import least_squares as least_squares
 from ._linalg import cholesky_solve as cholesky_solve
 from ._partial import as_tree_partial as as_tree_partial
 from ._partial import tree_partial as tree_partial

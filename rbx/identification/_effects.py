@@ -28,7 +28,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from ..core._types import Array, PyTree
+from ..core import Array, PyTree
 from ._parameterization import Parameterization
 
 

@@ -17,11 +17,10 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..core._dynamics import inverse_dynamics
-from ..core._system import System
-from ..core._types import Array
+from ..core import Array, least_squares
+from ..core.internal import System, inverse_dynamics
 from ._data import DataError
-from ._optimize import jitted_solver, minimise
+from ._optimize import jitted_solver
 from ._parameterization import Parameterization
 from ._uncertainty import Estimate, gauss_newton_uncertainty
 
@@ -100,7 +99,7 @@ def equation_error_solver(
             return (data.tau - predicted_torque(system, param, theta, *data[:3])).reshape(-1)
 
         z0 = param.to_unconstrained(theta0)
-        z, _ = minimise(
+        z, _ = least_squares(
             lambda z: res_theta(param.from_unconstrained(z)),
             z0,
             method=method,

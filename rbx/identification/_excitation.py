@@ -20,10 +20,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..core._system import System
-from ..core._types import Array
+from ..core import Array, descend
+from ..core.internal import System
 from ._equation_error import predicted_torque, regressor
-from ._optimize import adam_descent
 from ._parameterization import Parameterization
 
 
@@ -149,6 +148,10 @@ def design_excitation(
         return info + penalty * v / n_samples
 
     init = FourierCoefficients(*(jnp.asarray(x, dtype) for x in init))
-    return jax.jit(lambda c0: adam_descent(loss, c0, steps=steps, learning_rate=learning_rate))(
-        init
-    )
+    import optax  # imported where used: `import rbx` stays light
+
+    def run(c0):
+        d = descend(loss, c0, optax.adam(learning_rate), steps=steps)
+        return d.x, d.history
+
+    return jax.jit(run)(init)

@@ -22,10 +22,11 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ..core._system import System
-from ..sim._integrators import INTEGRATORS
+from ..core import least_squares
+from ..core.internal import System
+from ..sim import INTEGRATORS
 from ._data import DataError
-from ._optimize import jitted_solver, minimise
+from ._optimize import jitted_solver
 from ._parameterization import Parameterization
 from ._shooting import shooting_predictions
 from ._uncertainty import Estimate, gauss_newton_uncertainty
@@ -100,7 +101,7 @@ def output_error_solver(
             return res(param.from_unconstrained(z[:p]), z[p:])
 
         z0 = jnp.concatenate([param.to_unconstrained(theta0), jnp.zeros(n_extra, theta0.dtype)])
-        z, _ = minimise(res_z, z0, method=method, steps=steps, learning_rate=learning_rate)
+        z, _ = least_squares(res_z, z0, method=method, steps=steps, learning_rate=learning_rate)
         theta = param.from_unconstrained(z[:p])
         full = jnp.concatenate([theta, z[p:]])
         f = lambda v: res(v[:p], v[p:])

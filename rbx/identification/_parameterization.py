@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core._types import Array, PyTree
+from ..core import Array, PyTree
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -19,10 +19,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core._dynamics import forward_dynamics
-from ..core._system import System
-from ..core._types import PyTree, State
-from ..sim._integrators import INTEGRATORS
+from ..core import PyTree
+from ..core.internal import State, System, forward_dynamics
+from ..sim import INTEGRATORS
 from ._data import DataError
 from ._effects import Effects, friction_torque, input_torque, split_params
 from ._windows import Windows, complete_windows

@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core._types import Array
+from ..core import Array
 
 
 class Estimate(NamedTuple):

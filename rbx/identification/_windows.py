@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core._types import Array
+from ..core import Array
 from ._data import DataError, Recording
 from ._filters import savgol_filter
 

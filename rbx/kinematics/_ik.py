@@ -29,8 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core._compiled import eager_jit
-from ..core._linalg import cholesky_solve
+from ..core import cholesky_solve, descend, eager_jit
 from ._lie import (
     _mm,
     body_screws,
@@ -787,20 +786,8 @@ def ik_optax(cost, q0, optimizer, *, steps=200, lower=None, upper=None):
     Returns:
         (q ``(n,)``, cost history ``(steps,)``).
     """
-    import optax
-
     q0 = jnp.asarray(q0)
     lo = None if lower is None else jnp.asarray(lower, q0.dtype)
     hi = None if upper is None else jnp.asarray(upper, q0.dtype)
-    value_and_grad = jax.value_and_grad(cost)
-
-    def step(carry, _):
-        q, state = carry
-        c, g = value_and_grad(q)
-        updates, state = optimizer.update(g, state, q)
-        q = _clip(optax.apply_updates(q, updates), lo, hi)
-        return (q, state), c
-
-    q_init = _clip(q0, lo, hi)
-    (q, _), history = jax.lax.scan(step, (q_init, optimizer.init(q_init)), None, length=steps)
-    return q, history
+    d = descend(cost, q0, optimizer, steps=steps, project=lambda q: _clip(q, lo, hi))
+    return d.x, d.history

@@ -66,7 +66,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core._types import Array
+from ..core import Array, descend, least_squares
 from ..identification import (
     Estimate,
     FourierCoefficients,
@@ -74,7 +74,6 @@ from ..identification import (
     fourier_trajectory,
     gauss_newton_uncertainty,
 )
-from ..identification._optimize import adam_descent, minimise
 from ._lagrangian import _frames, joint_spring_torque
 from ._model import PRISMATIC, Robot, RobotParams, body_inertias
 from ._recursive import rnea
@@ -610,7 +609,7 @@ def _consistent_fit(Rb, beta, K, z0, w0, s, prior, sigma, n_rows, *, steps):
         th = consistent_vector(x[:nz].reshape(z0.shape), x[nz:], s)
         return jnp.concatenate([Rb @ (K @ th - beta) / sigma, sq * (x - x0)])
 
-    x, _ = minimise(residual, x0, method="gauss_newton", steps=steps, learning_rate=0.0)
+    x, _ = least_squares(residual, x0, method="gauss_newton", steps=steps, learning_rate=0.0)
     return consistent_vector(x[:nz].reshape(z0.shape), x[nz:], s)
 
 
@@ -761,7 +760,10 @@ def _adam(robot, params, idx, c0, lims, base_frequency, n_samples, steps, learni
         pen = sum(jnp.sum(jax.nn.relu(v) ** 2) for v in viol)
         return -logdet / len(idx) + penalty * pen / n_samples
 
-    return adam_descent(loss, c0, steps=steps, learning_rate=learning_rate)
+    import optax  # imported where used: `import rbx` stays light
+
+    d = descend(loss, c0, optax.adam(learning_rate), steps=steps)
+    return d.x, d.history
 
 
 def _coefficients(c, dt=None):

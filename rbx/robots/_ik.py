@@ -65,10 +65,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core._compiled import eager_jit
-from ..core._linalg import ldl_solve_scalars
-from ..kinematics._ik import IKStatus, check_rigid_targets, is_rigid_transform, reach_ball
-from ..kinematics._lie import inverse_transform, log_se3
+from ..core import eager_jit
+from ..core.internal import ldl_solve_scalars
+from ..kinematics import IKStatus, inverse_transform, log_se3, reach_ball
+from ..kinematics.internal import check_rigid_targets, is_rigid_transform
 from ._kinematics import (
     _jacobian_tuples,
     _link_pose_tuples,

@@ -23,9 +23,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from ..core._compiled import eager_jit
-from ..core._fence import fence, runtime_one
-from ..core._trig import sincos
+from ..core import eager_jit, sincos
+from ..core.internal import fence, runtime_one
 from . import _scalar as s
 from ._looped import looped_link_jacobians, looped_link_poses, uses_loops
 from ._model import PRISMATIC, Robot, RobotParams

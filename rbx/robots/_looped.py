@@ -39,9 +39,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core._compiled import eager_entry
-from ..core._linalg import lapack_cholesky_solve
-from ..core._trig import sincos
+from ..core import eager_entry, sincos
+from ..core.internal import lapack_cholesky_solve
 from ._lagrangian import joint_friction_force, joint_spring_torque
 from ._model import PRISMATIC, Robot, RobotParams, body_inertias
 

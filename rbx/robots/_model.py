@@ -23,8 +23,8 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
-from ..core._system import System, params_dataclass
-from ..core._types import Array
+from ..core import Array
+from ..core.internal import System, params_dataclass
 
 REVOLUTE, PRISMATIC = "revolute", "prismatic"
 

@@ -37,9 +37,8 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from ..core._compiled import eager_jit
-from ..core._fence import fence, runtime_one
-from ..core._linalg import lapack_cholesky_solve, ldl_solve_scalars
+from ..core import eager_jit
+from ..core.internal import fence, lapack_cholesky_solve, ldl_solve_scalars, runtime_one
 from . import _scalar as s
 from ._kinematics import body_frames, screw_axes
 from ._lagrangian import joint_friction_force, joint_spring_torque

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from ..core._system import System
+from ..core.internal import System
 from ._lagrangian import (
     joint_friction_force,
     joint_spring_torque,

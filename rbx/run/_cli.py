@@ -84,7 +84,7 @@ def run_config(config_path, overrides=(), out="runs", *, resume=None):
     """Run one config (or continue the unfinished run ``resume``); returns the run directory."""
     import jax
 
-    from ..sim._checkpoint import CheckpointMismatch
+    from ..sim import CheckpointMismatch
     from ._rundir import Run, metrics_to_json, provenance
 
     if resume is not None:
@@ -103,7 +103,7 @@ def run_config(config_path, overrides=(), out="runs", *, resume=None):
         run.save_text("config.toml", text)
         run.save_text(_longrun.ORIGINAL_CONFIG, text)
     prov = provenance(seed=settings.seed, precision=settings.precision)
-    run.log(f"output will go to {run._parent / run._final_stem}")
+    run.log(f"output will go to {run.destination}")
     t0 = time.perf_counter()
     try:
         with _longrun.StopOnInterrupt() as run.interrupt:

@@ -29,7 +29,7 @@ import sys
 import threading
 from pathlib import Path
 
-from ..sim._checkpoint import SweepStore
+from ..sim import SweepStore
 from ._config import ConfigError
 
 _PARTIAL_RE = re.compile(r"^\.(?P<stem>.+)\.partial-[^/]+$")
@@ -152,7 +152,7 @@ class StopOnInterrupt:
         self._previous = None
 
     def _handle(self, signum, frame):
-        from ..sim._distributed import process_count
+        from ..sim.internal import process_count
 
         # Several processes cannot agree on where to stop: stop at once (resume from the chunks).
         if self.event.is_set() or not any(s.active for s in self.stores) or process_count() > 1:
@@ -189,7 +189,7 @@ def sweep_store(run, label: str, *, stop: StopOnInterrupt | None = None) -> Swee
 
 def interrupted_message(err: BaseException, run_dir: Path | None) -> str:
     """The status line for an interrupted run."""
-    from ..sim._checkpoint import SweepInterrupted
+    from ..sim import SweepInterrupted
 
     what = "rbx: interrupted"
     if isinstance(err, SweepInterrupted):
@@ -362,7 +362,7 @@ def setup(args, parser, *, default_compile_cache: bool):
                 f"--process-id must lie in [0, --num-processes), got {args.process_id} "
                 f"of {args.num_processes}"
             )
-        from ..sim._distributed import initialize
+        from ..sim.internal import initialize
 
         initialize(args.coordinator, num_processes=args.num_processes, process_id=args.process_id)
     if args.config is None and args.resume is None:

@@ -23,16 +23,15 @@ from typing import Any
 
 import numpy as np
 
-from ..sim._checkpoint import _write_file
-from ..sim._progress import Progress
+from ..core.internal import write_atomic
+from ..sim import Progress
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically: temporary file, fsync, ``os.replace``, fsync(dir)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    _write_file(path, data)
-    return path
+    return write_atomic(path, data)
 
 
 def non_finite_name(x: float) -> str:
@@ -179,6 +178,12 @@ class Run:
         self._parent.mkdir(parents=True, exist_ok=True)
         self._final_stem = f"{stamp}-{name}"
         self.path = Path(tempfile.mkdtemp(dir=self._parent, prefix=f".{self._final_stem}.partial-"))
+
+    @property
+    def destination(self) -> Path:
+        """The folder the run is renamed to when it finishes,
+        ``<root>/<experiment>/<stamp>-<name>`` (a suffix is added if that name is taken then)."""
+        return self._parent / self._final_stem
 
     # -- writers ---------------------------------------------------------
     def file(self, name: str) -> Path:

@@ -63,6 +63,7 @@ from typing import Any
 import jax
 import numpy as np
 
+from ..core.internal import write_atomic
 from ._fingerprint import UnfingerprintableInput, describe
 
 FORMAT = "rbx-sweep-store/2"
@@ -90,35 +91,6 @@ class CorruptChunkWarning(UserWarning):
 
 
 # --------------------------------------------------------------------- files
-
-
-def _fsync_dir(path: Path):
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
-def _write_file(path: Path, data: bytes):
-    """Write ``data`` to ``path`` atomically: temporary file, fsync, os.replace, fsync(dir)."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    _fsync_dir(path.parent)
 
 
 def _write_failed(what: str, path: Path, err: OSError) -> OSError:
@@ -252,7 +224,7 @@ class SweepStore:
         if self.read_meta() is None:
             text = json.dumps(meta, indent=1, sort_keys=True) + "\n"
             try:
-                _write_file(self.path / "store.json", text.encode())
+                write_atomic(self.path / "store.json", text.encode())
             except OSError as e:
                 raise _write_failed("the store index", self.path / "store.json", e) from e
 
@@ -311,7 +283,7 @@ class SweepStore:
         data = buf.getvalue()
         path = self.chunk_dir / f"chunk-{k:06d}-{hashlib.sha256(data).hexdigest()}.npz"
         try:
-            _write_file(path, data)
+            write_atomic(path, data)
         except OSError as e:
             raise _write_failed(f"sweep chunk {k}", path, e) from e
         return path
@@ -390,7 +362,7 @@ class SweepStore:
         record = {"meta": meta, "sha256": [h.hexdigest() for h in hashes]}
         text = json.dumps(record, indent=1, sort_keys=True) + "\n"
         try:
-            _write_file(self.result_dir / "complete.json", text.encode())
+            write_atomic(self.result_dir / "complete.json", text.encode())
         except OSError as e:
             raise _write_failed("the result record", self.result_dir / "complete.json", e) from e
 

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core._system import System
+from ..core.internal import System
 from ._integrators import Integrator, integrator
 
 

@@ -13,7 +13,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..core._types import Accel, State, Step
+from ..core import Accel, Step
+from ..core.internal import State
 
 
 def euler_step(accel: Accel, state: State, t, dt) -> State:

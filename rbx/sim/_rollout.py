@@ -21,11 +21,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core._compiled import eager_jit
-from ..core._dynamics import forward_dynamics
-from ..core._partial import as_tree_partial
-from ..core._system import System
-from ..core._types import Accel, Array, Controller, PyTree, Reduction, State
+from ..core import Accel, Array, Controller, PyTree, Reduction, as_tree_partial, eager_jit
+from ..core.internal import State, System, forward_dynamics
 from ._checks import check_initial_state, check_reduce, check_rollout, check_save_every
 from ._integrators import INTEGRATORS
 

@@ -34,9 +34,8 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from ..core._partial import as_tree_partial
-from ..core._system import System
-from ..core._types import Controller, PyTree, Reduction, State
+from ..core import Controller, PyTree, Reduction, as_tree_partial
+from ..core.internal import State, System
 from ._checks import check_initial_states, check_reduce, check_rollout, check_save_every
 from ._progress import Progress
 from ._rollout import Trajectory, rollout_final, rollout_trajectory, split_step

@@ -18,10 +18,10 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from ..actuation._friction import coulomb_friction, viscous_friction
-from ..core import _trig
-from ..core._system import System, param, params_dataclass
-from ..identification._parameterization import Parameterization
+from ..actuation import coulomb_friction, viscous_friction
+from ..core import _trig, param
+from ..core.internal import System, params_dataclass
+from ..identification import Parameterization
 
 
 @params_dataclass

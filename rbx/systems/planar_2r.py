@@ -28,11 +28,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..actuation._friction import coulomb_friction, viscous_friction
-from ..core import _trig
-from ..core._dynamics import coriolis_matrix, gravity_vector, mass_matrix
-from ..core._system import System, param, params_dataclass
-from ..identification._parameterization import Parameterization
+from ..actuation import coulomb_friction, viscous_friction
+from ..core import _trig, param
+from ..core.internal import System, coriolis_matrix, gravity_vector, mass_matrix, params_dataclass
+from ..identification import Parameterization
 
 
 @params_dataclass

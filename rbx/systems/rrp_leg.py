@@ -26,7 +26,7 @@ import math
 import jax
 import jax.numpy as jnp
 
-from ..kinematics._lie import fk_space, jacobian_space
+from ..kinematics import fk_space, jacobian_space
 
 screws = jnp.array(
     [

@@ -22,12 +22,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from ..core._system import params_dataclass
-from ..kinematics._closed_chain import (
-    dependent_velocity,
-    independent_force,
-    project_onto_constraint,
-)
+from ..core.internal import params_dataclass
+from ..kinematics import dependent_velocity, independent_force, project_onto_constraint
 
 
 @params_dataclass

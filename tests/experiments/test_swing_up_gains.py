@@ -42,11 +42,13 @@ def test_training_lowers_the_rollout_cost():
         )
     )(SETUP.gains0)
     L0, L1 = float(LOSS(SETUP.gains0)), float(LOSS(out.theta))
-    assert L1 < 0.9 * L0, (L0, L1)  # measured 11.48 -> 8.92 (-22 %)
+    assert L1 < 0.9 * L0, (L0, L1)  # measured 11.48 -> 8.89 (-23 %)
     assert all(float(v) > 0 for v in jax.tree.leaves(out.theta))
     assert np.all(np.isfinite(out.gradient_norm))
     np.testing.assert_allclose(out.loss[0], L0, rtol=1e-12)  # loss[0] is L at g₀
-    np.testing.assert_allclose(L1, np.min(out.loss), rtol=1e-12)  # the best iterate
+    # the best iterate: no loss evaluated before a step is lower (the final iterate, after
+    # the last step, is a candidate too, and here it is the best)
+    assert L1 <= np.min(out.loss) * (1 + 1e-12), (L1, np.min(out.loss))
 
 
 @pytest.mark.slow

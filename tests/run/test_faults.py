@@ -177,7 +177,7 @@ def test_disk_full_is_a_clear_error_and_the_run_resumes(workdir, tmp_path, capsy
     small.write_text(CONFIG.replace("[120, 80]", "[30, 20]").replace("256", "64"))
     code, _, err = _main(capsys, "run", small, "--out", tmp_path / "ref")
     assert code == 0, err
-    real, calls = _checkpoint._write_file, []
+    real, calls = _checkpoint.write_atomic, []
 
     def full_after(path, data):
         calls.append(path)
@@ -185,14 +185,14 @@ def test_disk_full_is_a_clear_error_and_the_run_resumes(workdir, tmp_path, capsy
             raise OSError(errno.ENOSPC, "No space left on device")
         return real(path, data)
 
-    monkeypatch.setattr(_checkpoint, "_write_file", full_after)
+    monkeypatch.setattr(_checkpoint, "write_atomic", full_after)
     code, out, err = _main(capsys, "run", small, "--out", tmp_path / "full")
     assert code == 1
     assert "rbx: error:" in err and "No space left on device" in err and "Traceback" not in err
     failed = _only_dir(tmp_path / "full" / "phase_portrait")
     assert failed.name.endswith("-failed")  # never renamed to a complete run
     assert not (failed / "metrics.json").exists() and not list(failed.rglob("*.tmp"))
-    monkeypatch.setattr(_checkpoint, "_write_file", real)
+    monkeypatch.setattr(_checkpoint, "write_atomic", real)
 
     code, _, err = _main(capsys, "run", small, "--set", "dt=0.01", "--resume", failed)
     assert code == 2 and "dt: 0.02 in the run, 0.01 now" in err

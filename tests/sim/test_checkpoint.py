@@ -132,7 +132,7 @@ def test_corrupt_assembled_result_is_not_used(tmp_path, reference):
 
 def test_disk_full_is_a_clear_error_and_leaves_no_result(tmp_path, monkeypatch, reference):
     path = tmp_path / "s"
-    real, calls = _checkpoint._write_file, []
+    real, calls = _checkpoint.write_atomic, []
 
     def full_after_three(p, data):
         calls.append(p)
@@ -140,7 +140,7 @@ def test_disk_full_is_a_clear_error_and_leaves_no_result(tmp_path, monkeypatch, 
             raise OSError(errno.ENOSPC, "No space left on device")
         return real(p, data)
 
-    monkeypatch.setattr(_checkpoint, "_write_file", full_after_three)
+    monkeypatch.setattr(_checkpoint, "write_atomic", full_after_three)
     with pytest.raises(OSError, match="No space left on device") as info:
         _sweep(rbx.sim.SweepStore(path))
     assert info.value.errno == errno.ENOSPC
@@ -148,7 +148,7 @@ def test_disk_full_is_a_clear_error_and_leaves_no_result(tmp_path, monkeypatch, 
     assert len(_chunks(rbx.sim.SweepStore(path))) == 2
     assert not (path / "result").exists()
     assert not list(path.rglob("*.tmp"))
-    monkeypatch.setattr(_checkpoint, "_write_file", real)
+    monkeypatch.setattr(_checkpoint, "write_atomic", real)
     _assert_identical(_sweep(rbx.sim.SweepStore(path)), reference)
 
 

@@ -1,0 +1,104 @@
+"""rbx.core.descend, the one optax loop, against closed forms and a hand-written loop."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from rbx.core import descend, least_squares
+
+
+def _quadratic(a):
+    return lambda x: 0.5 * jnp.sum((x - a) ** 2)
+
+
+def test_fixed_steps_equal_the_plain_optax_loop():
+    a = jnp.array([1.0, -2.0, 0.5])
+    loss, opt, x = _quadratic(a), optax.adam(0.05), jnp.zeros(3)
+    d = descend(loss, x, opt, steps=40)
+    state, hist = opt.init(x), []
+    for _ in range(40):
+        f, g = jax.value_and_grad(loss)(x)
+        hist.append(f)
+        u, state = opt.update(g, state, x)
+        x = optax.apply_updates(x, u)
+    np.testing.assert_allclose(d.x, x, rtol=1e-14)
+    np.testing.assert_allclose(d.history, hist, rtol=1e-14)
+    assert int(d.iterations) == 40 and d.history.shape == d.gradient_norms.shape == (40,)
+    assert float(d.value) == pytest.approx(float(loss(x)), rel=1e-14)
+    assert float(d.gradient_norm) == pytest.approx(float(jnp.max(jnp.abs(x - a))), rel=1e-14)
+
+
+def test_gradient_descent_iterate_and_its_derivative_in_closed_form():
+    # sgd on ½(x − a)² with step η: x_K = a + (x₀ − a)(1 − η)^K, so ∂x_K/∂a = 1 − (1 − η)^K
+    eta, K = 0.1, 25
+
+    def xk(a):
+        return descend(_quadratic(a), jnp.zeros(()), optax.sgd(eta), steps=K).x
+
+    a = 0.7
+    assert float(xk(a)) == pytest.approx(a * (1 - (1 - eta) ** K), rel=1e-13)
+    assert float(jax.grad(xk)(a)) == pytest.approx(1 - (1 - eta) ** K, rel=1e-13)
+
+
+def test_lbfgs_stops_at_the_gradient_tolerance_on_rosenbrock():
+    def rosenbrock(x):
+        return jnp.sum(100.0 * (x[1:] - x[:-1] ** 2) ** 2 + (1.0 - x[:-1]) ** 2)
+
+    d = descend(rosenbrock, jnp.array([-1.2, 1.0, 0.5]), optax.lbfgs(), steps=500, tolerance=1e-9)
+    np.testing.assert_allclose(d.x, 1.0, atol=1e-8)  # the minimiser (1, 1, 1)
+    assert float(d.gradient_norm) <= 1e-9
+    k = int(d.iterations)
+    assert 0 < k < 500
+    assert np.all(np.isfinite(d.history[:k])) and np.all(np.isnan(d.history[k:]))
+
+
+def test_projection_gives_the_clipped_minimiser_of_a_separable_quadratic():
+    a = jnp.array([2.0, -3.0, 0.2])
+    d = descend(
+        _quadratic(a), jnp.zeros(3), optax.sgd(0.5), steps=60, project=lambda x: jnp.clip(x, -1, 1)
+    )
+    np.testing.assert_allclose(d.x, jnp.clip(a, -1, 1), atol=1e-12)
+
+
+def test_keep_best_undoes_a_step_into_nan_and_returns_the_best_finite_iterate():
+    # √x (x > 0) has its minimum at the wall x = 0: a large step lands at x < 0 where the
+    # loss is NaN; the step is undone and the best finite iterate is returned
+    def loss(x):
+        return jnp.sqrt(x[0]) + 0.0 * x[1]
+
+    x0 = jnp.array([1.0, 0.0])
+    plain = descend(loss, x0, optax.sgd(4.0), steps=5)
+    assert not np.all(np.isfinite(plain.x))  # what the guard is for
+    d = descend(loss, x0, optax.sgd(4.0), steps=5, keep_best=True)
+    assert np.all(np.isfinite(d.x)) and np.isfinite(float(d.value))
+    assert float(d.value) <= float(np.nanmin(np.asarray(d.history)))
+    assert float(d.value) == pytest.approx(float(loss(d.x)), rel=1e-15)
+
+
+def test_pytrees_and_float32_are_kept():
+    a = {"w": jnp.ones((2, 2), jnp.float32), "b": jnp.zeros(3, jnp.float32)}
+    x0 = jax.tree.map(lambda v: v + 1.0, a)
+    d = descend(lambda t: sum(jnp.sum((t[k] - a[k]) ** 2) for k in t), x0, optax.adam(0.1), steps=5)
+    assert all(v.dtype == jnp.float32 for v in jax.tree.leaves(d.x))
+    assert d.history.dtype == d.value.dtype == jnp.float32
+
+
+@pytest.mark.parametrize("method", ["gauss_newton", "lbfgs", "adam"])
+def test_least_squares_fits_a_line(method):
+    t = jnp.linspace(0.0, 1.0, 20)
+    y = 2.0 * t - 0.5
+
+    def residual(z):
+        return z[0] * t + z[1] - y
+
+    steps, lr = {"gauss_newton": (20, 0.0), "lbfgs": (50, 0.0), "adam": (3000, 0.05)}[method]
+    z, hist = least_squares(residual, jnp.zeros(2), method=method, steps=steps, learning_rate=lr)
+    np.testing.assert_allclose(z, [2.0, -0.5], atol={"adam": 1e-4}.get(method, 1e-9))
+    assert hist.shape == (steps,)
+
+
+def test_least_squares_names_a_wrong_method():
+    with pytest.raises(ValueError, match="unknown method 'newton'; allowed: lbfgs, adam"):
+        least_squares(lambda z: z, jnp.zeros(1), method="newton", steps=1, learning_rate=0.0)
