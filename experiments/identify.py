@@ -102,7 +102,11 @@ class Config:
     trim_factor: float = option(5.0, ge=0, doc="drop windows with RMSE > factor·median (0: off)")
     estimate_initial_states: bool = option(False, doc="also estimate each window's (q0, q̇0)")
     oe_method: str = option("gauss_newton", choices=("lbfgs", "adam", "gauss_newton"))
-    oe_steps: int = option(15, ge=1, doc="output-error optimiser iterations")
+    oe_steps: int = option(
+        15,
+        ge=1,
+        doc="output-error optimiser iterations (gauss_newton: the most, it stops when converged)",
+    )
     plot_windows: int = option(6, ge=1, doc="prediction windows drawn per test file")
 
     def __post_init__(self):

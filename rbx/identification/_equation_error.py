@@ -17,7 +17,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..core import Array, least_squares
+from ..core import Array, least_squares, value_and_jacfwd
 from ..core.internal import System, inverse_dynamics
 from ._data import DataError
 from ._optimize import jitted_solver
@@ -90,7 +90,8 @@ def equation_error_solver(
         system, param: the model.
         method: "lbfgs" (optax), "adam" (optax) or "gauss_newton"
             (Levenberg–Marquardt).
-        steps: iterations.
+        steps: iterations (Gauss–Newton: the most, it stops once converged; see
+            :func:`rbx.core.least_squares`).
         learning_rate: Adam's step, or L-BFGS's (0: its line search).
     """
 
@@ -107,7 +108,7 @@ def equation_error_solver(
             learning_rate=learning_rate,
         )
         theta = param.from_unconstrained(z)
-        return gauss_newton_uncertainty(res_theta(theta), jax.jacfwd(res_theta)(theta), theta)
+        return gauss_newton_uncertainty(*value_and_jacfwd(res_theta, theta), theta)
 
     return solve
 

@@ -19,10 +19,9 @@ recording), delay, lag, Stribeck and asymmetric Coulomb friction.
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 
-from ..core import least_squares
+from ..core import least_squares, value_and_jacfwd
 from ..core.internal import System
 from ..sim import INTEGRATORS
 from ._data import DataError
@@ -107,9 +106,8 @@ def output_error_solver(
         f = lambda v: res(v[:p], v[p:])
         n_res = jnp.sum(keep) * n * (2 if velocity_weight > 0 else 1)
         active = jnp.sum(windows.weight > 0) * 2 * n if estimate_initial_states else 0
-        return gauss_newton_uncertainty(
-            f(full), jax.jacfwd(f)(full), theta, n_residuals=n_res, n_extra=active
-        )
+        r, J = value_and_jacfwd(f, full)
+        return gauss_newton_uncertainty(r, J, theta, n_residuals=n_res, n_extra=active)
 
     return solve
 

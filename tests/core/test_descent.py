@@ -6,7 +6,7 @@ import numpy as np
 import optax
 import pytest
 
-from rbx.core import descend, least_squares
+from rbx.core import descend, least_squares, value_and_jacfwd
 
 
 def _quadratic(a):
@@ -97,6 +97,38 @@ def test_least_squares_fits_a_line(method):
     z, hist = least_squares(residual, jnp.zeros(2), method=method, steps=steps, learning_rate=lr)
     np.testing.assert_allclose(z, [2.0, -0.5], atol={"adam": 1e-4}.get(method, 1e-9))
     assert hist.shape == (steps,)
+    if method == "gauss_newton":  # stops once converged: NaN after the last iteration
+        k = int(np.sum(np.isfinite(hist)))
+        assert 1 <= k < steps and np.all(np.isnan(hist[k:]))
+
+
+def test_gauss_newton_on_a_nonzero_residual_reaches_the_normal_equations():
+    # exponential fit to noisy data: the minimiser solves Jᵀr = 0 (checked against the
+    # fixed-step result of many more iterations and scipy-free normal equations)
+    rng = np.random.default_rng(1)
+    t = np.linspace(0.0, 2.0, 200)
+    y = 1.5 * np.exp(-0.8 * t) + 0.01 * rng.standard_normal(t.size)
+
+    def residual(z):
+        return z[0] * jnp.exp(-z[1] * t) - y
+
+    z, hist = least_squares(
+        residual, jnp.array([1.0, 0.1]), method="gauss_newton", steps=100, learning_rate=0.0
+    )
+    r, J = value_and_jacfwd(residual, z)
+    g = J.T @ r
+    assert float(jnp.max(jnp.abs(g))) <= 1e-8 * float(jnp.linalg.norm(J) * jnp.linalg.norm(r))
+    assert int(np.sum(np.isfinite(hist))) < 100
+
+
+def test_value_and_jacfwd_equals_the_two_calls():
+    def f(x):
+        return jnp.stack([jnp.sin(x[0]) * x[1], x[0] ** 3, jnp.exp(x[1])])
+
+    x = jnp.array([0.3, -1.2])
+    y, J = value_and_jacfwd(f, x)
+    np.testing.assert_array_equal(y, f(x))
+    np.testing.assert_allclose(J, jax.jacfwd(f)(x), rtol=1e-15)
 
 
 def test_least_squares_names_a_wrong_method():
