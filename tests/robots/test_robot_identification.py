@@ -20,7 +20,7 @@ from _robot_models import MASSLESS_FRAME, UNSEEN, random_states
 
 import rbx.robots as rr
 from rbx.identification import FourierCoefficients
-from rbx.robots._identification import body_from_inertial, inertial_from_body
+from rbx.robots._inertial import body_from_inertial, inertial_from_body
 from rbx.robots._tree import LinkSpec, check_inertia
 
 NAMES = ["ur5", "panda_arm", "double_pendulum"]
@@ -239,7 +239,7 @@ def test_a_massless_body_is_consistent_and_has_a_finite_log_cholesky_start():
     """A link without <inertial> between two joints makes a massless body (π = 0):
     physically consistent; its log-Cholesky point is the finite floor (a 1e-12 kg
     body), with finite derivatives, and the other bodies still round-trip."""
-    from rbx.robots._identification import MASSLESS_FLOOR
+    from rbx.robots._inertial import MASSLESS_FLOOR
 
     text = MASSLESS_FRAME
     rob = rr.load_urdf(text)
@@ -259,7 +259,7 @@ def test_a_massless_body_is_consistent_and_has_a_finite_log_cholesky_start():
     g = jax.grad(lambda p: jnp.sum(rr.log_cholesky_from_inertial(p) ** 2))(jnp.asarray(pi))
     assert np.all(np.isfinite(np.asarray(g)))
     # and the consistent fit's start is finite
-    from rbx.robots._identification import consistent_start
+    from rbx.robots._inertial_fit import consistent_start
 
     z0, w0, _ = consistent_start(rob, rob.params)
     assert np.all(np.isfinite(np.asarray(z0))) and np.all(np.isfinite(np.asarray(w0)))
