@@ -13,9 +13,8 @@ from ._ik import IKResult as IKResult
 from ._ik import IKStatus as IKStatus
 from ._ik import ik_dls as ik_dls
 from ._ik import ik_dls_batch as ik_dls_batch
-from ._ik import ik_optax as ik_optax
-from ._ik import position_posture_cost as position_posture_cost
-from ._ik import reach_ball as reach_ball
+from ._ik_optax import ik_optax as ik_optax
+from ._ik_optax import position_posture_cost as position_posture_cost
 from ._lie import ad as ad
 from ._lie import adjoint as adjoint
 from ._lie import analytic_jacobian as analytic_jacobian
@@ -38,6 +37,7 @@ from ._lie import prismatic_screw as prismatic_screw
 from ._lie import revolute_screw as revolute_screw
 from ._lie import screw_axis as screw_axis
 from ._lie import vee as vee
+from ._reach import reach_ball as reach_ball
 from ._rotations import axis_angle_to_matrix as axis_angle_to_matrix
 from ._rotations import axis_angle_to_quat as axis_angle_to_quat
 from ._rotations import is_gimbal_locked as is_gimbal_locked
