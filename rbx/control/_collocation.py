@@ -17,10 +17,10 @@ c(z) = 0 (defects, final state) and inequalities g(z) ≤ 0 (the bounds),
 each outer iteration minimises L_ρ over z by ``optax.lbfgs`` (zoom line
 search; optax is already a dependency, so no new solver library is needed),
 then λ ← λ + ρc, μ ← max(0, μ + ρg), and ρ ← 10ρ (up to ρ_max) when the
-violation did not fall below ¼ of its previous value. Capping ρ matters:
-the inner L-BFGS stalls on the ill-conditioned subproblems of a large
-penalty (on the pendulum swing-up, ρ up to 1e8 left the cost 40 % above
-the optimum), while the multiplier updates converge at a moderate ρ.
+violation did not fall below ¼ of its previous value. ρ is capped
+(``rho_max``): the inner L-BFGS stalls on the ill-conditioned subproblems of
+a large penalty, while the multiplier updates converge at a moderate ρ
+(docs/trajectory_optimisation.md has the measurements).
 No SQP is written here: the inner problems are smooth and unconstrained,
 which L-BFGS handles, and the outer loop is a few lines.
 """

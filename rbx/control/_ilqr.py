@@ -23,12 +23,10 @@ Q_uu + μ I, Q̃_ux = Q_ux. With the regularised Q_uu also in the value update
 the backward pass is the (projected) Newton step of J(U) + ½ μ ‖U − Ū‖², so
 every stage's Q̃_uu is positive definite exactly when ∇²J + μI is (the
 Q̃_uu are the pivots of its block factorisation), the step is then a descent
-direction and the expected decrease −(ΔV₁ + ΔV₂) ≥ 0. The iLQR form, used
-with DDP's indefinite Q_uu, was neither: K came from Q̃ while V_xx was
-propagated with the indefinite Q_uu, and from a cold start on the pendulum
-swing-up the iterations crept (400 iterations, KKT residual 1.3, with or
-without Coulomb friction); Gauss–Newton's Q_uu is positive semidefinite and
-does not need it.
+direction and the expected decrease −(ΔV₁ + ΔV₂) ≥ 0. The iLQR form would be
+neither with DDP's indefinite Q_uu (K from Q̃, V_xx propagated with the
+indefinite Q_uu; docs/trajectory_optimisation.md has the measurements);
+Gauss–Newton's Q_uu is positive semidefinite and does not need it.
 
 Why the box QP and not clamping: clamping the unconstrained step after the
 fact (or squashing u through tanh) leaves the feedback gain acting along

@@ -16,7 +16,7 @@ get them from there, as optax intends, and receive ``value``, ``grad`` and
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -35,6 +35,8 @@ class Descent(NamedTuple):
         iterations: steps taken, shape ``()`` (``steps`` unless ``tolerance`` stopped
             the loop early).
         history: L(x_k) before each step, shape ``(steps,)``; NaN after an early stop.
+            ``value``, ``gradient_norm``, ``history`` and ``gradient_norms`` are
+            diagnostics and carry no derivative; ``x`` does.
         gradient_norms: ‖∇L(x_k)‖₂ (the global norm over the pytree, before any
             clipping the optimiser does), shape ``(steps,)``; NaN after an early stop.
     """
@@ -111,47 +113,64 @@ def descend(
         def update(g, state, x, f):
             return optimizer.update(g, state, x)
 
-    dtype = jnp.result_type(jax.eval_shape(loss, x0).dtype)
+    dtype = jnp.result_type(*jax.tree.leaves(x0))
     inf = jnp.asarray(jnp.inf, dtype)
+    nan = jnp.full((steps,), jnp.nan, dtype)
 
-    def step(carry: tuple[Any, ...]):
-        """One update; returns the new carry and (f_k, ‖g_k‖₂)."""
-        x, state, best_x, best_f, k, _ = carry
-        f, g = evaluate(x, state)
+    # Pass k applies the update computed from the evaluation of pass k − 1 (none on pass
+    # 0) and evaluates L and ∇L at the new iterate: steps + 1 passes make the steps
+    # updates and the evaluation of the returned iterate, with L traced once.
+    def do_update(x, state, f, g, best_x):
         u, state_new = update(g, state, x, f)
         x_new = optax.apply_updates(x, u)
         x_new = x_new if project is None else project(x_new)
-        if keep_best:
-            better = jnp.isfinite(f) & (f < best_f)
-            best_x, best_f = _where(better, x, best_x), jnp.where(better, f, best_f)
+        if keep_best:  # a step to a non-finite x, or from a non-finite L, is undone
             finite = _all_finite(x_new) & jnp.isfinite(f)
             x_new = _where(finite, x_new, best_x)
             state_new = _where(finite, state_new, state)
-        out = (x_new, state_new, best_x, best_f, k + 1, _max_abs(g).astype(dtype))
-        return out, (f, optax.tree.norm(g).astype(dtype))
+        return x_new, state_new
 
-    carry = (x0, state0, x0, inf, jnp.asarray(0), inf)
-    if steps == 0:
-        hist = norms = jnp.zeros((0,), dtype)
-    elif tolerance is None:
-        carry, (hist, norms) = jax.lax.scan(lambda c, _: step(c), carry, None, length=steps)
+    def one_pass(c):
+        x, state, f, g, best, k, hist, norms = c
+        x, state = jax.lax.cond(
+            k == 0, lambda: (x, state), lambda: do_update(x, state, f, g, best[0])
+        )
+        f, g = evaluate(x, state)
+        # the diagnostics carry no derivative: x's does not pass through them
+        f_, g_ = jax.lax.stop_gradient((f, g))
+        gmax = _max_abs(g_).astype(dtype)
+        if keep_best:
+            better = jnp.isfinite(f_) & (f_ <= best[1])
+            best = (
+                _where(better, x, best[0]),
+                jnp.where(better, f_, best[1]),
+                jnp.where(better, gmax, best[2]),
+            )
+        else:
+            best = (best[0], f_, gmax)
+        if steps > 0:
+            i = jnp.minimum(k, steps - 1)
+            keep = k < steps  # the last pass evaluates the returned iterate only
+            hist = hist.at[i].set(jnp.where(keep, f_, hist[i]))
+            norms = norms.at[i].set(jnp.where(keep, optax.tree.norm(g_).astype(dtype), norms[i]))
+        return x, state, f, g, best, k + 1, hist, norms
+
+    g0 = jax.tree.map(jnp.zeros_like, x0)
+    best0 = (x0, inf, inf)
+    carry = (x0, state0, jnp.zeros((), dtype), g0, best0, jnp.asarray(0), nan, nan)
+    if tolerance is None:
+        carry, _ = jax.lax.scan(lambda c, _: (one_pass(c), None), carry, None, length=steps + 1)
     else:
         gtol = jnp.asarray(tolerance, dtype)
 
-        def body(c):
-            inner, hist, norms = c
-            inner, (f, n) = step(inner)
-            k = inner[4] - 1
-            return inner, hist.at[k].set(f), norms.at[k].set(n)
+        def more(c):
+            first = c[5] == 0
+            return first | ((c[4][2] > gtol) & (c[5] <= steps))
 
-        nan = jnp.full((steps,), jnp.nan, dtype)
-        carry, hist, norms = jax.lax.while_loop(
-            lambda c: (c[0][5] > gtol) & (c[0][4] < steps), body, (carry, nan, nan)
-        )
-    x, state, best_x, best_f, k, _ = carry
-    f, g = evaluate(x, state)
-    if keep_best:
-        last = jnp.isfinite(f) & (f <= best_f)
-        x = _where(last, x, best_x)
-        f, g = jax.lax.cond(last, lambda: (f, g), lambda: jax.value_and_grad(loss)(best_x))
-    return Descent(x, f, _max_abs(g), k, hist, norms)
+        carry = jax.lax.while_loop(more, one_pass, carry)
+    x, _, _, _, best, k, hist, norms = carry
+    if tolerance is not None:  # the pass that stopped evaluated the returned iterate only
+        taken = jnp.arange(steps) < k - 1
+        hist, norms = jnp.where(taken, hist, jnp.nan), jnp.where(taken, norms, jnp.nan)
+    x = best[0] if keep_best else x
+    return Descent(x, best[1], best[2], k - 1, hist, norms)
