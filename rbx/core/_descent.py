@@ -89,6 +89,11 @@ def descend(
 
     Returns:
         :class:`Descent`.
+
+    ``descend`` takes the loss and the optimiser as Python callables and is not cached:
+    called eagerly it traces and compiles on every call, so a repeated minimisation
+    belongs inside ``jax.jit`` with the loss and optimiser fixed, as rbx's own callers
+    do (first-call and per-call figures: docs/results.md, "First answers").
     """
     import optax  # imported where used: `import rbx` stays light
 

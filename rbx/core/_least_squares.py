@@ -71,15 +71,12 @@ def least_squares(
         dtype = jnp.result_type(z0)
         eye = jnp.eye(z0.shape[0], dtype=dtype)
 
-        def residual_and_jacobian(z):
-            return value_and_jacfwd(residual, z)
-
         # One evaluation of (r, J) per iteration, at the trial point; the first trial is
         # z0 itself, accepted against f = ∞ (so the model is traced once, not for the
         # start and the loop separately).
         def body(carry):
             z, r, J, f, lam, trial, k, _, hist = carry
-            r_t, J_t = residual_and_jacobian(trial)
+            r_t, J_t = value_and_jacfwd(residual, trial)
             f_t = 0.5 * jnp.mean(r_t**2)
             ok = jnp.isfinite(f_t) & (f_t < f)
             small = ok & (lam <= 1e-3) & (f - f_t <= ftol * f)

@@ -27,13 +27,6 @@ from ..core.internal import write_atomic
 from ..sim import Progress
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically: temporary file, fsync, ``os.replace``, fsync(dir)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return write_atomic(path, data)
-
-
 def non_finite_name(x: float) -> str:
     """``"inf"``, ``"-inf"`` or ``"nan"``: how a non-finite number is named in JSON."""
     return "nan" if math.isnan(x) else ("inf" if x > 0 else "-inf")
@@ -191,29 +184,30 @@ class Run:
         p = self.path / name
         if p.exists():
             raise FileExistsError(f"{p} already written in this run")
+        p.parent.mkdir(parents=True, exist_ok=True)
         self.files.append(name)
         return p
 
     def save_json(self, name: str, obj) -> Path:
         """Write ``obj`` as indented JSON (non-finite numbers are an error)."""
         text = json.dumps(to_jsonable(obj, path=name.removesuffix(".json")), indent=2)
-        return atomic_write_bytes(self.file(name), (text + "\n").encode())
+        return write_atomic(self.file(name), (text + "\n").encode())
 
     def save_metrics(self, metrics: dict, name: str = "metrics.json") -> Path:
         """Write metrics as JSON; non-finite values are kept (see :func:`metrics_to_json`)."""
         text = json.dumps(metrics_to_json(metrics), indent=2, allow_nan=False)
-        return atomic_write_bytes(self.file(name), (text + "\n").encode())
+        return write_atomic(self.file(name), (text + "\n").encode())
 
     def save_text(self, name: str, text: str) -> Path:
         """Write a text file."""
-        return atomic_write_bytes(self.file(name), text.encode())
+        return write_atomic(self.file(name), text.encode())
 
     def save_arrays(self, name: str, **arrays) -> Path:
         """Write arrays to ``name`` (``.npz``, uncompressed)."""
         name = name if name.endswith(".npz") else name + ".npz"
         buf = io.BytesIO()
         np.savez(buf, **{k: np.asarray(v) for k, v in arrays.items()})
-        return atomic_write_bytes(self.file(name), buf.getvalue())
+        return write_atomic(self.file(name), buf.getvalue())
 
     def save_figure(self, fig, name: str, *, dpi: int = 150) -> Path:
         """Write a matplotlib figure as PNG and close it."""
@@ -223,7 +217,7 @@ class Run:
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
         plt.close(fig)
-        return atomic_write_bytes(self.file(name), buf.getvalue())
+        return write_atomic(self.file(name), buf.getvalue())
 
     def sweep_store(self, label: str):
         """A :class:`~rbx.sim.SweepStore` at ``sweeps/<label>`` for ``rbx.sweep(checkpoint=)``.
