@@ -232,11 +232,13 @@ def weights(cfg: Config, r: int) -> tuple[float, float]:
 
 
 @functools.lru_cache(maxsize=2)
-def compiled_solver(cfg: Config):
+def compiled_solver(cfg: Config, compiler_options: tuple = ()):
     """(problem, compiled ``(x0, U0, w, w_f) -> Solution``, compile seconds) for ``cfg``.
 
-    One iLQR program serves every round (the weights are traced); it is kept per config so
-    that a second caller (a test restarting a round) does not compile it again.
+    One iLQR program serves every round (the weights are traced); it is kept per config
+    (and compile options) so that a second caller (a test restarting a round) does not
+    compile it again. ``compiler_options``: XLA options of this compile as (name, value)
+    pairs, e.g. ``(("xla_backend_optimization_level", 2),)``; empty: the process's own.
     """
     pb = problem(cfg)
     solve = jax.jit(
@@ -252,12 +254,12 @@ def compiled_solver(cfg: Config):
     )
     x0, U = jnp.asarray(pb.x_start), jnp.zeros((cfg.steps, 6))
     t = time.perf_counter()
-    compiled = solve.lower(x0, U, 1.0, 1.0).compile()
+    compiled = solve.lower(x0, U, 1.0, 1.0).compile(dict(compiler_options) or None)
     return pb, compiled, time.perf_counter() - t
 
 
-def _solve_rounds(cfg: Config, log, kkt: bool):
-    pb, compiled, compile_s = compiled_solver(cfg)
+def _solve_rounds(cfg: Config, log, kkt: bool, compiler_options: tuple):
+    pb, compiled, compile_s = compiled_solver(cfg, compiler_options)
     x0 = jnp.asarray(pb.x_start)
     U = jnp.asarray(minimum_jerk_guess(pb, cfg.steps, cfg.duration))
     history = []
@@ -297,10 +299,13 @@ def _solve_rounds(cfg: Config, log, kkt: bool):
     return pb, sol, history, res, compile_s, solve_s
 
 
-def compute(cfg: Config, *, log=print, kkt: bool = True) -> TrajoptRobotResult:
+def compute(
+    cfg: Config, *, log=print, kkt: bool = True, compiler_options: tuple = ()
+) -> TrajoptRobotResult:
     """Solve the rounds; ``kkt``: also the projected gradient by reverse mode (one more
-    compile; ``kkt`` is None in the result when it is not computed)."""
-    pb, sol, history, kkt, compile_s, solve_s = _solve_rounds(cfg, log, kkt)
+    compile; ``kkt`` is None in the result when it is not computed); ``compiler_options``
+    as in :func:`compiled_solver`."""
+    pb, sol, history, kkt, compile_s, solve_s = _solve_rounds(cfg, log, kkt, compiler_options)
     X, U = np.asarray(sol.X), np.asarray(sol.U)
     ee = jax.vmap(lambda q: rr.link_pose(pb.robot, pb.robot.params, q, cfg.link)[:3, 3])(
         jnp.asarray(X[:, :6])

@@ -41,18 +41,18 @@ _OWNED_VAR = "RBX_TEST_COMPILE_CACHE_OWNED"
 # order, by number of tests, put the 3-test, 4-minute trajectory file last). A stale or
 # missing entry only changes the order.
 _SECONDS = {
-    "robots/test_vs_pinocchio.py": 190,
-    "experiments/test_trajopt_robot.py": 114,
-    "kinematics/test_ik.py": 79,
-    "kinematics/test_singular_points.py": 77,
-    "identification/test_output_error.py": 74,
-    "experiments/test_identify_experiment.py": 70,
-    "control/test_collocation.py": 67,
-    "systems/test_structure.py": 65,
-    "control/test_ilqr.py": 40,
-    "robots/test_robot_identification.py": 39,
-    "robots/test_robot_ik.py": 34,
-    "run/test_faults.py": 33,
+    "robots/test_vs_pinocchio.py": 205,
+    "control/test_collocation.py": 124,
+    "systems/test_structure.py": 117,
+    "kinematics/test_singular_points.py": 104,
+    "kinematics/test_ik.py": 81,
+    "identification/test_output_error.py": 53,
+    "experiments/test_identify_experiment.py": 81,
+    "experiments/test_trajopt_robot.py": 78,
+    "control/test_ilqr.py": 56,
+    "robots/test_robot_identification.py": 56,
+    "run/test_faults.py": 47,
+    "robots/test_robot_ik.py": 41,
 }
 
 

@@ -229,8 +229,9 @@ def ik_dls(
     μ ← μ/4), otherwise μ ← 8μ. When an accepted step reduces ‖r‖ by less than
     ``newton_switch``·‖r‖ (Gauss–Newton's linear rate at a non-zero residual),
     the target continues with damped Newton steps (∇²f + λI)Δq = −∇f on
-    f = ½‖r‖² (Hessian by autodiff). A start stops when ‖r‖ ≤ tol, when the
-    projected gradient g = P(Jᵀr) is negligible, ‖g‖ ≤ stationary_tol · ‖J‖_F ‖r‖
+    f = ½‖r‖² (∇²f by forward-mode autodiff of the analytic ∇f = −Jᵀr). A start
+    stops when ‖r‖ ≤ tol, when the projected gradient g = P(Jᵀr) is negligible,
+    ‖g‖ ≤ stationary_tol · ‖J‖_F ‖r‖
     (a stationary point), or at the cap. A start that does not converge is
     followed by up to ``restarts`` more from deterministic random seeds
     (uniform within the limits, from ``key``), unless the target is provably
@@ -358,15 +359,17 @@ def _implicit_tangent(residuals, res, stationary, diff, ddiff, lower, upper):
     over the joints not at a limit. A stationary point of f = ½‖r‖² (LOCAL_MINIMUM, or
     UNREACHABLE where the start stopped there), ∇_q f(q*, θ) = 0 on the free joints F:
     ∇²_FF f dq_F = −∂(∇_F f)/∂θ dθ (pseudo-inverse: minimum norm where the point is not
-    isolated), with the exact Hessian by autodiff. Any other status: NaN.
+    isolated), with the exact Hessian, forward-mode autodiff of ∇f = −Jᵀr. Any other
+    status: NaN.
     """
     q = res.q
 
     def r_of(q_, d):
         return residuals(d)[1](q_)
 
-    def g_of(q_, d):  # ∇_q f
-        return jax.grad(lambda x: 0.5 * jnp.sum(r_of(x, d) ** 2))(q_)
+    def g_of(q_, d):  # ∇_q f = −Jᵀ r, from the residual's exact Jacobian J = −∂r/∂q
+        r_, J_ = residuals(d)[0](q_)
+        return -_mm(J_.T, r_)
 
     r = r_of(q, diff)
     J = -jax.jacfwd(r_of)(q, diff)
@@ -398,7 +401,7 @@ def _solve_dls(residuals, diff, rest, pose, restarts):
     q0, lower, upper, key, options = rest
     tol, max_iters, mu0, damping_floor, stationary_tol, newton_switch = options
     dtype = q0.dtype
-    residual, residual_value = residuals(diff)
+    residual = residuals(diff)[0]
     target_point = target[:3, 3] if pose else target
     centre, radius = reach_ball(screws, M_home, lower=lower, upper=upper, point=point)
     eps = jnp.finfo(dtype).eps
@@ -409,7 +412,6 @@ def _solve_dls(residuals, diff, rest, pose, restarts):
         invalid = invalid | ~is_rigid_transform(target)
     solve = _attempt(
         residual,
-        residual_value,
         q0.shape[0],
         dtype,
         lower,
@@ -464,7 +466,6 @@ _STATIONARY = 5  # internal: a start that stopped at a stationary point
 
 def _attempt(
     residual,
-    residual_value,
     n,
     dtype,
     lower,
@@ -525,11 +526,11 @@ def _attempt(
         slow = accept & gauss_newton & (s.err - err_try < newton_switch * s.err)
         return s_new._replace(status=jnp.where((status == _RUNNING) & slow, _NEWTON, status))
 
-    def objective(q):
-        r_ = residual_value(q)
-        return 0.5 * jnp.sum(r_ * r_)
+    def gradient(q):  # ∇f = −Jᵀ r, from the residual's exact Jacobian J = −∂r/∂q
+        r_, J_ = residual(q)
+        return -_mm(J_.T, r_)
 
-    hessian = jax.jacfwd(jax.grad(objective))
+    hessian = jax.jacfwd(gradient)
 
     def body_newton(s):
         g = _mm(s.J.T, s.r)  # −∇f

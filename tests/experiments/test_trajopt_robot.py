@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pinocchio as pin  # the test extra installs it; never skipped
 import pytest
+from _optimized import DEFAULT_CODE_GENERATION
 from rbx_experiments import trajopt_robot as tr
 from scipy.integrate import solve_ivp
 
@@ -17,9 +18,14 @@ CFG = tr.Config()
 POS_TOL = 1e-5  # [rad, rad/s] the penalty at w = 1e6 leaves violations ~ force / w (measured 7e-7)
 
 
+# ~370 iLQR iterations: run-time bound, so compiled with XLA's default code
+OPTIONS = tuple(DEFAULT_CODE_GENERATION.items())
+
+
 @pytest.fixture(scope="module")
 def result():
-    return tr.compute(CFG, log=lambda _: None, kkt=False)  # the run reports the KKT residual
+    # the run reports the KKT residual; not computed here
+    return tr.compute(CFG, log=lambda _: None, kkt=False, compiler_options=OPTIONS)
 
 
 @pytest.mark.slow
@@ -32,7 +38,7 @@ def test_every_round_converges_and_a_perturbed_guess_gives_the_same_solution(res
     # the whole continuation again from the initial guess times (1 + 1e-12 ξ): every round
     # converges, with no failed box QP, to the same torques (measured max |ΔU| = 5e-9 N·m
     # for two draws of ξ, against the tolerance 1e-6 u_max below)
-    pb, solve, _ = tr.compiled_solver(CFG)  # the fixture's compiled program
+    pb, solve, _ = tr.compiled_solver(CFG, OPTIONS)  # the fixture's compiled program
     rng = np.random.default_rng(0)
     U = tr.minimum_jerk_guess(pb, CFG.steps, CFG.duration)
     U = jnp.asarray(U * (1.0 + 1e-12 * rng.standard_normal(U.shape)))
