@@ -1,9 +1,9 @@
 """XLA's default code generation for the suite's few run-time-bound programs.
 
 The suite compiles with XLA:CPU's quick code generation (``tests/conftest.py``): most
-tests are bound by compile time. A few run one program for tens of seconds (a solver's
-thousands of iterations), where the quick code runs 2.5–4× slower than XLA's default code
-(docs/results.md, "The test suite"); those compile with XLA's defaults, passed as
+tests are bound by compile time. A test that runs one program for tens of seconds (the
+UR5 iLQR design's 366 iterations: 68 s of quick code against 26 s of XLA's default code,
+docs/results.md, "The test suite") compiles it with XLA's defaults instead, passed as
 ``compiler_options``. An outer ``jax.jit`` carries its options to every jitted function
 inlined into it, so the library's own jitted solvers get them too.
 """
