@@ -210,12 +210,18 @@ class Run:
         return write_atomic(self.file(name), buf.getvalue())
 
     def save_figure(self, fig, name: str, *, dpi: int = 150) -> Path:
-        """Write a matplotlib figure as PNG and close it."""
+        """Write a matplotlib figure as PNG and close it.
+
+        A figure with a layout engine (``layout="constrained"``) is saved as laid out;
+        any other is cropped to its artists (``bbox_inches="tight"``, which draws the
+        figure twice).
+        """
         import matplotlib.pyplot as plt
 
         name = name if name.endswith(".png") else name + ".png"
         buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+        tight = None if fig.get_layout_engine() is not None else "tight"
+        fig.savefig(buf, format="png", dpi=dpi, bbox_inches=tight)
         plt.close(fig)
         return write_atomic(self.file(name), buf.getvalue())
 
