@@ -371,8 +371,7 @@ def _implicit_tangent(residuals, res, stationary, diff, ddiff, lower, upper):
         r_, J_ = residuals(d)[0](q_)
         return -_mm(J_.T, r_)
 
-    r = r_of(q, diff)
-    J = -jax.jacfwd(r_of)(q, diff)
+    r, J = residuals(diff)[0](q)  # J = −∂r/∂q, exact
     at_limit = jnp.zeros(q.shape, bool)
     if lower is not None:
         at_limit = at_limit | (q <= lower)
