@@ -21,8 +21,11 @@ violation did not fall below ¼ of its previous value. ρ is capped
 (``rho_max``): the inner L-BFGS stalls on the ill-conditioned subproblems of
 a large penalty, while the multiplier updates converge at a moderate ρ
 (docs/trajectory_optimisation.md has the measurements).
-No SQP is written here: the inner problems are smooth and unconstrained,
-which L-BFGS handles, and the outer loop is a few lines.
+The inner problems are smooth and unconstrained; where they are badly
+conditioned L-BFGS does not reach its tolerance in ``inner_iterations`` (the
+pendulum swing-up of docs/trajectory_optimisation.md stops at
+``outer_iterations`` with ``converged`` False): read ``converged`` and
+``stationarity``.
 """
 
 from __future__ import annotations
