@@ -128,40 +128,22 @@ def link_reach_ball(robot: Robot, link: int):
 
 
 def _reach_ball(robot: Robot, link: int):
-    R, p, screws = [np.eye(3)], [np.zeros(3)], [None]
-    for body in robot.bodies[1:]:  # body poses and world screw axes at q = 0 (NumPy)
-        Ro = R[body.parent] @ body.origin[:3, :3]
-        po = p[body.parent] + R[body.parent] @ body.origin[:3, 3]
-        a = np.asarray(body.axis, float)
-        aw = Ro @ a
-        if body.kind == PRISMATIC:
-            R.append(Ro)
-            p.append(po + body.offset * aw)
-            screws.append(np.concatenate([np.zeros(3), aw]))
-        else:
-            K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-            c, sn = np.cos(body.offset), np.sin(body.offset)
-            R.append(Ro @ (c * np.eye(3) + sn * K + (1 - c) * np.outer(a, a)))
-            p.append(po)
-            screws.append(np.concatenate([aw, np.cross(po, aw)]))
-    path, b = [], robot.link_body[link]
-    while b > 0:
-        path.append(b)
-        b = robot.bodies[b].parent
-    path.reverse()
+    t = robot.topology
+    R, p = t.home_rotation, t.home_position  # body poses at q = 0
+    path = list(reversed(t.path[robot.link_body[link]]))  # base first
     b, off = robot.link_body[link], np.asarray(robot.link_offset[link])
     M = np.eye(4)
     M[:3, :3], M[:3, 3] = R[b] @ off[:3, :3], p[b] + R[b] @ off[:3, 3]
     if not path:  # a link welded to the base never moves
         return M[:3, 3], 0.0
-    k = np.asarray([robot.bodies[b].coordinate for b in path])
-    mult = np.asarray([robot.bodies[b].multiplier for b in path])
+    moving = np.asarray(path) - 1
+    k, mult = t.coordinate[moving], t.multiplier[moving]
     with np.errstate(invalid="ignore"):  # 0 · inf of a zero multiplier
         ends = np.nan_to_num(
             mult[:, None] * np.stack([robot.limits.lower[k], robot.limits.upper[k]], 1)
         )
     centre, radius = reach_ball(  # in NumPy: NumPy inputs
-        np.stack([screws[b] for b in path]), M, lower=ends.min(1), upper=ends.max(1)
+        t.home_screw[moving], M, lower=ends.min(1), upper=ends.max(1)
     )
     return np.asarray(centre, float), float(radius)
 

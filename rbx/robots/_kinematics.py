@@ -28,6 +28,7 @@ from ..core.internal import fence, runtime_one
 from . import _scalar as s
 from ._looped import looped_link_jacobians, looped_link_poses, uses_loops
 from ._model import PRISMATIC, Robot, RobotParams
+from ._topology import host_body_frames
 
 FRAMES = ("space", "body")
 
@@ -111,9 +112,9 @@ def screw_axes(robot: Robot, p, axis, q):
 def host_link_poses(robot: Robot, q) -> np.ndarray:
     """World pose of every link for a batch of configurations, in NumPy float64 on the host.
 
-    The same chain as :func:`link_poses` (T_b = T_parent · origin_b · J_b(θ_b)),
-    vectorised over the batch and looped over the bodies in Python: no compile,
-    for tables of configurations built once (IK start tables, workspace sizes).
+    The same chain as :func:`link_poses` (:func:`rbx.robots._topology.host_body_frames`,
+    vectorised over the batch, looped over the bodies in Python): no compile, for tables
+    of configurations built once (IK start tables, workspace sizes).
 
     Args:
         q: configurations, shape ``(B, n)``.
@@ -122,38 +123,14 @@ def host_link_poses(robot: Robot, q) -> np.ndarray:
         poses, shape ``(B, L, 4, 4)`` in ``robot.link_names`` order.
     """
     q = np.asarray(q, np.float64).reshape(-1, robot.n_q)
-    B = q.shape[0]
-    R = [np.broadcast_to(np.eye(3), (B, 3, 3))]
-    p = [np.zeros((B, 3))]
-    for body in robot.bodies[1:]:
-        th = body.multiplier * q[:, body.coordinate] + body.offset
-        Ro = R[body.parent] @ body.origin[:3, :3]
-        po = p[body.parent] + R[body.parent] @ body.origin[:3, 3]
-        a = np.asarray(body.axis, np.float64)
-        if body.kind == PRISMATIC:
-            R.append(Ro)
-            p.append(po + th[:, None] * (Ro @ a))
-            continue
-        K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-        c, sn = np.cos(th)[:, None, None], np.sin(th)[:, None, None]
-        R.append(Ro @ (np.eye(3) + sn * K + (1.0 - c) * (K @ K)))
-        p.append(po)
+    R, p, _ = host_body_frames(robot.topology, q)
     off = np.asarray(robot.link_offset)
     b = np.asarray(robot.link_body)
-    Rb, pb = np.stack(R, 1)[:, b], np.stack(p, 1)[:, b]
-    out = np.zeros((B, len(b), 4, 4))
+    Rb, pb = R[:, b], p[:, b]
+    out = np.zeros((q.shape[0], len(b), 4, 4))
     out[:, :, :3, :3] = Rb @ off[:, :3, :3]
     out[:, :, :3, 3] = pb + np.einsum("blij,lj->bli", Rb, off[:, :3, 3])
     out[:, :, 3, 3] = 1.0
-    return out
-
-
-def _ancestors(robot: Robot, b: int) -> list[int]:
-    """Moving bodies from b down to the base (b included, base excluded)."""
-    out = []
-    while b > 0:
-        out.append(b)
-        b = robot.bodies[b].parent
     return out
 
 
@@ -211,7 +188,7 @@ def link_pose(robot: Robot, params: RobotParams, q, link) -> jnp.ndarray:
 def _space_columns(robot, S, b):
     """Columns of the space Jacobian of body b as a list (length n) of 6-tuples (or None)."""
     cols = [None] * robot.n_q
-    for j in _ancestors(robot, b):
+    for j in robot.topology.path[b]:
         body = robot.bodies[j]
         m = s.const(body.multiplier)
         sw = tuple(s.mul(m, x) for x in (*S[j][0], *S[j][1]))

@@ -21,10 +21,10 @@ The rest — M, C, G, forward and inverse dynamics — the engine derives
 from __future__ import annotations
 
 import jax.numpy as jnp
-import numpy as np
 
 from . import _scalar as s
-from ._model import PRISMATIC, Robot, RobotParams, body_inertias
+from . import _spatial as sp
+from ._model import Robot, RobotParams, body_inertias
 
 
 def _joint_rates(robot: Robot, qd):
@@ -32,29 +32,30 @@ def _joint_rates(robot: Robot, qd):
 
 
 def _frames(robot: Robot, q):
-    """World rotation R_b ``(3, 3)``, origin p_b ``(3,)`` and joint axis a_b of every body.
+    """World rotation R_b ``(3, 3)``, origin p_b ``(3,)`` and joint axis a_b of every body
+    (index 0: the base, axis None), by :func:`rbx.robots._spatial.child_frame`.
 
     Written with small array operations (not scalars): the Lagrangian path is
     differentiated twice by the engine, and a compact graph keeps that cheap
     to compile.
     """
+    t = robot.topology
     dt = jnp.result_type(q)
     R, p, axis = [jnp.eye(3, dtype=dt)], [jnp.zeros(3, dt)], [None]
-    for body in robot.bodies[1:]:
-        th = body.multiplier * q[body.coordinate] + body.offset
-        Ro = R[body.parent] @ jnp.asarray(body.origin[:3, :3], dt)
-        po = p[body.parent] + R[body.parent] @ jnp.asarray(body.origin[:3, 3], dt)
-        a = np.asarray(body.axis)
-        aw = Ro @ jnp.asarray(a, dt)
-        if body.kind == PRISMATIC:
-            R.append(Ro)
-            p.append(po + th * aw)
-        else:
-            K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-            c, sn = jnp.cos(th), jnp.sin(th)
-            J = c * np.eye(3) + sn * K + (1 - c) * np.outer(a, a)
-            R.append(Ro @ J.astype(dt))
-            p.append(po)
+    for i in range(t.n_moving):
+        par = t.parent[i + 1]
+        th = float(t.multiplier[i]) * q[t.coordinate[i]] + float(t.offset[i])
+        Rb, pb, aw = sp.child_frame(
+            R[par],
+            p[par],
+            t.origin_rotation[i],
+            t.origin_position[i],
+            t.axis[i],
+            th,
+            t.revolute[i],
+        )
+        R.append(Rb)
+        p.append(pb)
         axis.append(aw)
     return R, p, axis
 
@@ -64,21 +65,17 @@ def kinetic_energy(robot: Robot, params: RobotParams, q, qd):
     R, p, axis = _frames(robot, q)
     mass, h, I = body_inertias(robot, params)
     dt = jnp.result_type(q, qd)
-    W = [(jnp.zeros(3, dt), jnp.zeros(3, dt))]  # world twists (ω, v at the world origin)
+    W = [jnp.zeros(6, dt)]  # world twists (ω, v at the world origin)
     T = jnp.zeros((), dt)
     rates = []
-    for b, body in enumerate(robot.bodies[1:], start=1):
-        rate = body.multiplier * qd[body.coordinate]
+    t = robot.topology
+    for i in range(t.n_moving):
+        b = i + 1
+        rate = float(t.multiplier[i]) * qd[t.coordinate[i]]
         rates.append(rate)
-        w0, v0 = W[body.parent]
-        if body.kind == PRISMATIC:
-            w, v = w0, v0 + rate * axis[b]
-        else:
-            w = w0 + rate * axis[b]
-            v = v0 + rate * jnp.cross(p[b], axis[b])
-        W.append((w, v))
-        wb = R[b].T @ w  # body twist: ω_b = Rᵀ ω, v_b = Rᵀ (v + ω × p)
-        vb = R[b].T @ (v + jnp.cross(w, p[b]))
+        W.append(W[t.parent[b]] + rate * sp.screw(p[b], axis[b], t.revolute[i]))
+        Vb = sp.to_body(R[b], p[b], W[b])
+        wb, vb = Vb[:3], Vb[3:]
         T = T + wb @ (I[b] @ wb) + 2.0 * wb @ jnp.cross(h[b], vb) + mass[b] * (vb @ vb)
     T = T + jnp.sum(params.armature * jnp.stack(rates) ** 2)
     return 0.5 * T
@@ -96,20 +93,25 @@ def potential_energy(robot: Robot, params: RobotParams, q):
 def joint_values(robot: Robot, q):
     """θ = E q + θ₀ of every moving joint, shape ``(n_m,)`` [rad or m]."""
     q = jnp.asarray(q)
-    coord = np.array([b.coordinate for b in robot.bodies[1:]])
-    mult = np.array([b.multiplier for b in robot.bodies[1:]])
-    off = np.array([b.offset for b in robot.bodies[1:]])
-    return q[coord] * jnp.asarray(mult, q.dtype) + jnp.asarray(off, q.dtype)
+    t = robot.topology
+    return q[t.coordinate] * jnp.asarray(t.multiplier, q.dtype) + jnp.asarray(t.offset, q.dtype)
+
+
+def to_coordinates(robot: Robot, y):
+    """Eᵀ y: each moving joint's value ``(n_m,)`` summed onto its coordinate times its
+    multiplier, shape ``(n,)``."""
+    t = robot.topology
+    mult = jnp.asarray(t.multiplier, y.dtype)
+    return jnp.zeros(robot.n_q, y.dtype).at[t.coordinate].add(mult * y)
 
 
 def joint_spring_torque(robot: Robot, params: RobotParams, q):
     """τ_s = ∂V_s/∂q = Eᵀ (k ⊙ (θ − θ_s)), the torque that holds the joint springs
     (their part of G; the springs push with −τ_s), shape ``(n,)`` [N·m or N]."""
     q = jnp.asarray(q)
-    t = params.stiffness * (joint_values(robot, q) - params.spring_reference)
-    coord = np.array([b.coordinate for b in robot.bodies[1:]])
-    mult = np.array([b.multiplier for b in robot.bodies[1:]])
-    return jnp.zeros(robot.n_q, t.dtype).at[coord].add(jnp.asarray(mult, t.dtype) * t)
+    return to_coordinates(
+        robot, params.stiffness * (joint_values(robot, q) - params.spring_reference)
+    )
 
 
 def joint_friction_force(robot: Robot, params: RobotParams, q, qd):

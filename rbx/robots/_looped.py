@@ -41,8 +41,9 @@ import numpy as np
 
 from ..core import eager_entry, sincos
 from ..core.internal import lapack_cholesky_solve
-from ._lagrangian import joint_friction_force, joint_spring_torque
-from ._model import PRISMATIC, Robot, RobotParams, body_inertias
+from . import _spatial as sp
+from ._lagrangian import joint_friction_force, joint_spring_torque, to_coordinates
+from ._model import Robot, RobotParams, body_inertias
 
 METHODS = ("auto", "unrolled", "looped")
 UNROLLED_MAX_BODIES = 9  # "auto" unrolls dynamics and kinematics up to this many moving bodies
@@ -74,32 +75,6 @@ def uses_loops(robot: Robot, method: str) -> bool:
     return nb > UNROLLED_MAX_BODIES
 
 
-def _skew(v):
-    z = jnp.zeros_like(v[..., 0])
-    return jnp.stack(
-        [
-            jnp.stack([z, -v[..., 2], v[..., 1]], -1),
-            jnp.stack([v[..., 2], z, -v[..., 0]], -1),
-            jnp.stack([-v[..., 1], v[..., 0], z], -1),
-        ],
-        -2,
-    )
-
-
-def _mcross(V, W):
-    """Motion cross product V × W of 6-vectors (ω, v)."""
-    w, v = V[:3], V[3:]
-    w2, v2 = W[:3], W[3:]
-    return jnp.concatenate([jnp.cross(w, w2), jnp.cross(w, v2) + jnp.cross(v, w2)])
-
-
-def _fcross(V, F):
-    """Force cross product V ×* F of a twist (ω, v) and a wrench (n, f)."""
-    w, v = V[:3], V[3:]
-    n, f = F[:3], F[3:]
-    return jnp.concatenate([jnp.cross(w, n) + jnp.cross(v, f), jnp.cross(w, f)])
-
-
 def _zero_like(q):
     """A zero that depends on q, so that loop carries built from it vary like q
     (under ``shard_map`` a constant initial carry would not)."""
@@ -107,43 +82,22 @@ def _zero_like(q):
 
 
 def _static_tree(robot: Robot, dtype):
-    """Per-body constants, stacked over the moving bodies (NumPy → arrays of ``dtype``)."""
-    bodies = robot.bodies[1:]
+    """Per-body constants of :attr:`Robot.topology`, stacked over the moving bodies, as
+    arrays of ``dtype`` (parents as NumPy indices)."""
+    t = robot.topology
     return {
-        "parent": np.array([b.parent for b in bodies], np.int32),
-        "R0": jnp.asarray(np.stack([b.origin[:3, :3] for b in bodies]), dtype),
-        "p0": jnp.asarray(np.stack([b.origin[:3, 3] for b in bodies]), dtype),
-        "axis": jnp.asarray(np.stack([b.axis for b in bodies]), dtype),
-        "revolute": jnp.asarray([b.kind != PRISMATIC for b in bodies], dtype),
+        "parent": t.parent[1:].astype(np.int32),
+        "R0": jnp.asarray(t.origin_rotation, dtype),
+        "p0": jnp.asarray(t.origin_position, dtype),
+        "axis": jnp.asarray(t.axis, dtype),
+        "revolute": jnp.asarray(t.revolute, dtype),
     }
 
 
 def _joint_values(robot: Robot, x):
     """θ-like quantity per moving body from coordinates: mult · x[coord] (no offset)."""
-    coord = np.array([b.coordinate for b in robot.bodies[1:]])
-    mult = np.array([b.multiplier for b in robot.bodies[1:]])
-    return x[coord] * jnp.asarray(mult, x.dtype)
-
-
-def _to_coordinates(robot: Robot, y):
-    """Eᵀ y: sum each moving body's value onto its coordinate, times its multiplier."""
-    coord = np.array([b.coordinate for b in robot.bodies[1:]])
-    mult = jnp.asarray([b.multiplier for b in robot.bodies[1:]], y.dtype)
-    return jnp.zeros(robot.n_q, y.dtype).at[coord].add(mult * y)
-
-
-def _world_inertia(m, h, I, R, p):
-    """The 6×6 spatial inertia about the world origin of a body at pose (R, p).
-
-    I_Oʷ = R I_O Rᵀ + m (|p|² 𝟙 − p pᵀ) + 2 (p·h_w) 𝟙 − p h_wᵀ − h_w pᵀ, h_w = R h,
-    first moment m p + h_w.
-    """
-    hw = R @ h
-    eye = jnp.eye(3, dtype=R.dtype)
-    Iw = R @ I @ R.T + (m * (p @ p) + 2.0 * (p @ hw)) * eye
-    Iw = Iw - m * jnp.outer(p, p) - jnp.outer(p, hw) - jnp.outer(hw, p)
-    X = _skew(m * p + hw)
-    return jnp.block([[Iw, X], [X.T, m * eye]])
+    t = robot.topology
+    return x[t.coordinate] * jnp.asarray(t.multiplier, x.dtype)
 
 
 def _frame_pass(robot: Robot, q):
@@ -153,7 +107,7 @@ def _frame_pass(robot: Robot, q):
     dt = q.dtype
     tree = _static_tree(robot, dt)
     nb = len(robot.bodies)
-    offset = jnp.asarray([b.offset for b in robot.bodies[1:]], dt)
+    offset = jnp.asarray(robot.topology.offset, dt)
     theta = _joint_values(robot, q) + offset
     s, c = sincos(theta)
     xs = (tree["parent"], tree["R0"], tree["p0"], tree["axis"], tree["revolute"])
@@ -167,14 +121,8 @@ def _frame_pass(robot: Robot, q):
     def step(carry, x):
         Rs, ps = carry
         par, R0, p0, a, rev, th, sn, cs, b = x
-        Ro = Rs[par] @ R0
-        po = ps[par] + Rs[par] @ p0
-        aw = Ro @ a
-        K = _skew(a)
-        R = Ro @ (jnp.eye(3, dtype=dt) + rev * (sn * K + (1.0 - cs) * (K @ K)))
-        p = po + (1.0 - rev) * th * aw
-        S = jnp.concatenate([rev * aw, rev * jnp.cross(p, aw) + (1.0 - rev) * aw])
-        return (Rs.at[b].set(R), ps.at[b].set(p)), S
+        R, p, aw = sp.child_frame(Rs[par], ps[par], R0, p0, a, th, rev, cos=cs, sin=sn)
+        return (Rs.at[b].set(R), ps.at[b].set(p)), sp.screw(p, aw, rev)
 
     (Rs, ps), S = jax.lax.scan(step, init, xs)
     return tree, S, Rs, ps
@@ -190,9 +138,9 @@ def _kinematic_pass(robot: Robot, params: RobotParams, q, qd):
     mass, h, I = body_inertias(robot, params)
     rate = _joint_values(robot, qd)
     Sd = S * rate[:, None]
-    V = jnp.asarray(_ancestor_mask(robot), q.dtype) @ Sd
-    cvel = jax.vmap(_mcross)(V, Sd)
-    In = jax.vmap(_world_inertia)(mass[1:], h[1:], I[1:], Rs[1:], ps[1:])
+    V = jnp.asarray(robot.topology.ancestor_mask, q.dtype) @ Sd
+    cvel = jax.vmap(sp.motion_cross)(V, Sd)
+    In = jax.vmap(sp.world_inertia)(mass[1:], h[1:], I[1:], Rs[1:], ps[1:])
     return tree, (S, V, cvel, In), (Rs, ps)
 
 
@@ -201,7 +149,7 @@ def _aba(robot: Robot, params: RobotParams, q, qd, tau_theta):
     dt = q.dtype
     tree, (S, V, cvel, In), _ = _kinematic_pass(robot, params, q, qd)
     nb = len(robot.bodies)
-    pA0 = jax.vmap(lambda V, In: _fcross(V, In @ V))(V, In)
+    pA0 = jax.vmap(lambda V, In: sp.force_cross(V, In @ V))(V, In)
     arm = params.armature
     parent = tree["parent"]
     IA = jnp.zeros((nb, 6, 6), dt).at[1:].set(In)
@@ -249,7 +197,7 @@ def _rnea_theta(robot: Robot, params: RobotParams, q, qd, qdd, *, gravity=True, 
     def outward(A, x):
         b, par, Sb, cb, Vb, Ib, ab = x
         Ab = A[par] + cb + Sb * ab
-        F = Ib @ Ab + _fcross(Vb, Ib @ Vb)
+        F = Ib @ Ab + sp.force_cross(Vb, Ib @ Vb)
         return A.at[b].set(Ab), F
 
     _, F = jax.lax.scan(outward, A0, (bodies, parent, S, cvel, V, In, acc))
@@ -262,18 +210,6 @@ def _rnea_theta(robot: Robot, params: RobotParams, q, qd, qdd, *, gravity=True, 
 
     _, t = jax.lax.scan(inward, Fs, (bodies, parent, S), reverse=True)
     return t + params.armature * acc
-
-
-def _ancestor_mask(robot: Robot) -> np.ndarray:
-    """A[i, j] = 1 when moving body j + 1 is body i + 1 or one of its ancestors."""
-    nm = len(robot.bodies) - 1
-    A = np.zeros((nm, nm))
-    for i in range(nm):
-        b = i + 1
-        while b > 0:
-            A[i, b - 1] = 1.0
-            b = robot.bodies[b].parent
-    return A
 
 
 def _crba_theta(robot: Robot, params: RobotParams, q, *, passed=None):
@@ -291,7 +227,7 @@ def _crba_theta(robot: Robot, params: RobotParams, q, *, passed=None):
 
     _, Ic = jax.lax.scan(inward, Ic, (jnp.arange(1, nb), tree["parent"]), reverse=True)
     F = jnp.einsum("bij,bj->bi", Ic, S)
-    A = jnp.asarray(_ancestor_mask(robot), dt)
+    A = jnp.asarray(robot.topology.ancestor_mask, dt)
     G = (F @ S.T) * A  # G[i, j] = S_j · F_i on and below the diagonal of the tree order
     lower = G + G.T - jnp.diag(jnp.diag(G))
     return lower + jnp.diag(params.armature)
@@ -312,15 +248,15 @@ def looped_inverse_dynamics(robot: Robot, params: RobotParams, q, qd, qdd):
     """Rigid-body τ = M q̈ + C q̇ + G by the looped Newton–Euler passes, shape ``(n,)``
     (no joint damping or friction, as :func:`rbx.robots.rnea`)."""
     q, qd, qdd = jnp.asarray(q), jnp.asarray(qd), jnp.asarray(qdd)
-    return _to_coordinates(robot, _rnea_theta(robot, params, q, qd, qdd))
+    return to_coordinates(robot, _rnea_theta(robot, params, q, qd, qdd))
 
 
 def has_mimic(robot: Robot) -> bool:
     """Whether a coordinate drives several bodies or one with a multiplier ≠ 1 (a
     constant offset θ₀, an MJCF ``ref`` say, leaves the articulated-body recursion exact)."""
     return (
-        any(b.multiplier != 1.0 for b in robot.bodies[1:])
-        or len({b.coordinate for b in robot.bodies[1:]}) != len(robot.bodies) - 1
+        bool(np.any(robot.topology.multiplier != 1.0))
+        or len(set(robot.topology.coordinate.tolist())) != robot.topology.n_moving
     )
 
 
@@ -336,14 +272,14 @@ def looped_forward_dynamics(robot: Robot, params: RobotParams, q, qd, tau):
     tau = jnp.broadcast_to(jnp.asarray(tau, qd.dtype), qd.shape)
     Q = joint_friction_force(robot, params, q, qd) - joint_spring_torque(robot, params, q)
     if not has_mimic(robot):
-        order = np.array([b.coordinate for b in robot.bodies[1:]])
+        order = robot.topology.coordinate
         acc = _aba(robot, params, q, qd, (tau + Q)[order])
         return jnp.zeros_like(qd).at[order].set(acc)
     passed = _kinematic_pass(robot, params, q, qd)  # one pass for M and h
     E = _mimic_matrix(robot, q.dtype)
     M = E.T @ _crba_theta(robot, params, q, passed=passed) @ E
     h = _rnea_theta(robot, params, q, qd, jnp.zeros_like(qd), passed=passed)
-    h = _to_coordinates(robot, h)
+    h = to_coordinates(robot, h)
     return lapack_cholesky_solve(M, tau + Q - h)
 
 
@@ -374,10 +310,7 @@ def looped_link_jacobians(robot: Robot, params: RobotParams, q, *, frame: str = 
         raise ValueError(f"frame must be one of ('space', 'body'), got {frame!r}")
     q = jnp.asarray(q)
     _, S, Rs, ps = _frame_pass(robot, q)
-    A = _ancestor_mask(robot)  # (n_m, n_m): body i+1 is below body j+1
-    lb = np.asarray(robot.link_body)
-    mask = np.zeros((len(lb), A.shape[1]))
-    mask[lb > 0] = A[lb[lb > 0] - 1]
+    mask = robot.topology.link_mask  # (L, n_m): moving body j + 1 carries link l
     cols = jnp.asarray(mask, q.dtype)[:, :, None] * S[None]  # (L, n_m, 6)
     J = jnp.einsum("lbr,bk->lrk", cols, _mimic_matrix(robot, q.dtype))
     if frame == "space":

@@ -19,12 +19,14 @@ into their body, while every link's frame stays addressable for kinematics.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax.numpy as jnp
 import numpy as np
 
 from ..core import Array
 from ..core.internal import System, params_dataclass
+from ._topology import Topology, build_topology
 
 REVOLUTE, PRISMATIC = "revolute", "prismatic"
 
@@ -157,12 +159,15 @@ class Robot:
                 f"robot {self.name!r} has no link {link!r}; links: {', '.join(self.link_names)}"
             ) from None
 
+    @functools.cached_property
+    def topology(self) -> Topology:
+        """The tree's static :class:`~rbx.robots._topology.Topology` (parents, paths,
+        ancestor masks, joint constants, home frames at q = 0), built once per robot."""
+        return build_topology(self.bodies, self.n_q, self.link_body)
+
     def mimic_matrix(self) -> np.ndarray:
         """E with θ = E q + θ₀ over the moving joints, shape ``(n_m, n)``."""
-        E = np.zeros((len(self.bodies) - 1, self.n_q))
-        for b, body in enumerate(self.bodies[1:]):
-            E[b, body.coordinate] = body.multiplier
-        return E
+        return self.topology.mimic.copy()
 
     def replace(self, **changes) -> Robot:
         return dataclasses.replace(self, **changes)

@@ -102,13 +102,6 @@ def _inertia_sum(a, b):
     )
 
 
-def _children(robot: Robot):
-    ch = [[] for _ in robot.bodies]
-    for b, body in enumerate(robot.bodies[1:], start=1):
-        ch[body.parent].append(b)
-    return ch
-
-
 def _geometry(robot: Robot, params: RobotParams, q):
     """World screw axes and spatial inertias of every body (index 0: None)."""
     R, p, axis = body_frames(robot, q)
@@ -131,8 +124,7 @@ def _mass_entries(robot: Robot, params: RobotParams, q, geometry=None):
     for b in range(1, nb):
         bb = robot.bodies[b]
         n_, f_ = fence(_apply_inertia(comp[b], *S[b]), one)
-        j = b
-        while j > 0:
+        for j in robot.topology.path[b]:
             bj = robot.bodies[j]
             Mbj = s.add(s.dot(S[j][0], n_), s.dot(S[j][1], f_))
             w = s.mul(s.const(bb.multiplier * bj.multiplier), Mbj)
@@ -140,7 +132,6 @@ def _mass_entries(robot: Robot, params: RobotParams, q, geometry=None):
             M[k][l] = s.add(M[k][l], w)
             if j != b:
                 M[l][k] = s.add(M[l][k], w)
-            j = bj.parent
         k = bb.coordinate
         M[k][k] = s.add(M[k][k], s.mul(s.const(bb.multiplier**2), arm[b - 1]))
     return M

@@ -36,9 +36,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core import Array
+from . import _spatial as sp
 from ._inertial import body_from_inertial, parameter_names
 from ._lagrangian import _frames, joint_spring_torque
-from ._model import PRISMATIC, Robot, RobotParams
+from ._model import Robot, RobotParams
 from ._recursive import rnea
 
 # ---------------------------------------------------------------------------
@@ -72,11 +73,6 @@ def _body_wrench(pi, w, v, dw, dv):
     return jnp.concatenate([n, f])
 
 
-def _to_body(R, p, w, v):
-    """A twist (or spatial acceleration) at the world origin, in the body frame (R, p)."""
-    return R.T @ w, R.T @ (v + jnp.cross(w, p))
-
-
 def torque_regressor(robot: Robot, params: RobotParams, q, qd, qdd) -> Array:
     """Y(q, q̇, q̈) with τ = Y θ + τ_s (see :func:`motor_torque`; τ_s the joint
     springs' torque, known, not in θ), shape ``(n, P)``.
@@ -94,40 +90,31 @@ def torque_regressor(robot: Robot, params: RobotParams, q, qd, qdd) -> Array:
     dt = jnp.result_type(q, qd, qdd, params.gravity)
     q, qd, qdd = (jnp.asarray(x, dt) for x in (q, qd, qdd))
     R, p, axis = _frames(robot, q)
-    nb = len(robot.bodies) - 1
+    t = robot.topology
+    nb = t.n_moving
     z3 = jnp.zeros(3, dt)
-    V, A, S = [(z3, z3)], [(z3, -jnp.asarray(params.gravity, dt))], [None]
+    V = [jnp.zeros(6, dt)]
+    A = [jnp.concatenate([z3, -jnp.asarray(params.gravity, dt)])]
+    S = [None]
     rd, rdd = [None], [None]
-    for b, body in enumerate(robot.bodies[1:], start=1):
-        rd.append(body.multiplier * qd[body.coordinate])
-        rdd.append(body.multiplier * qdd[body.coordinate])
-        if body.kind == PRISMATIC:
-            Sw, Sv = z3, axis[b]
-        else:
-            Sw, Sv = axis[b], jnp.cross(p[b], axis[b])
-        S.append((Sw, Sv))
-        (w0, v0), (a0, b0) = V[body.parent], A[body.parent]
-        w, v = w0 + rd[b] * Sw, v0 + rd[b] * Sv
-        V.append((w, v))
-        A.append(
-            (
-                a0 + rd[b] * jnp.cross(w, Sw) + rdd[b] * Sw,
-                b0 + rd[b] * (jnp.cross(w, Sv) + jnp.cross(v, Sw)) + rdd[b] * Sv,
-            )
-        )
+    for i in range(nb):
+        b, par = i + 1, t.parent[i + 1]
+        rd.append(float(t.multiplier[i]) * qd[t.coordinate[i]])
+        rdd.append(float(t.multiplier[i]) * qdd[t.coordinate[i]])
+        S.append(sp.screw(p[b], axis[b], t.revolute[i]))
+        V.append(V[par] + rd[b] * S[b])
+        A.append(A[par] + rd[b] * sp.motion_cross(V[b], S[b]) + rdd[b] * S[b])
     zero = jnp.zeros(10, dt)
     blocks = [[zero] * nb for _ in range(robot.n_q)]
     joint = [[jnp.zeros(3 * nb, dt)] for _ in range(robot.n_q)]
     pi0 = jnp.asarray([1.0, 0, 0, 0, 1, 0, 1, 0, 0, 1], dt)
     for b, body in enumerate(robot.bodies[1:], start=1):
-        args = _to_body(R[b], p[b], *V[b]) + _to_body(R[b], p[b], *A[b])
-        Phi = jax.jacfwd(_body_wrench)(pi0, *args)  # (6, 10): exact, F is linear in π
-        k = b
-        while k > 0:
-            Sk = jnp.concatenate(_to_body(R[b], p[b], *S[k]))
+        Vb, Ab = sp.to_body(R[b], p[b], V[b]), sp.to_body(R[b], p[b], A[b])
+        Phi = jax.jacfwd(_body_wrench)(pi0, Vb[:3], Vb[3:], Ab[:3], Ab[3:])  # (6, 10), exact
+        for k in t.path[b]:
+            Sk = sp.to_body(R[b], p[b], S[k])
             kb = robot.bodies[k]
             blocks[kb.coordinate][b - 1] = blocks[kb.coordinate][b - 1] + kb.multiplier * (Sk @ Phi)
-            k = kb.parent
         unit = np.zeros((3, 3 * nb))
         unit[[0, 1, 2], [b - 1, nb + b - 1, 2 * nb + b - 1]] = body.multiplier
         terms = jnp.stack([rd[b], jnp.sign(rd[b]), rdd[b]]) @ jnp.asarray(unit, dt)

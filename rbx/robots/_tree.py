@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._model import PRISMATIC, REVOLUTE, Body, JointLimits, Robot, RobotParams
+from ._topology import host_body_frames
 
 MOVING = ("revolute", "continuous", "prismatic")
 UNSUPPORTED = ("floating", "planar", "spherical", "ball", "free")
@@ -395,44 +396,20 @@ def mass_matrix_diagonal(robot: Robot, mass, com, inertia, armature, q) -> tuple
     s_k = Σ_l m_l r_lk² + tr(I_l) w_lk² + Σ_b E_bk² armature_b ≥ M_kk with
     r_lk = Σ_b |E_bk| (‖c_l − o_b‖ or 1), w_lk = Σ_{b revolute} |E_bk|.
     """
-    bodies = robot.bodies
-    E = robot.mimic_matrix()
-    nb = len(bodies)
-    R, p = [np.eye(3)], [np.zeros(3)]
-    axis, anchor = np.zeros((nb, 3)), np.zeros((nb, 3))
-    rev = np.array([b.kind != PRISMATIC for b in bodies[1:]], float)
-    for i, body in enumerate(bodies[1:], start=1):
-        Ro = R[body.parent] @ body.origin[:3, :3]
-        po = p[body.parent] + R[body.parent] @ body.origin[:3, 3]
-        a = np.asarray(body.axis, float)
-        th = body.multiplier * q[body.coordinate] + body.offset
-        aw = Ro @ a
-        if body.kind == PRISMATIC:
-            R.append(Ro)
-            p.append(po + th * aw)
-        else:
-            K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-            R.append(
-                Ro @ (np.cos(th) * np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * np.outer(a, a))
-            )
-            p.append(po)
-        axis[i], anchor[i] = aw, po
-    above = np.zeros((nb, nb - 1))  # above[b, j]: moving body j + 1 is b or an ancestor of b
-    for b in range(1, nb):
-        above[b] = above[bodies[b].parent]
-        above[b, b - 1] = 1.0
+    t = robot.topology
+    E = t.mimic
+    rev = t.revolute.astype(float)
+    Rb, pb, a = (x[0] for x in host_body_frames(t, np.asarray(q, float)[None]))
+    anchor = pb[1:]  # o_b: on a revolute joint's axis (a prismatic one's is not used)
     lb = np.asarray(robot.link_body)
     off = np.asarray(robot.link_offset)
-    Rl = np.stack([R[b] for b in lb]) @ off[:, :3, :3]
-    pl = np.stack([p[b] for b in lb]) + np.einsum(
-        "lij,lj->li", np.stack([R[b] for b in lb]), off[:, :3, 3]
-    )
+    Rl = Rb[lb] @ off[:, :3, :3]
+    pl = pb[lb] + np.einsum("lij,lj->li", Rb[lb], off[:, :3, 3])
     c = pl + np.einsum("lij,lj->li", Rl, com)
     Iw = Rl @ inertia @ np.swapaxes(Rl, -1, -2)
-    d = c[:, None, :] - anchor[None, 1:, :]  # (L, n_m, 3)
-    a = axis[1:]
+    d = c[:, None, :] - anchor[None, :, :]  # (L, n_m, 3)
     v_b = rev[None, :, None] * np.cross(a[None], d) + (1 - rev)[None, :, None] * a[None]
-    mask = above[lb]  # (L, n_m)
+    mask = t.link_mask  # (L, n_m)
     v = np.einsum("lb,lbi,bk->lki", mask, v_b, E)
     w = np.einsum("lb,b,bi,bk->lki", mask, rev, a, E)
     arm = (E**2).T @ armature
