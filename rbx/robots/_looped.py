@@ -128,14 +128,15 @@ def _frame_pass(robot: Robot, q):
     return tree, S, Rs, ps
 
 
-def _kinematic_pass(robot: Robot, params: RobotParams, q, qd):
+def _kinematic_pass(robot: Robot, params: RobotParams, q, qd, inertias=None):
     """World poses, screw axes S_b, twists V_b = Σ_{j on the path to b} S_j θ̇_j,
     velocity-product accelerations c_b = V_b × S_b θ̇_b and world inertias of every
     moving body (stacked over bodies, body b at index b − 1): the frames from
     :func:`_frame_pass`, the rest vectorised over the bodies (the ancestor sum as a
-    product with the static ancestor mask)."""
+    product with the static ancestor mask). ``inertias``: (m ``(B,)``, h ``(B, 3)``,
+    I_O ``(B, 3, 3)``) of every body in its frame, if not those of ``params``."""
     tree, S, Rs, ps = _frame_pass(robot, q)
-    mass, h, I = body_inertias(robot, params)
+    mass, h, I = body_inertias(robot, params) if inertias is None else inertias
     rate = _joint_values(robot, qd)
     Sd = S * rate[:, None]
     V = jnp.asarray(robot.topology.ancestor_mask, q.dtype) @ Sd
@@ -182,25 +183,37 @@ def _aba(robot: Robot, params: RobotParams, q, qd, tau_theta):
     return acc
 
 
-def _rnea_theta(robot: Robot, params: RobotParams, q, qd, qdd, *, gravity=True, passed=None):
-    """Looped Newton–Euler: joint-space forces S_b·F_b (+ a_b θ̈_b) per moving body
-    (``passed``: the kinematic pass at (q, q̇), if already made)."""
+def _newton_euler_outward(robot: Robot, params: RobotParams, q, qd, qdd, *, gravity, passed):
+    """The outward Newton–Euler pass: spatial accelerations A_b = A_p + c_b + S_b θ̈_b
+    (A_base = (0, −g)) and body wrenches F_b = 𝕀_b A_b + V_b ×* 𝕀_b V_b, ``(n_m, 6)`` each,
+    with the kinematic pass they used."""
     dt = q.dtype
-    tree, (S, V, cvel, In), _ = passed or _kinematic_pass(robot, params, q, qd)
+    passed = passed or _kinematic_pass(robot, params, q, qd)
+    tree, (S, V, cvel, In), _ = passed
     nb = len(robot.bodies)
     acc = _joint_values(robot, qdd)
-    parent = tree["parent"]
     g = params.gravity.astype(dt) if gravity else jnp.zeros(3, dt)
     A0 = (jnp.zeros((nb, 6), dt) + _zero_like(q)).at[0, 3:].set(-g)
-    bodies = jnp.arange(1, nb)
 
     def outward(A, x):
         b, par, Sb, cb, Vb, Ib, ab = x
         Ab = A[par] + cb + Sb * ab
         F = Ib @ Ab + sp.force_cross(Vb, Ib @ Vb)
-        return A.at[b].set(Ab), F
+        return A.at[b].set(Ab), (Ab, F)
 
-    _, F = jax.lax.scan(outward, A0, (bodies, parent, S, cvel, V, In, acc))
+    xs = (jnp.arange(1, nb), tree["parent"], S, cvel, V, In, acc)
+    _, (A, F) = jax.lax.scan(outward, A0, xs)
+    return passed, A, F
+
+
+def _rnea_theta(robot: Robot, params: RobotParams, q, qd, qdd, *, gravity=True, passed=None):
+    """Looped Newton–Euler: joint-space forces S_b·F_b (+ a_b θ̈_b) per moving body
+    (``passed``: the kinematic pass at (q, q̇), if already made)."""
+    dt = q.dtype
+    passed, _, F = _newton_euler_outward(robot, params, q, qd, qdd, gravity=gravity, passed=passed)
+    tree, (S, *_), _ = passed
+    nb = len(robot.bodies)
+    bodies = jnp.arange(1, nb)
     Fs = jnp.zeros((nb, 6), dt).at[1:].set(F)
 
     def inward(Fs, x):
@@ -208,8 +221,17 @@ def _rnea_theta(robot: Robot, params: RobotParams, q, qd, qdd, *, gravity=True, 
         Fb = Fs[b]
         return Fs.at[par].add(Fb), Sb @ Fb
 
-    _, t = jax.lax.scan(inward, Fs, (bodies, parent, S), reverse=True)
-    return t + params.armature * acc
+    _, t = jax.lax.scan(inward, Fs, (bodies, tree["parent"], S), reverse=True)
+    return t + params.armature * _joint_values(robot, qdd)
+
+
+def newton_euler_motion(robot: Robot, params: RobotParams, q, qd, qdd):
+    """What the Newton–Euler wrenches act on, for the regressor: the world pose (R_b, p_b),
+    screw axis S_b, twist V_b and spatial acceleration A_b (gravity included) of every
+    moving body, stacked ``(n_m, …)``; F_b = 𝕀_b A_b + V_b ×* 𝕀_b V_b is linear in 𝕀_b."""
+    passed, A, _ = _newton_euler_outward(robot, params, q, qd, qdd, gravity=True, passed=None)
+    _, (S, V, _, _), (Rs, ps) = passed
+    return Rs[1:], ps[1:], S, V, A
 
 
 def _crba_theta(robot: Robot, params: RobotParams, q, *, passed=None):

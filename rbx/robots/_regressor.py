@@ -35,10 +35,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core import Array
+from ..core import Array, eager_jit
 from . import _spatial as sp
 from ._inertial import body_from_inertial, parameter_names
-from ._lagrangian import _frames, joint_spring_torque
+from ._lagrangian import joint_spring_torque
+from ._looped import newton_euler_motion
 from ._model import Robot, RobotParams
 from ._recursive import rnea
 
@@ -60,12 +61,11 @@ def motor_torque(robot: Robot, params: RobotParams, q, qd, qdd) -> Array:
     return tau + E.T @ (params.damping * rate + params.friction * jnp.sign(rate)) + spring
 
 
-def _body_wrench(pi, w, v, dw, dv):
-    """F = 𝕀 A + V ×* 𝕀 V in the body frame for π ``(10,)``: (n, f) stacked, ``(6,)``.
-
-    𝕀 (ω, v) = (I ω + h × v, m v − h × ω) (momentum about the body origin).
-    """
+def _body_wrench(pi, V, A):
+    """F = 𝕀 A + V ×* 𝕀 V ``(6,)`` in the body frame, for π ``(10,)`` and the body-frame
+    twist V and acceleration A ``(6,)`` (𝕀 (ω, v) = (I ω + h × v, m v − h × ω))."""
     m, h, I = body_from_inertial(pi)
+    w, v, dw, dv = V[:3], V[3:], A[:3], A[3:]
     Lw = I @ w + jnp.cross(h, v)
     Lv = m * v - jnp.cross(h, w)
     n = I @ dw + jnp.cross(h, dv) + jnp.cross(w, Lw) + jnp.cross(v, Lv)
@@ -73,53 +73,40 @@ def _body_wrench(pi, w, v, dw, dv):
     return jnp.concatenate([n, f])
 
 
+@eager_jit
 def torque_regressor(robot: Robot, params: RobotParams, q, qd, qdd) -> Array:
     """Y(q, q̇, q̈) with τ = Y θ + τ_s (see :func:`motor_torque`; τ_s the joint
     springs' torque, known, not in θ), shape ``(n, P)``.
 
-    Recursive Newton–Euler: world twists V_b = V_p + S_b θ̇_b and spatial
-    accelerations A_b = A_p + (V_b × S_b) θ̇_b + S_b θ̈_b (A_base = (0, −g)),
-    taken to each body's frame; the body wrench F_b = 𝕀_b A_b + V_b ×* 𝕀_b V_b is
-    linear in π_b, F_b = Φ_b π_b with Φ_b = ∂F_b/∂π_b (forward-mode autodiff,
-    exact), and τ_k = Σ_{b ⪰ k} S_k⁽ᵇ⁾ · Φ_b π_b over the bodies b at or below
-    joint k, S_k⁽ᵇ⁾ the screw of k in b's frame; the joint terms add
-    θ̈, θ̇ and sign θ̇ columns, all mapped by Eᵀ. Only ``params.gravity`` is used.
+    From the looped Newton–Euler pass (:mod:`rbx.robots._looped`): the world twists
+    V_b and spatial accelerations A_b (A_base = (0, −g)) do not depend on θ, and each
+    body's wrench F_b = 𝕀_b A_b + V_b ×* 𝕀_b V_b, in its own frame, is linear in its π_b,
+    F_b = Φ_b π_b with Φ_b = ∂F_b/∂π_b ``(6, 10)`` (forward-mode autodiff, exact); the
+    joint force of body k is S_k · Σ_{b ⪰ k} F_b over its subtree (F_b taken to world
+    coordinates), so
+
+        Y_θ[k, b] = [b ⪰ k] S_k · Φ_b,   Y = Eᵀ [Y_θ | diag(θ̇) | diag(sign θ̇) | diag(θ̈)]
+
+    (the damping, friction and armature columns). Only ``params.gravity`` is used.
     Batch over states with ``jax.vmap``; :func:`stacked_regressor` does it jitted.
     """
     q = jnp.asarray(q)
     dt = jnp.result_type(q, qd, qdd, params.gravity)
     q, qd, qdd = (jnp.asarray(x, dt) for x in (q, qd, qdd))
-    R, p, axis = _frames(robot, q)
     t = robot.topology
-    nb = t.n_moving
-    z3 = jnp.zeros(3, dt)
-    V = [jnp.zeros(6, dt)]
-    A = [jnp.concatenate([z3, -jnp.asarray(params.gravity, dt)])]
-    S = [None]
-    rd, rdd = [None], [None]
-    for i in range(nb):
-        b, par = i + 1, t.parent[i + 1]
-        rd.append(float(t.multiplier[i]) * qd[t.coordinate[i]])
-        rdd.append(float(t.multiplier[i]) * qdd[t.coordinate[i]])
-        S.append(sp.screw(p[b], axis[b], t.revolute[i]))
-        V.append(V[par] + rd[b] * S[b])
-        A.append(A[par] + rd[b] * sp.motion_cross(V[b], S[b]) + rdd[b] * S[b])
-    zero = jnp.zeros(10, dt)
-    blocks = [[zero] * nb for _ in range(robot.n_q)]
-    joint = [[jnp.zeros(3 * nb, dt)] for _ in range(robot.n_q)]
-    pi0 = jnp.asarray([1.0, 0, 0, 0, 1, 0, 1, 0, 0, 1], dt)
-    for b, body in enumerate(robot.bodies[1:], start=1):
-        Vb, Ab = sp.to_body(R[b], p[b], V[b]), sp.to_body(R[b], p[b], A[b])
-        Phi = jax.jacfwd(_body_wrench)(pi0, Vb[:3], Vb[3:], Ab[:3], Ab[3:])  # (6, 10), exact
-        for k in t.path[b]:
-            Sk = sp.to_body(R[b], p[b], S[k])
-            kb = robot.bodies[k]
-            blocks[kb.coordinate][b - 1] = blocks[kb.coordinate][b - 1] + kb.multiplier * (Sk @ Phi)
-        unit = np.zeros((3, 3 * nb))
-        unit[[0, 1, 2], [b - 1, nb + b - 1, 2 * nb + b - 1]] = body.multiplier
-        terms = jnp.stack([rd[b], jnp.sign(rd[b]), rdd[b]]) @ jnp.asarray(unit, dt)
-        joint[body.coordinate].append(terms)
-    return jnp.stack([jnp.concatenate(blocks[c] + [sum(joint[c])]) for c in range(robot.n_q)])
+    nm = t.n_moving
+    R, p, S, V, A = newton_euler_motion(robot, params, q, qd, qdd)
+    to_body = jax.vmap(sp.to_body)
+    Vb, Ab = to_body(R, p, V), to_body(R, p, A)
+    Phi = jax.vmap(jax.jacfwd(_body_wrench), in_axes=(None, 0, 0))(jnp.zeros(10, dt), Vb, Ab)
+    Phi = jax.vmap(sp.wrench_to_world)(R, p, Phi)  # (n_m, 6, 10) in world coordinates
+    mask = jnp.asarray(t.ancestor_mask, dt)  # [b, k]: body k + 1 is body b + 1 or above it
+    Y_theta = jnp.einsum("bk,ki,bij->kbj", mask, S, Phi).reshape(nm, 10 * nm)
+    E = jnp.asarray(t.mimic, dt)
+    mult = jnp.asarray(t.multiplier, dt)
+    rate, acc = qd[t.coordinate] * mult, qdd[t.coordinate] * mult
+    joint = jnp.concatenate([jnp.diag(rate), jnp.diag(jnp.sign(rate)), jnp.diag(acc)], 1)
+    return E.T @ jnp.concatenate([Y_theta, joint], 1)
 
 
 @functools.lru_cache(maxsize=32)

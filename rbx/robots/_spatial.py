@@ -135,3 +135,10 @@ def to_body(R, p, V):
     (Rᵀ ω, Rᵀ (v + ω × p)), ``(6,)``."""
     w, v = V[:3], V[3:]
     return jnp.concatenate([R.T @ w, R.T @ (v + jnp.cross(w, p))])
+
+
+def wrench_to_world(R, p, F):
+    """A wrench (n, f) in the body frame (R, p) in world coordinates, moment about the
+    world origin: (R n + p × R f, R f); ``F`` ``(6,)`` or ``(6, k)`` (k wrenches)."""
+    n, f = R @ F[:3], R @ F[3:]
+    return jnp.concatenate([n + jnp.cross(p, f, axis=0), f])
