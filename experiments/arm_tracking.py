@@ -97,9 +97,10 @@ def _controllers(cfg: Config, system, ref, dtype) -> dict:
     }
 
 
-def compute(cfg: Config, *, dtype="float64", progress=None, log=None) -> TrackingResult:
+def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> TrackingResult:
     """Both controllers, with ideal actuators and with the motors' envelopes (vmapped)."""
-    del log
+    ctx = rbx.run.Context() if ctx is None else ctx
+    dtype, progress = ctx.dtype, ctx.progress
     system, base, one = _system(), cfg.system.build_params(), cfg.motor.build()
     motor = jax.tree.map(lambda x: jnp.full((2,), x, dtype), one)
     params = rbx.actuation.WithRotor(base, motor)  # the rotor inertia is the same in both cases
@@ -208,11 +209,6 @@ def figures(r: TrackingResult, run: rbx.run.Run):
     """tracking.png and torque_speed.png."""
     run.save_figure(_tracking_figure(r), "tracking.png")
     run.save_figure(_torque_speed_figure(r), "torque_speed.png")
-
-
-def run(cfg: Config, run: rbx.run.Run) -> dict:
-    r = compute(cfg, dtype=run.dtype, progress=run.progress)
-    figures(r, run)
     run.save_arrays(
         "tracking.npz",
         t=r.t,
@@ -224,4 +220,3 @@ def run(cfg: Config, run: rbx.run.Run) -> dict:
             for k in ("q", "qd", "tau")
         },
     )
-    return summarize(r)

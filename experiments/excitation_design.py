@@ -116,8 +116,10 @@ def _score(cfg: Config, system, param, theta, c, t, q_limits, qdmax, taumax, see
     return score, (np.asarray(q), np.asarray(qd), tau.reshape(-1, system.n_q))
 
 
-def compute(cfg: Config, *, dtype="float64", seed: int = 0) -> ExcitationResult:
+def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> ExcitationResult:
     """Optimise the excitation from a perturbed sine and score both against the sine."""
+    ctx = rbx.run.Context() if ctx is None else ctx
+    dtype, seed = ctx.dtype, ctx.seed
     system = cfg.system.system
     base = cfg.system.build_params()
     n = system.n_q
@@ -220,15 +222,9 @@ def figures(r: ExcitationResult, run: rbx.run.Run):
     """excitation.png (q, q̇, τ against the limits) and uncertainty.png (LS std per parameter)."""
     run.save_figure(_trajectory_figure(r), "excitation.png")
     run.save_figure(_uncertainty_figure(r), "uncertainty.png")
-
-
-def run(cfg: Config, run: rbx.run.Run) -> dict:
-    r = compute(cfg, dtype=run.dtype, seed=run.seed)
-    figures(r, run)
     run.save_arrays(
         "trajectories.npz",
         t=r.t,
         **{f"{k}_q": v[0] for k, v in r.trajectories.items()},
         loss=r.loss,
     )
-    return summarize(r)

@@ -589,8 +589,10 @@ def _filter_sweep(cfg, model, train, use, eval_windows):
     return sweep
 
 
-def compute(cfg: Config, *, seed: int = 0, dtype="float64", log=None, progress=None):
+def compute(cfg: Config, ctx: rbx.run.Context | None = None):
     """Load or simulate the data, fit every variant per fold, predict the held-out recordings."""
+    ctx = rbx.run.Context() if ctx is None else ctx
+    dtype, seed, log = ctx.dtype, ctx.seed, ctx.log
     t_start = time.perf_counter()
     model = _model(cfg, seed)
     train, tests = _recordings(cfg, model, seed)
@@ -599,9 +601,14 @@ def compute(cfg: Config, *, seed: int = 0, dtype="float64", log=None, progress=N
     sets = {"+".join(use): use for use in folds.values()}
     if cfg.joint_fit:
         sets.setdefault("+".join(train), tuple(train))
-    if progress is not None:
-        progress.total = len(sets) * len(variants)
-    ee, fits = _fit_all(cfg, model, variants, train, sets, dtype, progress)
+    bar = (
+        ctx.progress(len(sets) * len(variants), desc="identify", unit="fit")
+        if ctx.progress
+        else None
+    )
+    ee, fits = _fit_all(cfg, model, variants, train, sets, dtype, bar)
+    if bar is not None:
+        bar.close()
     fit_time = time.perf_counter() - t_start
     refs = {k: _reference_model(cfg, model, k, t) for k, t in cfg.references.items()}
     eval_windows = {
@@ -811,16 +818,9 @@ def summarize(r: IdentifyResult) -> dict:
 # ---------------------------------------------------------------------- run
 
 
-def figures(r: IdentifyResult, run: rbx.run.Run, metrics: dict | None = None):
-    selection = (metrics or {}).get("model_selection")
-    _identify_figures.all_figures(r, run, selection)
-
-
-def run(cfg: Config, run: rbx.run.Run) -> dict:
-    prog = run.progress(1, desc="identify", unit="fit")
-    r = compute(cfg, seed=run.seed, dtype=run.dtype, log=run.log, progress=prog)
-    prog.close()
+def figures(r: IdentifyResult, run: rbx.run.Run):
+    """The figures of :mod:`experiments._identify_figures` and estimates.json (each fold's
+    estimates and errors)."""
     metrics = summarize(r)
+    _identify_figures.all_figures(r, run, metrics.get("model_selection"))
     run.save_json("estimates.json", metrics["folds"])
-    figures(r, run, metrics)
-    return metrics

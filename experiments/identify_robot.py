@@ -139,8 +139,10 @@ def _design(cfg: Config, robot, prior, basis, limits, seed, steps, spread):
     return c, scores
 
 
-def compute(cfg: Config, *, dtype="float64", seed: int = 0) -> RobotIdentification:
+def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> RobotIdentification:
     """Design, measure (MuJoCo), fit, and predict a held-out trajectory."""
+    ctx = rbx.run.Context() if ctx is None else ctx
+    dtype, seed = ctx.dtype, ctx.seed
     if str(np.dtype(dtype)) != "float64":
         raise rbx.run.ConfigError("precision: identify_robot needs float64 (rank decisions)")
     text, robot = _robot(cfg)
@@ -296,11 +298,6 @@ def figures(r: RobotIdentification, run: rbx.run.Run):
     run.save_figure(_singular_value_figure(r), "singular_values.png")
     run.save_figure(_interval_figure(r), "base_parameters.png")
     run.save_figure(_held_out_figure(r), "held_out_torque.png")
-
-
-def run(cfg: Config, run: rbx.run.Run) -> dict:
-    r = compute(cfg, dtype=run.dtype, seed=run.seed)
-    figures(r, run)
     run.save_arrays(
         "identification.npz",
         **{f"measured_{k}": v for k, v in r.measured.items()},
@@ -309,4 +306,3 @@ def run(cfg: Config, run: rbx.run.Run) -> dict:
         beta_truth=r.truth_beta,
         theta_consistent=np.asarray(r.fit.theta_consistent),
     )
-    return summarize(r)

@@ -77,9 +77,11 @@ def _targets(cfg: Config, key, lo, hi, dtype):
     return jnp.concatenate([P_ok, d * rad])
 
 
-def compute(cfg: Config, *, dtype="float64", seed=0, log=None) -> IKSweepResult:
+def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> IKSweepResult:
     """Solve every target with :func:`rbx.kinematics.ik_dls_batch`; time the first and a
     second (steady-state) call."""
+    ctx = rbx.run.Context() if ctx is None else ctx
+    dtype, seed, log = ctx.dtype, ctx.seed, ctx.log
     lo, hi = cfg.limits.lower.astype(dtype), cfg.limits.upper.astype(dtype)
     q0 = 0.5 * (lo + hi) if cfg.initial_guess is None else np.asarray(cfg.initial_guess, dtype)
     P = _targets(cfg, jax.random.PRNGKey(seed), lo, hi, dtype)
@@ -194,11 +196,6 @@ def figures(r: IKSweepResult, run: rbx.run.Run):
     )
     fig.tight_layout()
     run.save_figure(fig, "ik_sweep.png")
-
-
-def run(cfg: Config, run: rbx.run.Run) -> dict:
-    r = compute(cfg, dtype=run.dtype, seed=run.seed, log=run.log)
-    figures(r, run)
     run.save_arrays(
         "ik_sweep.npz",
         targets=r.targets,
@@ -208,4 +205,3 @@ def run(cfg: Config, run: rbx.run.Run) -> dict:
         error=r.error,
         reachable=r.reachable,
     )
-    return summarize(r)

@@ -325,11 +325,13 @@ def _candidate_search(cfg, system, base, q_min, rate_tol, dtype, b) -> dict:
     return out
 
 
-def compute(cfg: Config, *, dtype="float64", progress=None, log=None, store=None) -> LyapunovResult:
+def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> LyapunovResult:
     """The LaSalle sweep, the upright probe, sample rates and the candidate search.
 
     ``store(label)``: the LaSalle sweep's checkpoint (:meth:`rbx.run.Run.sweep_store`).
     """
+    ctx = rbx.run.Context() if ctx is None else ctx
+    dtype, log, progress, store = ctx.dtype, ctx.log, ctx.progress, ctx.store
     dtype = np.dtype(dtype)
     system, base = cfg.system.system, cfg.system.build_params()
     J = float(pendulum.inertia(base))
@@ -615,14 +617,6 @@ def figures(r: LyapunovResult, run: rbx.run.Run):
     run.save_figure(_convergence_figure(r), "convergence_time.png")
     run.save_figure(_samples_figure(r), "lyapunov_V.png")
     run.save_figure(_candidates_figure(r), "candidates.png")
-
-
-# ------------------------------------------------------------------ experiment
-
-
-def run(cfg: Config, run: rbx.run.Run) -> dict:
-    r = compute(cfg, dtype=run.dtype, progress=run.progress, log=run.log, store=run.sweep_store)
-    figures(r, run)
     for name, (cex, _) in r.candidates.items():
         run.save_arrays(
             f"counterexamples_{name.replace(':', '_')}.npz",
@@ -645,4 +639,6 @@ def run(cfg: Config, run: rbx.run.Run) -> dict:
         max_vdot=r.carry["max_vdot"],
         max_increase=r.carry["max_increase"],
     )
-    return summarize(r)
+
+
+# ------------------------------------------------------------------ experiment

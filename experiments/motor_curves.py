@@ -117,8 +117,10 @@ def inside_envelope(tau, lower, upper, *, tol=1e-9):
     return (tau >= lower - tol) & (tau <= upper + tol)
 
 
-def compute(cfg: Config, *, dtype="float64", progress=None, log=None) -> MotorCurvesResult:
+def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> MotorCurvesResult:
     """Each actuator's own demand, its envelope there, and its closed-loop swing-up."""
+    ctx = rbx.run.Context() if ctx is None else ctx
+    dtype, log = ctx.dtype, ctx.log
     base = cfg.system.build_params()
     names = [IDEAL] + [a.name for a in cfg.actuators]
     motors = [rbx.actuation.DCMotor(stall_torque=math.inf, no_load_speed=math.inf)]
@@ -286,11 +288,6 @@ def figures(r: MotorCurvesResult, run: rbx.run.Run):
     """torque_speed_envelopes.png and ak80_6_gear_ratio.png."""
     run.save_figure(_envelopes_figure(r), "torque_speed_envelopes.png")
     run.save_figure(_gear_ratio_figure(r), "ak80_6_gear_ratio.png")
-
-
-def run(cfg: Config, run: rbx.run.Run) -> dict:
-    r = compute(cfg, dtype=run.dtype, progress=run.progress, log=run.log)
-    figures(r, run)
     run.save_arrays(
         "motor_curves.npz",
         names=np.asarray(r.names),
@@ -306,4 +303,3 @@ def run(cfg: Config, run: rbx.run.Run) -> dict:
         feasible=r.feasible,
         gear_ratios=r.gear_ratios,
     )
-    return summarize(r)

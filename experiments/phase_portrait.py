@@ -200,6 +200,7 @@ class PortraitResult(NamedTuple):
     separatrix_rate: float | None
     trajectory_samples: int
     coordinate_names: tuple = ()
+    wrap: bool = False
 
 
 # ------------------------------------------------------------------ compute
@@ -276,7 +277,7 @@ def _model(cfg: Config, dtype):
     return system, base, kind, q_min, rbx.analysis.energy_barrier(system, base, q_min)
 
 
-def compute(cfg: Config, *, dtype="float64", progress=None, log=None, store=None) -> PortraitResult:
+def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> PortraitResult:
     """Basins, sample trajectories, energies and the vector field of ``cfg``.
 
     ``progress(total, desc=, unit=)`` and ``log(message)`` are optional
@@ -284,6 +285,8 @@ def compute(cfg: Config, *, dtype="float64", progress=None, log=None, store=None
     ``store(label)`` gives the basin sweep its checkpoint
     (:meth:`rbx.run.Run.sweep_store`).
     """
+    ctx = rbx.run.Context() if ctx is None else ctx
+    dtype, log, progress, store = ctx.dtype, ctx.log, ctx.progress, ctx.store
     dtype = np.dtype(dtype)
     system, base, kind, q_min, barrier = _model(cfg, dtype)
     n = system.n_q
@@ -350,6 +353,7 @@ def compute(cfg: Config, *, dtype="float64", progress=None, log=None, store=None
         separatrix_rate=rate,
         trajectory_samples=n_draw,
         coordinate_names=system.coordinate_names,
+        wrap=cfg.wrap,
     )
 
 
@@ -502,18 +506,11 @@ def _energy_figure(r: PortraitResult):
     return fig
 
 
-def figures(r: PortraitResult, run: rbx.run.Run, *, wrap: bool = False):
-    """phase_portrait.png (basins, field, trajectories) and energy.png."""
-    run.save_figure(_portrait_figure(r, wrap), "phase_portrait.png")
+def figures(r: PortraitResult, run: rbx.run.Run):
+    """phase_portrait.png (basins, field, trajectories; angles wrapped to (−π, π] with
+    ``wrap``), energy.png, basins.npz and trajectories.npz."""
+    run.save_figure(_portrait_figure(r, r.wrap), "phase_portrait.png")
     run.save_figure(_energy_figure(r), "energy.png")
-
-
-# ------------------------------------------------------------------ experiment
-
-
-def run(cfg: Config, run: rbx.run.Run) -> dict:
-    r = compute(cfg, dtype=run.dtype, progress=run.progress, log=run.log, store=run.sweep_store)
-    figures(r, run, wrap=cfg.wrap)
     run.save_arrays(
         "basins.npz",
         q=r.qs,
@@ -525,4 +522,6 @@ def run(cfg: Config, run: rbx.run.Run) -> dict:
         energy_final=r.e_final,
     )
     run.save_arrays("trajectories.npz", t=r.traj.t[0, 0], q=r.traj.q, qd=r.traj.qd)
-    return summarize(r)
+
+
+# ------------------------------------------------------------------ experiment

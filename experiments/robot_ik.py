@@ -152,8 +152,10 @@ def _solve_case(cfg: Config, spec: str, link: str, rng, dtype, log) -> IKCase:
     return IKCase(spec, link, q_star, res.q, res.status, res.iterations, dp, dr, first, steady)
 
 
-def compute(cfg: Config, *, dtype="float64", seed=0, log=None) -> RobotIKResult:
+def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> RobotIKResult:
     """Draw targets and solve every (robot, link) case of ``cfg``."""
+    ctx = rbx.run.Context() if ctx is None else ctx
+    dtype, seed, log = ctx.dtype, ctx.seed, ctx.log
     rng = np.random.default_rng(seed)
     cases = [_solve_case(cfg, spec, link, rng, dtype, log) for spec, link in cfg.cases]
     return RobotIKResult(cases, cfg.success_position_m, cfg.success_rotation_rad)
@@ -264,14 +266,8 @@ def figures(r: RobotIKResult, run: rbx.run.Run):
     run.save_figure(_success_figure(r), "ik_success.png")
     run.save_figure(_iterations_figure(r), "ik_iterations.png")
     run.save_figure(_errors_figure(r), "ik_errors.png")
-
-
-def run(cfg: Config, run: rbx.run.Run) -> dict:
-    r = compute(cfg, dtype=run.dtype, seed=run.seed, log=run.log)
-    figures(r, run)
     arrays = {}
     for i, c in enumerate(r.cases):
         for f in ("q_target", "q", "status", "iterations", "position_error", "rotation_error"):
             arrays[f"case{i}_{f}"] = getattr(c, f)
     run.save_arrays("robot_ik.npz", **arrays)
-    return summarize(r)

@@ -166,8 +166,10 @@ def _trapezoid(t, power):
     return np.concatenate([[0.0], np.cumsum(0.5 * np.diff(t) * (power[1:] + power[:-1]))])
 
 
-def compute(cfg: Config, *, dtype="float64", log=None) -> RobotSimResult:
+def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> RobotSimResult:
     """Roll the work-augmented system out from (q0, q̇0, W = 0); energies and the balance."""
+    ctx = rbx.run.Context() if ctx is None else ctx
+    dtype, log = ctx.dtype, ctx.log
     robot = load_robot(cfg.robot)
     n = robot.n_q
     params = robot_params(cfg, robot, dtype)
@@ -291,10 +293,4 @@ def figures(r: RobotSimResult, run: rbx.run.Run):
     """energy_balance.png (E, W, E + W; residual on a log axis) and joint_angles.png."""
     run.save_figure(_energy_figure(r), "energy_balance.png")
     run.save_figure(_joints_figure(r), "joint_angles.png")
-
-
-def run(cfg: Config, run: rbx.run.Run) -> dict:
-    r = compute(cfg, dtype=run.dtype, log=run.log)
-    figures(r, run)
     run.save_arrays("trajectory.npz", **r.arrays)
-    return summarize(r)

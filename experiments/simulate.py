@@ -98,9 +98,10 @@ def _energies(system, params, tr):
     return np.asarray(T), np.asarray(V)
 
 
-def compute(cfg: Config, *, dtype="float64", log=None, progress=None) -> SimulateResult:
+def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> SimulateResult:
     """Damped and undamped rollouts from (q0, q̇0), their energies and the drift."""
-    del progress
+    ctx = rbx.run.Context() if ctx is None else ctx
+    dtype, log = ctx.dtype, ctx.log
     system, module = cfg.system.system, cfg.system.module
     params = cfg.system.build_params()
     q0, qd0 = jnp.asarray(cfg.q0, dtype), jnp.asarray(cfg.qd0, dtype)
@@ -232,10 +233,4 @@ def figures(r: SimulateResult, run: rbx.run.Run):
     run.save_figure(_energy_figure(r), "energy.png")
     if r.has_fk:
         run.save_figure(_end_effector_figure(r), "end_effector_path.png")
-
-
-def run(cfg: Config, run: rbx.run.Run) -> dict:
-    r = compute(cfg, dtype=run.dtype, log=run.log)
-    figures(r, run)
     run.save_arrays("trajectory.npz", **r.arrays)
-    return summarize(r)

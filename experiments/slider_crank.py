@@ -49,8 +49,10 @@ class SliderCrankResult(NamedTuple):
     q3_newton: np.ndarray
 
 
-def compute(cfg: Config, *, dtype="float64") -> SliderCrankResult:
+def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> SliderCrankResult:
     """Closed forms and the generic closed-chain tools over q1 ∈ [−π, π]."""
+    ctx = rbx.run.Context() if ctx is None else ctx
+    dtype = ctx.dtype
     params = sc.Params(l1=cfg.l1, l2=cfg.l2)
     q1 = jnp.linspace(-jnp.pi, jnp.pi, cfg.points, dtype=dtype)
 
@@ -147,11 +149,5 @@ def figures(r: SliderCrankResult, run: rbx.run.Run):
     )
     fig.tight_layout()
     run.save_figure(fig, "slider_crank.png")
-
-
-def run(cfg: Config, run: rbx.run.Run) -> dict:
-    r = compute(cfg, dtype=run.dtype)
-    figures(r, run)
     arrays = {k: v for k, v in r._asdict().items() if k != "cfg"}
     run.save_arrays("slider_crank.npz", **arrays)
-    return summarize(r)

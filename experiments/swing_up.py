@@ -112,8 +112,10 @@ def _rollout(cfg: Config, base, motor, u, b):
     )
 
 
-def compute(cfg: Config, *, dtype="float64", progress=None, log=None) -> SwingUpResult:
+def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> SwingUpResult:
     """The nominal swing-up and the success map over torque limit × damping."""
+    ctx = rbx.run.Context() if ctx is None else ctx
+    dtype, log, progress = ctx.dtype, ctx.log, ctx.progress
     base, motor = cfg.system.build_params(), cfg.motor.build()
     mgl = base.mass * base.gravity * base.length
     J = float(pendulum.inertia(base))
@@ -277,11 +279,6 @@ def figures(r: SwingUpResult, run: rbx.run.Run):
     run.save_figure(_trajectory_figure(r), "swing_up_trajectory.png")
     run.save_figure(_phase_figure(r), "swing_up_phase.png")
     run.save_figure(_success_figure(r), "success_map.png")
-
-
-def run(cfg: Config, run: rbx.run.Run) -> dict:
-    r = compute(cfg, dtype=run.dtype, progress=run.progress, log=run.log)
-    figures(r, run)
     run.save_arrays(
         "swing_up.npz",
         torque_limit=r.torque_limits,
@@ -292,4 +289,3 @@ def run(cfg: Config, run: rbx.run.Run) -> dict:
         qd_peak=r.qd_peak,
         **{f"nominal_{k}": v for k, v in r.nominal.items()},
     )
-    return summarize(r)

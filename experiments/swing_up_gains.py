@@ -152,7 +152,9 @@ def _rollout_q(cfg, s, g):
     return np.asarray(tr.t), np.asarray(tr.q[:, 0])
 
 
-def compute(cfg: Config, *, log=print) -> SwingUpGainsResult:
+def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> SwingUpGainsResult:
+    ctx = rbx.run.Context() if ctx is None else ctx
+    log = ctx.log
     s = setup(cfg)
     cost = controller_cost(cfg, s)
     t = time.perf_counter()
@@ -288,10 +290,6 @@ def figures(r: SwingUpGainsResult, run: rbx.run.Run):
     """training.png (loss, gradient norm, swing-ups) and horizons.png (σ, FTLE, ‖∂L_T/∂g‖)."""
     run.save_figure(_training_figure(r), "training.png")
     run.save_figure(_horizon_figure(r), "horizons.png")
-
-
-def run(cfg: Config, run: rbx.run.Run) -> dict:
-    r = compute(cfg, log=run.log)
     run.save_arrays(
         "swing_up_gains.npz",
         loss=r.loss,
@@ -300,5 +298,3 @@ def run(cfg: Config, run: rbx.run.Run) -> dict:
         sigma_trained=r.after.sigma,
         horizons=r.before.horizon,
     )
-    figures(r, run)
-    return summarize(r)

@@ -154,7 +154,9 @@ def _from_best_neighbour(cfg: Config, batch, x0, sols):
     return jax.tree.map(pick, new, sols), int(better.sum())
 
 
-def compute(cfg: Config, *, log=print) -> TrajoptArmResult:
+def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> TrajoptArmResult:
+    ctx = rbx.run.Context() if ctx is None else ctx
+    log = ctx.log
     p, B, F, l, lf = _problem(cfg)
     u, ud = cfg.torque_limit, cfg.design_margin * cfg.torque_limit
     Q, R = jnp.asarray(cfg.tv_q), jnp.array([cfg.tv_r])
@@ -272,10 +274,4 @@ def figures(r: TrajoptArmResult, run: rbx.run.Run):
     """<variant>_trajectory.png (centre start) and <variant>_success_map.png (the grid)."""
     run.save_figure(_trajectory_figure(r), f"{r.variant}_trajectory.png")
     run.save_figure(_map_figure(r), f"{r.variant}_success_map.png")
-
-
-def run(cfg: Config, run: rbx.run.Run) -> dict:
-    r = compute(cfg, log=run.log)
-    run.save_arrays(f"trajopt_{cfg.variant}.npz", x0=r.x0, X=r.X, U=r.U, success=r.success)
-    figures(r, run)
-    return summarize(r)
+    run.save_arrays(f"trajopt_{r.variant}.npz", x0=r.x0, X=r.X, U=r.U, success=r.success)

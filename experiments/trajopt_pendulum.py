@@ -322,6 +322,7 @@ class TrajoptPendulumResult(NamedTuple):
         nominal: the closed loop on the identified plant (batch of one).
         thetas: (S, 4) sampled (J, m·l, b, F_c).
         map_nominal, map_robust: closed loops of the two designs on the samples.
+        config: the config it was computed from (the figures read its grid and limits).
     """
 
     designs: Designs
@@ -329,9 +330,12 @@ class TrajoptPendulumResult(NamedTuple):
     thetas: np.ndarray
     map_nominal: ClosedLoop
     map_robust: ClosedLoop
+    config: Config | None = None
 
 
-def compute(cfg: Config, *, log=print) -> TrajoptPendulumResult:
+def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> TrajoptPendulumResult:
+    ctx = rbx.run.Context() if ctx is None else ctx
+    log = ctx.log
     d = optimise(cfg, log)
     F = control.rk4_dynamics(pendulum.system, design_params(cfg), dt=cfg.dt)
     nominal_design = tvlqr_design(cfg, F, d.ilqr.X, d.ilqr.U)
@@ -346,7 +350,7 @@ def compute(cfg: Config, *, log=print) -> TrajoptPendulumResult:
         f"over {cfg.samples} samples: nominal design {map_nominal.success.mean():.3f}, "
         f"robust design {map_robust.success.mean():.3f}"
     )
-    return TrajoptPendulumResult(d, nominal, thetas, map_nominal, map_robust)
+    return TrajoptPendulumResult(d, nominal, thetas, map_nominal, map_robust, cfg)
 
 
 def summarize(r: TrajoptPendulumResult) -> dict:
@@ -438,14 +442,12 @@ def _robustness_figure(r: TrajoptPendulumResult):
     return fig
 
 
-def figures(r: TrajoptPendulumResult, cfg: Config, run: rbx.run.Run):
+def figures(r: TrajoptPendulumResult, run: rbx.run.Run):
+    """trajopt_designs.png, closed_loop.png, robustness_map.png and trajopt_pendulum.npz."""
+    cfg = r.config
     run.save_figure(_designs_figure(r, cfg), "trajopt_designs.png")
     run.save_figure(_closed_loop_figure(r, cfg), "closed_loop.png")
     run.save_figure(_robustness_figure(r), "robustness_map.png")
-
-
-def run(cfg: Config, run: rbx.run.Run) -> dict:
-    r = compute(cfg, log=run.log)
     d = r.designs
     run.save_arrays(
         "trajopt_pendulum.npz",
@@ -460,5 +462,3 @@ def run(cfg: Config, run: rbx.run.Run) -> dict:
         success_nominal=r.map_nominal.success,
         success_robust=r.map_robust.success,
     )
-    figures(r, cfg, run)
-    return summarize(r)

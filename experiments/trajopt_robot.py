@@ -300,11 +300,17 @@ def _solve_rounds(cfg: Config, log, kkt: bool, compiler_options: tuple):
 
 
 def compute(
-    cfg: Config, *, log=print, kkt: bool = True, compiler_options: tuple = ()
+    cfg: Config,
+    ctx: rbx.run.Context | None = None,
+    *,
+    kkt: bool = True,
+    compiler_options: tuple = (),
 ) -> TrajoptRobotResult:
     """Solve the rounds; ``kkt``: also the projected gradient by reverse mode (one more
     compile; ``kkt`` is None in the result when it is not computed); ``compiler_options``
     as in :func:`compiled_solver`."""
+    ctx = rbx.run.Context() if ctx is None else ctx
+    log = ctx.log
     pb, sol, history, kkt, compile_s, solve_s = _solve_rounds(cfg, log, kkt, compiler_options)
     X, U = np.asarray(sol.X), np.asarray(sol.U)
     ee = jax.vmap(lambda q: rr.link_pose(pb.robot, pb.robot.params, q, cfg.link)[:3, 3])(
@@ -404,10 +410,4 @@ def figures(r: TrajoptRobotResult, run: rbx.run.Run):
     run.save_figure(_joints_figure(r), "joints.png")
     run.save_figure(_torques_figure(r), "torques.png")
     run.save_figure(_path_figure(r), "ee_path.png")
-
-
-def run(cfg: Config, run: rbx.run.Run) -> dict:
-    r = compute(cfg, log=run.log)
     run.save_arrays("trajopt_robot.npz", t=r.t, X=r.X, U=r.U, ee_path=r.ee_path)
-    figures(r, run)
-    return summarize(r)

@@ -49,11 +49,14 @@ class WorkspaceResult(NamedTuple):
     volume_exact: float
     volume_mc: float
     volume_se: float
+    slice_halfwidth: float = 0.03
 
 
-def compute(cfg: Config, *, dtype="float64", seed=0, log=None) -> WorkspaceResult:
+def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> WorkspaceResult:
     """Sample fk over the limits; estimate the reachable volume by Monte Carlo (analytic IK)
     and compare it with the closed form (r³/3 · Δq1 · Δsin q2)."""
+    ctx = rbx.run.Context() if ctx is None else ctx
+    dtype, seed, log = ctx.dtype, ctx.seed, ctx.log
     lo, hi = cfg.limits.lower.astype(dtype), cfg.limits.upper.astype(dtype)
     k1, k2 = jax.random.split(jax.random.PRNGKey(seed))
     Q = rrp_leg.sample_joints(k1, cfg.samples, lower=lo, upper=hi, dtype=dtype)
@@ -69,7 +72,16 @@ def compute(cfg: Config, *, dtype="float64", seed=0, log=None) -> WorkspaceResul
     if log:
         log(f"volume {vol_exact:.4f} m³ (closed form), {vol_mc:.4f} ± {vol_se:.4f} (Monte Carlo)")
     return WorkspaceResult(
-        np.asarray(Q), P, np.asarray(box), reach, lo, hi, vol_exact, vol_mc, vol_se
+        np.asarray(Q),
+        P,
+        np.asarray(box),
+        reach,
+        lo,
+        hi,
+        vol_exact,
+        vol_mc,
+        vol_se,
+        cfg.slice_halfwidth,
     )
 
 
@@ -102,15 +114,16 @@ def _slice_axes(ax, r: WorkspaceResult, halfwidth: float):
     ax.legend(loc="lower right", markerscale=6, fontsize=8)
 
 
-def figures(r: WorkspaceResult, run: rbx.run.Run, *, halfwidth: float = 0.03):
-    """workspace.png: the sampled shell (3-D), the y = 0 slice, the radius histogram."""
+def figures(r: WorkspaceResult, run: rbx.run.Run):
+    """workspace.png: the sampled shell (3-D), the y = 0 slice (|y| < slice_halfwidth),
+    the radius histogram; workspace.npz."""
     fig = plt.figure(figsize=(15, 4.8))
     ax = fig.add_subplot(1, 3, 1, projection="3d")
     sc = ax.scatter(r.p[:, 0], r.p[:, 2], r.p[:, 1], c=r.q[:, 2], s=1, cmap="viridis")
     ax.set(xlabel="x [m]", ylabel="z [m]", zlabel="y [m]")
     ax.set_title("foot positions fk(q), q uniform in the limits")
     fig.colorbar(sc, ax=ax, shrink=0.6, pad=0.18, label="$q_3$ [m]")
-    _slice_axes(fig.add_subplot(1, 3, 2), r, halfwidth)
+    _slice_axes(fig.add_subplot(1, 3, 2), r, r.slice_halfwidth)
     ax = fig.add_subplot(1, 3, 3)
     ax.hist(np.linalg.norm(r.p, axis=1), bins=60, density=True, color="C1", alpha=0.8)
     for v in (r.lower[2], r.upper[2]):
@@ -128,10 +141,4 @@ def figures(r: WorkspaceResult, run: rbx.run.Run, *, halfwidth: float = 0.03):
     )
     fig.tight_layout()
     run.save_figure(fig, "workspace.png")
-
-
-def run(cfg: Config, run: rbx.run.Run) -> dict:
-    r = compute(cfg, dtype=run.dtype, seed=run.seed, log=run.log)
-    figures(r, run, halfwidth=cfg.slice_halfwidth)
     run.save_arrays("workspace.npz", q=r.q, p=r.p)
-    return summarize(r)

@@ -22,17 +22,16 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from ._topology import skew_np
-
 
 def skew(a):
-    """[a]× of vectors ``(..., 3)`` → ``(..., 3, 3)``: [a]× b = a × b."""
-    z = jnp.zeros_like(a[..., 0])
-    return jnp.stack(
+    """[a]× of vectors ``(..., 3)`` → ``(..., 3, 3)``: [a]× b = a × b (NumPy in, NumPy out)."""
+    xp = np if isinstance(a, np.ndarray) else jnp
+    z = xp.zeros_like(a[..., 0])
+    return xp.stack(
         [
-            jnp.stack([z, -a[..., 2], a[..., 1]], -1),
-            jnp.stack([a[..., 2], z, -a[..., 0]], -1),
-            jnp.stack([-a[..., 1], a[..., 0], z], -1),
+            xp.stack([z, -a[..., 2], a[..., 1]], -1),
+            xp.stack([a[..., 2], z, -a[..., 0]], -1),
+            xp.stack([-a[..., 1], a[..., 0], z], -1),
         ],
         -2,
     )
@@ -77,7 +76,7 @@ def axis_rotation(axis, cos, sin):
     (a NumPy axis stays a constant of the graph, in the dtype of ``cos``)."""
     if isinstance(axis, np.ndarray):
         dt = jnp.result_type(cos)
-        K = skew_np(axis)
+        K = skew(np.asarray(axis, np.float64))
         eye, K, K2 = (jnp.asarray(x, dt) for x in (np.eye(3), K, K @ K))
     else:
         K = skew(axis)

@@ -21,6 +21,8 @@ import dataclasses
 
 import numpy as np
 
+from ._spatial import skew
+
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Topology:
@@ -74,20 +76,6 @@ def _frozen(a, dtype=None) -> np.ndarray:
     a = np.array(a, dtype)
     a.flags.writeable = False
     return a
-
-
-def skew_np(a) -> np.ndarray:
-    """[a]× of vectors ``(..., 3)`` → ``(..., 3, 3)`` (NumPy)."""
-    a = np.asarray(a, np.float64)
-    z = np.zeros_like(a[..., 0])
-    return np.stack(
-        [
-            np.stack([z, -a[..., 2], a[..., 1]], -1),
-            np.stack([a[..., 2], z, -a[..., 0]], -1),
-            np.stack([-a[..., 1], a[..., 0], z], -1),
-        ],
-        -2,
-    )
 
 
 def build_topology(bodies, n_q: int, link_body) -> Topology:
@@ -158,7 +146,7 @@ def host_body_frames(topology: Topology, q) -> tuple[np.ndarray, np.ndarray, np.
     p = np.zeros((K, nm + 1, 3))
     aw = np.zeros((K, nm, 3))
     R[:, 0] = np.eye(3)
-    Kx = skew_np(t.axis)
+    Kx = skew(t.axis)
     for i in range(nm):
         b, par = i + 1, t.parent[i + 1]
         Ro = R[:, par] @ t.origin_rotation[i]

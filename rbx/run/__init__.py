@@ -8,4 +8,5 @@ from ._config import ConfigError as ConfigError
 from ._config import from_dict as from_dict
 from ._config import option as option
 from ._config import to_dict as to_dict
+from ._context import Context as Context
 from ._rundir import Run as Run

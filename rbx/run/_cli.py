@@ -52,16 +52,33 @@ def experiment_names() -> list[str]:
 
 
 def load_experiment(name: str):
-    """Import the module registered as experiment kind ``name`` (defines ``Config``, ``run``)."""
+    """Import the module registered as experiment kind ``name``: it defines ``Config`` and
+    the three steps of :func:`run_experiment` (``compute``, ``figures``, ``summarize``)."""
     eps = _experiment_entry_points()
     if name not in eps:
         raise ConfigError(
             f"experiment = {name!r} is not known; available: {', '.join(sorted(eps))}"
         )
     module = eps[name].load()
-    if not (hasattr(module, "Config") and hasattr(module, "run")):
-        raise ConfigError(f"experiment {name!r} ({eps[name].value}) does not define Config and run")
+    missing = [k for k in EXPERIMENT_FACE if not hasattr(module, k)]
+    if missing:
+        raise ConfigError(
+            f"experiment {name!r} ({eps[name].value}) does not define {', '.join(missing)} "
+            f"(an experiment defines {', '.join(EXPERIMENT_FACE)})"
+        )
     return module
+
+
+EXPERIMENT_FACE = ("Config", "compute", "figures", "summarize")
+
+
+def run_experiment(module, cfg, run) -> dict:
+    """The steps of every experiment: ``result = compute(cfg, run.context())``, then
+    ``figures(result, run)`` (its figures and arrays into the run directory) and
+    ``summarize(result)`` (its metrics, a dict of JSON values)."""
+    result = module.compute(cfg, run.context())
+    module.figures(result, run)
+    return module.summarize(result)
 
 
 def resolve(config_path: str | Path, overrides: list[str] = ()):
@@ -107,7 +124,7 @@ def run_config(config_path, overrides=(), out="runs", *, resume=None):
     t0 = time.perf_counter()
     try:
         with _longrun.StopOnInterrupt() as run.interrupt:
-            metrics = module.run(cfg, run)
+            metrics = run_experiment(module, cfg, run)
         metrics = {} if metrics is None else dict(metrics)
         metrics = _longrun.float32_caveat(module, settings.precision, metrics, run.log)
         metrics.setdefault("wall_time_s", time.perf_counter() - t0)

@@ -25,6 +25,7 @@ import numpy as np
 
 from ..core.internal import write_atomic
 from ..sim import Progress
+from ._context import Context
 
 
 def non_finite_name(x: float) -> str:
@@ -242,6 +243,17 @@ class Run:
     def log(self, message: str):
         """Print a status line on stderr."""
         print(f"[{self.experiment}] {message}", file=sys.stderr, flush=True)
+
+    def context(self) -> Context:
+        """The :class:`~rbx.run.Context` of this run: its dtype and seed, status lines
+        and progress displays on stderr, sweep checkpoints in the run directory."""
+        return Context(
+            dtype=self.dtype,
+            seed=self.seed,
+            log=self.log,
+            progress=self.progress,
+            store=self.sweep_store,
+        )
 
     # -- lifecycle (runner) ----------------------------------------------
     def finish(self) -> Path:

@@ -25,7 +25,7 @@ OPTIONS = tuple(DEFAULT_CODE_GENERATION.items())
 @pytest.fixture(scope="module")
 def result():
     # the run reports the KKT residual; not computed here
-    return tr.compute(CFG, log=lambda _: None, kkt=False, compiler_options=OPTIONS)
+    return tr.compute(CFG, kkt=False, compiler_options=OPTIONS)
 
 
 @pytest.mark.slow

@@ -291,8 +291,15 @@ class Config:
     table: dict = option({}, doc="free-form")
 
 
-def run(cfg, run):
+def compute(cfg, ctx=None):
+    return cfg
+
+
+def figures(cfg, run):
     run.save_text("note.txt", f"x = {cfg.x}")
+
+
+def summarize(cfg):
     return {"x": cfg.x, "limit": cfg.limit, "ratio": cfg.x / cfg.limit if cfg.limit else 0.0,
             "nested": {"nan": math.nan, "values": [1.0, -math.inf]}}
 '''
@@ -414,13 +421,19 @@ def peak_above(params, carry, state, t):
     return jnp.maximum(carry, jnp.abs(state.qd[0]) - LEVEL)
 
 
-def run(cfg, run):
+def compute(cfg, ctx=None):
     s = rbx.sim.grid_states([-1.0, 1.0], [0.0, 0.0], (4, 1))
-    res = rbx.sweep(
+    return rbx.sweep(
         pendulum.system, pendulum.Params(damping=cfg.damping), s.q, s.qd, dt=0.01, steps=20,
-        reduce=peak_above, init=jnp.zeros(()), chunk_size=2, checkpoint=run.sweep_store("s"),
+        reduce=peak_above, init=jnp.zeros(()), chunk_size=2, checkpoint=ctx.store("s"),
     )
+
+
+def figures(res, run):
     run.save_arrays("peaks", peak=np.asarray(res.carry))
+
+
+def summarize(res):
     return {"peak": float(np.max(res.carry))}
 '''
 
