@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import rbx
-from rbx.run import option
+from rbx.run import option, step_count
 
 from ._control_common import MotorConfig, require_kind, stack_motors, unlimited
 from ._plotting import plt
@@ -45,12 +45,13 @@ class Config:
     save_every: int = option(5, ge=1, doc="keep every k-th step")
 
     def __post_init__(self):
+        step_count(self.duration, self.dt, save_every=self.save_every)
         require_kind(self.system, "planar_2r", "arm_tracking")
 
     @property
     def steps(self) -> int:
-        n = max(self.save_every, int(round(self.duration / self.dt)))
-        return n - n % self.save_every
+        """The number of steps (:func:`rbx.run.step_count`)."""
+        return step_count(self.duration, self.dt, save_every=self.save_every)
 
 
 CASES = ("no limits", "torque-speed limits")

@@ -22,7 +22,7 @@ import numpy as np
 from matplotlib.colors import ListedColormap, Normalize
 
 import rbx
-from rbx.run import ConfigError, option
+from rbx.run import ConfigError, option, step_count
 from rbx.systems import pendulum
 
 from ._plotting import PI, pi_ticks, plt
@@ -67,6 +67,7 @@ class Config:
     chunk_size: int = option(65536, ge=1, doc="rollouts per compiled chunk")
 
     def __post_init__(self):
+        step_count(self.duration, self.dt)
         if self.system.kind != "pendulum":
             raise ConfigError(
                 f"system.kind = {self.system.kind!r}: lyapunov_sweep supports the pendulum"
@@ -89,7 +90,8 @@ class Config:
 
     @property
     def steps(self) -> int:
-        return max(1, round(self.duration / self.dt))
+        """The number of steps (:func:`rbx.run.step_count`)."""
+        return step_count(self.duration, self.dt)
 
 
 def pendulum_energy(params, q, qd):

@@ -27,7 +27,7 @@ import numpy as np
 from matplotlib.colors import BoundaryNorm, ListedColormap
 
 import rbx
-from rbx.run import ConfigError, from_dict, option, to_dict
+from rbx.run import ConfigError, from_dict, option, step_count, to_dict
 
 from ._plotting import PI, break_wraps, pi_ticks, plt, trajectory_color
 from ._robots import LockedRobotConfig
@@ -80,6 +80,7 @@ class Config:
     chunk_size: int = option(65536, ge=1, doc="rollouts per compiled chunk")
 
     def __post_init__(self):
+        step_count(self.duration, self.dt)
         if self.robot is not None:  # validated here so that errors name robot.<key>
             object.__setattr__(self, "robot", to_dict(self.locked))
         if self.q_range_pi[1] <= self.q_range_pi[0]:
@@ -104,7 +105,8 @@ class Config:
 
     @property
     def steps(self) -> int:
-        return max(1, round(self.duration / self.dt))
+        """The number of steps (:func:`rbx.run.step_count`)."""
+        return step_count(self.duration, self.dt)
 
     @property
     def kind(self) -> str:

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 import time
 from typing import NamedTuple
 
@@ -30,7 +29,7 @@ import numpy as np
 
 import rbx
 import rbx.robots as rr
-from rbx.run import ConfigError, option
+from rbx.run import ConfigError, option, step_count
 
 from ._plotting import plt
 from ._robots import load_robot, per_joint
@@ -58,6 +57,7 @@ class Config:
     )
 
     def __post_init__(self):
+        step_count(self.duration, self.dt, save_every=self.save_every)
         robot = load_robot(self.robot)
         n, n_m = robot.n_q, len(robot.moving_joint_names)
         for key in ("q0", "qd0"):
@@ -71,18 +71,11 @@ class Config:
             v = getattr(self, key)
             if v is not None:
                 per_joint(v, n_m, key=key)
-        if self.steps < 1 or not math.isclose(self.steps * self.dt, self.duration, rel_tol=1e-9):
-            raise ConfigError(
-                f"duration = {self.duration} is not a whole number (≥ 1) of steps dt = {self.dt}"
-            )
-        if self.steps % self.save_every:
-            raise ConfigError(
-                f"save_every = {self.save_every} must divide the step count {self.steps}"
-            )
 
     @property
     def steps(self) -> int:
-        return int(round(self.duration / self.dt))
+        """The number of steps (:func:`rbx.run.step_count`)."""
+        return step_count(self.duration, self.dt, save_every=self.save_every)
 
 
 class RobotSimResult(NamedTuple):

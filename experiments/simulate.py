@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from typing import NamedTuple
 
@@ -12,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import rbx
-from rbx.run import ConfigError, option
+from rbx.run import ConfigError, option, step_count
 
 from ._plotting import plt
 from ._systems import SystemConfig
@@ -35,6 +34,7 @@ class Config:
     save_every: int = option(1, ge=1, doc="keep every k-th step (must divide the step count)")
 
     def __post_init__(self):
+        step_count(self.duration, self.dt, save_every=self.save_every)
         n = self.system.system.n_q
         for key in ("q0", "qd0"):
             v = getattr(self, key)
@@ -43,21 +43,11 @@ class Config:
                     f"{key} = {list(v)!r}: {self.system.kind} has {n} coordinate(s) "
                     f"{list(self.system.system.coordinate_names)}, got {len(v)} values"
                 )
-        if self.steps < 1:
-            raise ConfigError(f"duration = {self.duration} is shorter than one step dt = {self.dt}")
-        if not math.isclose(self.steps * self.dt, self.duration, rel_tol=1e-9, abs_tol=1e-12):
-            raise ConfigError(
-                f"duration = {self.duration} is not a whole number of steps dt = {self.dt}"
-            )
-        if self.steps % self.save_every:
-            raise ConfigError(
-                f"save_every = {self.save_every} must divide the step count "
-                f"duration/dt = {self.steps}"
-            )
 
     @property
     def steps(self) -> int:
-        return int(round(self.duration / self.dt))
+        """The number of steps (:func:`rbx.run.step_count`)."""
+        return step_count(self.duration, self.dt, save_every=self.save_every)
 
 
 class SimulateResult(NamedTuple):

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import rbx
-from rbx.run import ConfigError, option
+from rbx.run import ConfigError, option, step_count
 from rbx.systems import pendulum
 
 from ._control_common import MotorConfig, require_kind, swing_up_rollout
@@ -44,6 +44,7 @@ class Config:
     n_damping: int = option(11, ge=1, doc="damping values in the sweep")
 
     def __post_init__(self):
+        step_count(self.duration, self.dt)
         require_kind(self.system, "pendulum", "swing_up")
         if self.torque_limits[1] < self.torque_limits[0]:
             raise ConfigError(f"torque_limits = {list(self.torque_limits)}: need lo <= hi")
@@ -56,7 +57,8 @@ class Config:
 
     @property
     def steps(self) -> int:
-        return max(1, int(round(self.duration / self.dt)))
+        """The number of steps (:func:`rbx.run.step_count`)."""
+        return step_count(self.duration, self.dt)
 
 
 SYSTEM = rbx.actuation.with_rotor_inertia(pendulum.system)

@@ -31,7 +31,7 @@ from jax.tree_util import Partial
 
 import rbx
 from rbx import control
-from rbx.run import ConfigError, option
+from rbx.run import ConfigError, option, step_count
 from rbx.systems import pendulum
 
 from ._plotting import plt
@@ -64,6 +64,7 @@ class Config:
     )
 
     def __post_init__(self):
+        step_count(self.horizon, self.dt, keys=("horizon", "dt"))
         if any(len(s) != 2 for s in self.starts) or not self.starts:
             raise ConfigError(f"starts = {list(self.starts)}: need a list of [θ, θ̇] pairs")
         if list(self.horizons) != sorted(set(self.horizons)):
@@ -71,7 +72,8 @@ class Config:
 
     @property
     def steps(self) -> int:
-        return max(1, int(round(self.horizon / self.dt)))
+        """The number of steps (:func:`rbx.run.step_count`)."""
+        return step_count(self.horizon, self.dt, keys=("horizon", "dt"))
 
 
 def _make(near, P, level, torque_limit, gains):

@@ -25,7 +25,7 @@ from jax.tree_util import Partial
 
 import rbx
 from rbx import control
-from rbx.run import option
+from rbx.run import option, step_count
 from rbx.systems import planar_2r
 
 from ._plotting import plt
@@ -75,9 +75,13 @@ class Config:
     tol_angle: float = option(0.1, gt=0, doc="upright box half-width in angles [rad]")
     tol_velocity: float = option(0.5, gt=0, doc="upright box half-width in velocities [rad/s]")
 
+    def __post_init__(self):
+        step_count(self.horizon, self.dt, keys=("horizon", "dt"))
+
     @property
     def steps(self) -> int:
-        return max(1, int(round(self.horizon / self.dt)))
+        """The number of steps (:func:`rbx.run.step_count`)."""
+        return step_count(self.horizon, self.dt, keys=("horizon", "dt"))
 
 
 def _controller(design, h, T, K_top, umax, B, params, state, t):

@@ -31,7 +31,7 @@ from jax.tree_util import Partial
 
 import rbx
 from rbx import control
-from rbx.run import option
+from rbx.run import option, step_count
 from rbx.systems import pendulum
 
 from ._plotting import plt
@@ -76,9 +76,13 @@ class Config:
     )
     sample_seed: int = option(0, ge=0, doc="seed of the parameter samples")
 
+    def __post_init__(self):
+        step_count(self.horizon, self.dt, keys=("horizon", "dt"))
+
     @property
     def steps(self) -> int:
-        return max(1, int(round(self.horizon / self.dt)))
+        """The number of steps (:func:`rbx.run.step_count`)."""
+        return step_count(self.horizon, self.dt, keys=("horizon", "dt"))
 
 
 def design_params(cfg: Config, theta=None) -> pendulum.Params:

@@ -76,6 +76,40 @@ def option(
     return dataclasses.field(default=default, metadata=meta)
 
 
+def step_count(
+    duration: float,
+    dt: float,
+    *,
+    save_every: int = 1,
+    keys: tuple[str, str] = ("duration", "dt"),
+) -> int:
+    """N = duration / dt, the number of steps of a fixed-step time grid t_k = k dt.
+
+    The one rule of every experiment's grid: ``duration`` must be a whole number
+    N ≥ 1 of steps (to 1e-9 relative) and N a multiple of ``save_every``;
+    otherwise :class:`ConfigError` names the keys (``keys``: the config's names of
+    the duration and the step) and the values.
+    """
+    name, step = keys
+    if not (math.isfinite(dt) and dt > 0):
+        raise ConfigError(f"{step} = {dt!r} must be a finite number > 0")
+    if not math.isfinite(duration):
+        raise ConfigError(f"{name} = {duration!r} must be finite")
+    n = round(duration / dt)
+    if n < 1:
+        raise ConfigError(f"{name} = {duration:g} is shorter than one step {step} = {dt:g}")
+    if not math.isclose(n * dt, duration, rel_tol=1e-9, abs_tol=1e-12):
+        raise ConfigError(
+            f"{name} = {duration:g} is not a whole number of steps {step} = {dt:g} "
+            f"({name}/{step} = {duration / dt:.6g})"
+        )
+    if n % save_every:
+        raise ConfigError(
+            f"save_every = {save_every} must divide the step count {name}/{step} = {n}"
+        )
+    return n
+
+
 def _type_name(tp) -> str:
     if tp is type(None):
         return "none"

@@ -45,6 +45,8 @@ def _write(tmp_path, text, name="cfg.toml"):
         (["--set", "precision=float16"], "precision"),
         (["--set", "seed=-1"], "seed"),
         (["--set", "save_every=7"], "save_every"),
+        (["--set", "duration=0.0015"], "duration = 0.0015 is not a whole number of steps dt"),
+        (["--set", "duration=0.0004"], "duration = 0.0004 is shorter than one step dt"),
         (["--set", "system.kind=triple_pendulum"], "system.kind"),
         (["--set", "experiment=nonexistent"], "nonexistent"),
         (["--set", "dt"], "dt"),  # bad --set syntax
@@ -57,6 +59,31 @@ def test_config_errors_exit_2_naming_the_key(capsys, tmp_path, overrides, key):
     assert key in err
     assert "Traceback" not in err and "Traceback" not in out
     assert not list(tmp_path.rglob("metrics.json"))
+
+
+@pytest.mark.parametrize(
+    "experiment,overrides,message",
+    [
+        ("configs/planar_2r_tracking.toml", ["duration=0.5", "dt=0.003"], "duration = 0.5 is not"),
+        ("configs/planar_2r_tracking.toml", ["duration=0.5", "save_every=3"], "save_every = 3"),
+        ("configs/pendulum_lyapunov_sweep.toml", ["duration=1.01", "dt=0.02"], "duration = 1.01"),
+        ("configs/trajopt_pendulum.toml", ["horizon=1.001"], "horizon = 1.001 is not a whole"),
+        ("configs/swing_up_gains.toml", ["horizon=0.001"], "horizon = 0.001 is shorter"),
+    ],
+)
+def test_every_time_grid_follows_one_rule(experiment, overrides, message):
+    """duration (or horizon) = N dt with N ≥ 1 whole, and a multiple of save_every."""
+    root = Path(__file__).resolve().parents[2]
+    with pytest.raises(rbx.run.ConfigError, match=message.replace("(", r"\(")):
+        cli.resolve(root / experiment, overrides)
+
+
+def test_step_count():
+    assert rbx.run.step_count(1.0, 0.1) == 10
+    assert rbx.run.step_count(0.3, 0.1, save_every=3) == 3  # 0.3/0.1 = 2.9999999999999996
+    for bad in ((float("inf"), 0.1), (1.0, float("nan")), (1.0, 0.0)):
+        with pytest.raises(rbx.run.ConfigError):
+            rbx.run.step_count(*bad)
 
 
 def test_arm_range_and_unknown_key_errors(capsys, tmp_path):
