@@ -13,30 +13,30 @@ import dataclasses
 from rbx.run import ConfigError, from_dict, option
 from rbx.systems import pendulum, planar_2r
 
+SYSTEMS = {"pendulum": pendulum, "planar_2r": planar_2r}
+"""kind → the system module: ``system``, ``Params`` and the facts experiments read
+(:data:`FACTS`)."""
 
-def _check_planar_2r(p: planar_2r.Params):
-    """M(q) is positive definite for every q iff zz2 (zz1 + m2 l1²) > (mx2 l1)²."""
-    if p.zz2 * (p.zz1 + p.m2 * p.l1**2) <= (p.mx2 * p.l1) ** 2:
-        raise ConfigError(
-            "system.params: zz2 (zz1 + m2 l1²) must exceed (mx2 l1)² for a positive "
-            f"definite mass matrix (zz1 = {p.zz1}, zz2 = {p.zz2}, m2 = {p.m2}, "
-            f"mx2 = {p.mx2}, l1 = {p.l1})"
-        )
-
-
-SYSTEMS = {
-    "pendulum": (pendulum, None),
-    "planar_2r": (planar_2r, _check_planar_2r),
+FACTS = {
+    "check_params": "check_params(params): ValueError for params the system is not defined for",
+    "with_damping": "with_damping(params, b): the params with viscous damping b on every joint",
+    "hanging_configuration": "hanging_configuration(params): the stable equilibrium q",
+    "parameterization": "parameterization(params): its identifiable (base) parameters",
 }
-"""kind → (system module with ``system`` and ``Params``, cross-field check or None)."""
+"""What an experiment may ask of a system module, by name."""
 
 
 def read_params(kind: str, table: dict):
-    """``Params`` of system ``kind`` from a ``[system.params]`` table, validated."""
-    module, check = SYSTEMS[kind]
+    """``Params`` of system ``kind`` from a ``[system.params]`` table, validated (its
+    fields' bounds, then the module's ``check_params``)."""
+    module = SYSTEMS[kind]
     params = from_dict(module.Params, table, prefix="system.params.")
+    check = getattr(module, "check_params", None)
     if check is not None:
-        check(params)
+        try:
+            check(params)
+        except ValueError as e:
+            raise ConfigError(f"system.params: {e}") from None
     return params
 
 
@@ -50,15 +50,30 @@ class SystemConfig:
     def __post_init__(self):
         parsed = read_params(self.kind, self.params)
         resolved = {f.name: getattr(parsed, f.name) for f in dataclasses.fields(parsed)}
-        object.__setattr__(self, "params", resolved)
+        object.__setattr__(self, "params", resolved)  # what config.toml records
+        object.__setattr__(self, "_parsed", parsed)  # not a field: kept, not parsed again
 
     @property
     def module(self):
-        return SYSTEMS[self.kind][0]
+        return SYSTEMS[self.kind]
 
     @property
     def system(self):
         return self.module.system
 
     def build_params(self):
-        return read_params(self.kind, self.params)
+        """The parsed ``Params`` (read once, when the config was)."""
+        return self._parsed
+
+    def require(self, experiment: str, *facts: str) -> None:
+        """ConfigError unless the system module provides every fact (:data:`FACTS`)
+        that ``experiment`` reads, naming the missing ones and the systems that have them."""
+        missing = [f for f in facts if not hasattr(self.module, f)]
+        if missing:
+            having = [k for k, m in SYSTEMS.items() if all(hasattr(m, f) for f in facts)]
+            raise ConfigError(
+                f"system.kind = {self.kind!r}: {experiment} needs "
+                + "; ".join(FACTS[f] for f in missing)
+                + f", which rbx.systems.{self.kind} does not define (systems that do: "
+                + f"{', '.join(having) or 'none'})"
+            )

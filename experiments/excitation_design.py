@@ -11,7 +11,6 @@ import numpy as np
 
 import rbx
 from rbx.run import option
-from rbx.systems import pendulum, planar_2r
 
 from ._plotting import plt
 from ._systems import SystemConfig
@@ -39,6 +38,9 @@ class Config:
     learning_rate: float = option(0.03, gt=0)
     torque_noise: float = option(0.05, gt=0, doc="σ_τ for the Monte-Carlo check [N·m]")
     monte_carlo: int = option(200, ge=10, doc="noise draws for the empirical std check")
+
+    def __post_init__(self):
+        self.system.require("excitation_design", "parameterization")
 
 
 class ExcitationResult(NamedTuple):
@@ -123,10 +125,7 @@ def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> ExcitationResult
     system = cfg.system.system
     base = cfg.system.build_params()
     n = system.n_q
-    if cfg.system.kind == "pendulum":
-        param = pendulum.parameterization(base)
-    else:
-        param = planar_2r.parameterization(base)
+    param = cfg.system.module.parameterization(base)
     theta = jnp.asarray(param.initial, dtype)
     lim = lambda v: np.broadcast_to(np.asarray(v, float), (n,))
     qmax, qdmax, taumax = lim(cfg.q_limit), lim(cfg.qd_limit), lim(cfg.tau_limit)

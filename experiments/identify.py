@@ -110,6 +110,7 @@ class Config:
     plot_windows: int = option(6, ge=1, doc="prediction windows drawn per test file")
 
     def __post_init__(self):
+        self.system.require("identify", "parameterization", "hanging_configuration")
         if self.filter_window % 2 == 0 or any(w % 2 == 0 for w in self.filter_sweep):
             raise rbx.run.ConfigError("filter_window and filter_sweep must be odd")
         if self.filter_window <= self.filter_order:
@@ -220,7 +221,7 @@ def _synthetic(cfg: Config, key, model: Model):
     f = np.asarray(cfg.frequencies)
     tau = np.sum(np.sin(2 * np.pi * f[None, None, :] * t[:, None, None] + phase[None]), -1)
     tau = amp * tau / np.sqrt(len(f))
-    q0 = np.zeros(n) if cfg.system.kind == "pendulum" else np.array([-np.pi / 2, 0.0])
+    q0 = np.asarray(cfg.system.module.hanging_configuration(model.base), float)
     q, qd = rbx.identification.simulate_zoh(
         model.system,
         model.base,
@@ -300,7 +301,7 @@ def _held(variant: Variant, fixed: dict, key: str) -> Variant:
 def _variant(cfg: Config, model: Model, name: str, effects, recordings) -> Variant:
     """The pendulum's own τ₀ is dropped when an offset effect takes its place."""
     param = model.param
-    if cfg.system.kind == "pendulum" and {"offset", "recording_offsets"} & set(effects):
+    if "tau0" in param.names and {"offset", "recording_offsets"} & set(effects):
         names = tuple(n for n in param.names if n != "tau0")
         idx = [param.names.index(n) for n in names]
         sub = _system_param(cfg, model.base, names=names)
@@ -512,20 +513,18 @@ def _reference_model(cfg: Config, model: Model, name: str, table: dict):
     params = param.to_params(jnp.asarray(theta))
     system = model.system
     if law == "atan":
-        if cfg.system.kind != "pendulum":
-            raise rbx.run.ConfigError(f"references.{name}: coulomb_law='atan' is pendulum-only")
-        if not isinstance(scale, int | float) or not scale > 0:
+        make = getattr(cfg.system.module, "atan_friction_system", None)
+        if make is None:
+            raise rbx.run.ConfigError(
+                f"references.{name}: coulomb_law='atan' needs "
+                f"rbx.systems.{cfg.system.kind}.atan_friction_system (the pendulum has it)"
+            )
+        if isinstance(scale, bool) or not isinstance(scale, int | float) or not scale > 0:
             raise rbx.run.ConfigError(
                 f"references.{name}.coulomb_scale: coulomb_law='atan' needs a scale > 0 "
                 f"[s/rad], got {scale!r}"
             )
-        k = float(scale)
-
-        def gf(p, q, qd):
-            del q
-            return -p.damping * qd - p.coulomb_friction * jnp.arctan(k * qd) - p.torque_offset
-
-        system = system.replace(generalized_force=gf, name="pendulum_atan")
+        system = make(float(scale))
     elif law != "tanh":
         raise rbx.run.ConfigError(f"references.{name}.coulomb_law must be 'tanh' or 'atan'")
     return system, params, theta

@@ -83,6 +83,8 @@ class Config:
         step_count(self.duration, self.dt)
         if self.robot is not None:  # validated here so that errors name robot.<key>
             object.__setattr__(self, "robot", to_dict(self.locked))
+        else:
+            self.system.require("phase_portrait", "with_damping")
         if self.q_range_pi[1] <= self.q_range_pi[0]:
             raise ConfigError("q_range_pi: hi must exceed lo")
         if self.qd_range[1] <= self.qd_range[0]:
@@ -208,18 +210,18 @@ class PortraitResult(NamedTuple):
 # ------------------------------------------------------------------ compute
 
 
-def damping_batch(kind: str, values, n: int) -> dict:
-    """``params_batch`` for :func:`rbx.sweep`: damping b on every joint, one row per value."""
-    b = np.asarray(values, dtype=float)
-    return {"damping": b if kind == "pendulum" else np.repeat(b[:, None], n, axis=1)}
-
-
-def _with_damping(kind: str, params, b):
-    if kind == "pendulum":
-        return params.replace(damping=b)
-    if kind == "robot":
+def with_damping(cfg: Config, params, b):
+    """``params`` with viscous damping b on every joint: the system module's
+    ``with_damping``, or on a robot every moving joint (its locked ones too)."""
+    if cfg.robot is not None:
         return params.replace(damping=jnp.full_like(params.damping, b))
-    return params.replace(damping=tuple([b] * len(np.atleast_1d(params.damping))))
+    return cfg.system.module.with_damping(params, b)
+
+
+def damping_batch(cfg: Config, params, values) -> dict:
+    """``params_batch`` for :func:`rbx.sweep`: one row of :func:`with_damping` per value."""
+    rows = [np.asarray(with_damping(cfg, params, float(b)).damping, float) for b in values]
+    return {"damping": np.stack(rows)}
 
 
 def _plane(cfg: Config, n: int, q_min: np.ndarray) -> Plane:
@@ -245,7 +247,7 @@ def _vector_field(cfg, system, base, plane, dtype):
     fq, fv, fq0, fqd0 = plane.states(*cfg.field_grid, dtype)
     out = []
     for b in cfg.damping:
-        p = _with_damping(cfg.kind, base, b)
+        p = with_damping(cfg, base, b)
         acc = jax.vmap(
             lambda q, qd, p=p: rbx.forward_dynamics(system, p, q, qd, jnp.zeros_like(qd))
         )
@@ -280,21 +282,15 @@ def _model(cfg: Config, dtype):
 
 
 def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> PortraitResult:
-    """Basins, sample trajectories, energies and the vector field of ``cfg``.
-
-    ``progress(total, desc=, unit=)`` and ``log(message)`` are optional
-    reporters (the runner passes :meth:`rbx.run.Run.progress` and ``.log``);
-    ``store(label)`` gives the basin sweep its checkpoint
-    (:meth:`rbx.run.Run.sweep_store`).
-    """
+    """Basins, sample trajectories, energies and the vector field of ``cfg``
+    (``ctx.store`` gives the basin sweep its checkpoint)."""
     ctx = rbx.run.Context() if ctx is None else ctx
     dtype, log, progress, store = ctx.dtype, ctx.log, ctx.progress, ctx.store
     dtype = np.dtype(dtype)
     system, base, kind, q_min, barrier = _model(cfg, dtype)
     n = system.n_q
     plane = _plane(cfg, n, q_min)
-    n_damp = int(np.size(base.damping))  # every damped joint (a robot's locked ones too)
-    batch = damping_batch(kind, cfg.damping, n_damp)
+    batch = damping_batch(cfg, base, cfg.damping)
     sweep = dict(dt=cfg.dt, steps=cfg.steps, method=cfg.method, params_batch=batch)
 
     qs, vs, q0, qd0 = plane.states(*cfg.basin_grid, dtype)
@@ -315,7 +311,7 @@ def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> PortraitResult:
     _, _, tq0, tqd0 = plane.states(*cfg.trajectory_grid, dtype, centres=True)
     traj = rbx.sweep(system, base, tq0, tqd0, save_every=cfg.save_every, **sweep).trajectory
     e_idx = np.linspace(0, tq0.shape[0] - 1, cfg.energy_samples).round().astype(int)
-    sweep0 = {**sweep, "params_batch": damping_batch(kind, [0.0], n_damp)}
+    sweep0 = {**sweep, "params_batch": damping_batch(cfg, base, [0.0])}
     traj0 = rbx.sweep(
         system, base, tq0[e_idx], tqd0[e_idx], save_every=cfg.save_every, **sweep0
     ).trajectory

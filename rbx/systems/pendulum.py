@@ -17,6 +17,7 @@ Example::
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
 from ..actuation import coulomb_friction, viscous_friction
 from ..core import _trig, param
@@ -90,6 +91,40 @@ system = System(
     coordinate_names=("theta",),
     name="pendulum",
 )
+
+
+# ------------------------------------------------------ facts the experiments read
+
+
+def with_damping(params: Params, b) -> Params:
+    """The same pendulum with viscous damping b [N·m·s/rad]."""
+    return params.replace(damping=b)
+
+
+def hanging_configuration(params: Params):
+    """The stable equilibrium θ = 0 (hanging straight down), shape ``(1,)`` [rad]."""
+    del params
+    return np.zeros(1)
+
+
+def check_params(params: Params) -> None:
+    """Nothing beyond each field's bounds (a pendulum with J, m, l > 0 is well posed)."""
+    del params
+
+
+def atan_friction_system(scale: float) -> System:
+    """The pendulum with the Coulomb term F_c atan(k θ̇) instead of F_c σ(θ̇),
+    Q_nc = −b θ̇ − F_c atan(k θ̇) − τ_0 (k = ``scale`` [s/rad] > 0; as some published
+    pendulum models write it)."""
+    if not scale > 0:
+        raise ValueError(f"scale = {scale!r}: need k > 0 [s/rad]")
+    k = float(scale)
+
+    def gf(p, q, qd):
+        del q
+        return -p.damping * qd - p.coulomb_friction * jnp.arctan(k * qd) - p.torque_offset
+
+    return system.replace(generalized_force=gf, name="pendulum_atan")
 
 
 # ------------------------------------------------------ identification

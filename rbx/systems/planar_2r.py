@@ -134,6 +134,32 @@ system = System(
 # ---------------------------------------------------------------- kinematics
 
 
+# ------------------------------------------------------ facts the experiments read
+
+
+def with_damping(params: Params, b) -> Params:
+    """The same arm with viscous damping b [N·m·s/rad] on both joints."""
+    return params.replace(damping=(b, b))
+
+
+def hanging_configuration(params: Params):
+    """The stable equilibrium q = (−π/2, 0): both links straight down (gravity along −y,
+    angles from +x; the centres of mass on the links, mx1 + m2 l1 > 0 and mx2 > 0), shape
+    ``(2,)`` [rad]."""
+    del params
+    return np.array([-np.pi / 2, 0.0])
+
+
+def check_params(params: Params) -> None:
+    """ValueError unless M(q) is positive definite for every q: zz2 (zz1 + m2 l1²) > (mx2 l1)²."""
+    p = params
+    if p.zz2 * (p.zz1 + p.m2 * p.l1**2) <= (p.mx2 * p.l1) ** 2:
+        raise ValueError(
+            "zz2 (zz1 + m2 l1²) must exceed (mx2 l1)² for a positive definite mass matrix "
+            f"(zz1 = {p.zz1}, zz2 = {p.zz2}, m2 = {p.m2}, mx2 = {p.mx2}, l1 = {p.l1})"
+        )
+
+
 def fk(params: Params, q):
     """End-effector position x = (l1 c1 + l2 c12, l1 s1 + l2 s12) [m], shape ``(2,)``."""
     q12 = q[0] + q[1]

@@ -59,3 +59,39 @@ def test_docs_tables_match_the_params_metadata(module):
             if f.metadata[k] is not None
         ]
         assert allowed == (", ".join(bounds) or "any finite")
+
+
+@pytest.mark.parametrize("module", [pendulum, planar_2r], ids=lambda m: m.__name__)
+def test_each_systems_facts(module):
+    """with_damping sets b on every joint; hanging_configuration is a stable equilibrium
+    (∇V = 0, ∇²V positive definite); parameterization round-trips its initial values."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    p = module.Params()
+    damped = module.with_damping(p, 0.7)
+    assert np.allclose(np.asarray(damped.damping, float), 0.7)
+    assert np.shape(damped.damping) == np.shape(p.damping)
+    q = jnp.asarray(module.hanging_configuration(p), jnp.float64)
+    assert q.shape == (module.system.n_q,)
+    V = lambda x: module.system.potential_energy(p, x)  # noqa: E731
+    assert float(jnp.max(jnp.abs(jax.grad(V)(q)))) < 1e-12
+    assert np.all(np.linalg.eigvalsh(np.asarray(jax.hessian(V)(q))) > 0)
+    module.check_params(p)
+
+
+def test_an_experiment_names_the_facts_a_system_lacks(monkeypatch):
+    from rbx_experiments import _systems
+
+    class Bare:  # a system module with only system and Params
+        system, Params = pendulum.system, pendulum.Params
+
+    monkeypatch.setitem(_systems.SYSTEMS, "bare", Bare)
+    cfg = SystemConfig()
+    object.__setattr__(cfg, "kind", "bare")
+    with pytest.raises(
+        rbx.run.ConfigError, match=r"identify needs hanging_configuration\(params\)"
+    ):
+        cfg.require("identify", "hanging_configuration")
+    cfg.require("identify")  # nothing asked, nothing missing
