@@ -81,10 +81,13 @@ class Config:
 
     def __post_init__(self):
         step_count(self.duration, self.dt)
+        locked = None
         if self.robot is not None:  # validated here so that errors name robot.<key>
-            object.__setattr__(self, "robot", to_dict(self.locked))
+            locked = from_dict(LockedRobotConfig, self.robot, prefix="robot.")
+            object.__setattr__(self, "robot", to_dict(locked))  # what config.toml records
         else:
             self.system.require("phase_portrait", "with_damping")
+        object.__setattr__(self, "_locked", locked)  # not a field: kept, not parsed again
         if self.q_range_pi[1] <= self.q_range_pi[0]:
             raise ConfigError("q_range_pi: hi must exceed lo")
         if self.qd_range[1] <= self.qd_range[0]:
@@ -118,9 +121,7 @@ class Config:
     @property
     def locked(self) -> LockedRobotConfig | None:
         """The parsed ``[robot]`` table (None without one)."""
-        if self.robot is None:
-            return None
-        return from_dict(LockedRobotConfig, self.robot, prefix="robot.")
+        return self._locked
 
     @property
     def model_system(self) -> rbx.System:
