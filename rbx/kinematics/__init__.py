@@ -29,6 +29,7 @@ from ._lie import helical_screw as helical_screw
 from ._lie import inverse_transform as inverse_transform
 from ._lie import jacobian_body as jacobian_body
 from ._lie import jacobian_space as jacobian_space
+from ._lie import left_jacobian_inverse_se3 as left_jacobian_inverse_se3
 from ._lie import log_se3 as log_se3
 from ._lie import log_so3 as log_so3
 from ._lie import make_transform as make_transform

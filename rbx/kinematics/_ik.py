@@ -37,6 +37,7 @@ from ._lie import (
     hat,
     inverse_transform,
     jacobian_body,
+    left_jacobian_inverse_se3,
     log_se3,
     point_position,
 )
@@ -121,8 +122,8 @@ def _pose_residual(screws, M_home, target):
         ∂r/∂q = −J_l(r)⁻¹ J_b(q),   J_l(r)⁻¹ = ∂/∂δ log(exp([δ]) X) at δ = 0
 
     (J_l the left Jacobian of SE(3)), not −J_b: Jᵀr is then the exact gradient of
-    ½‖r‖² also where r ≠ 0 (out-of-reach poses). J_l(r)⁻¹ is taken by forward-mode
-    autodiff of that 6-D map (one exp and one log, not the whole chain).
+    ½‖r‖² also where r ≠ 0 (out-of-reach poses). J_l(r)⁻¹ in closed form
+    (:func:`rbx.kinematics._lie.left_jacobian_inverse_se3`).
     """
     B = body_screws(screws, M_home)
 
@@ -132,8 +133,7 @@ def _pose_residual(screws, M_home, target):
     def f(q):
         X = _mm(inverse_transform(fk_space(screws, M_home, q)), target)
         r = log_se3(X)
-        Jl_inv = jax.jacfwd(lambda d: log_se3(_mm(exp_se3(d), X)))(jnp.zeros_like(r))
-        return r, _mm(Jl_inv, jacobian_body(B, q))
+        return r, _mm(left_jacobian_inverse_se3(r), jacobian_body(B, q))
 
     return f, value
 

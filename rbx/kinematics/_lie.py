@@ -194,6 +194,54 @@ def log_se3(T):
     return jnp.concatenate([omega, _mm(G_inv, T[:3, 3])])
 
 
+def _q_coefficients(theta2):
+    """(θ² + 2 cos θ − 2)/(2θ⁴) and (2θ − 3 sin θ + θ cos θ)/(2θ⁵), smooth in θ²."""
+    small, t2 = _safe_theta2(theta2)
+    t = jnp.sqrt(t2)
+    c, s = jnp.cos(t), jnp.sin(t)
+    b = (t2 + 2 * c - 2) / (2 * t2 * t2)
+    e = (2 * t - 3 * s + t * c) / (2 * t2 * t2 * t)
+    x = theta2
+    b_s = 1 / 24 - x / 720 + x**2 / 40320 - x**3 / 3628800 + x**4 / 479001600
+    e_s = 1 / 120 - x / 2520 + x**2 / 120960 - x**3 / 9979200 + x**4 / 1245404160
+    return jnp.where(small, b_s, b), jnp.where(small, e_s, e)
+
+
+def left_jacobian_inverse_se3(xi):
+    """The inverse left Jacobian of SE(3) at ξ = (ω, v), shape ``(6, 6)``:
+
+        log(exp([δ]) exp([ξ])) = ξ + J_l(ξ)⁻¹ δ + O(δ²),
+        J_l⁻¹ = [[J⁻¹, 0], [−J⁻¹ Q J⁻¹, J⁻¹]],  J⁻¹ = 𝟙 − ½[ω] + D [ω]²  (G(ω)⁻¹ of log_se3),
+        Q = ½[v] + C ([ω][v] + [v][ω] + [ω][v][ω])
+            + b ([ω]²[v] + [v][ω]² − 3 [ω][v][ω]) + e ([ω][v][ω]² + [ω]²[v][ω])
+
+    with C = (θ − sin θ)/θ³, b = (θ² + 2 cos θ − 2)/(2θ⁴), e = (2θ − 3 sin θ + θ cos θ)/(2θ⁵)
+    and θ = ‖ω‖ < 2π (Barfoot, *State Estimation for Robotics*, the SE(3) left Jacobian, with
+    the rotation first). Taylor series near θ = 0 keep values and derivatives finite.
+
+    Args:
+        xi: (ω, v), shape ``(6,)`` [rad, m].
+
+    Returns:
+        shape ``(6, 6)``.
+    """
+    xi = jnp.asarray(xi)
+    x = jnp.dot(xi[:3], xi[:3])
+    W, V = hat(xi[:3]), hat(xi[3:])
+    _, _, C = _rodrigues_coefficients(x)
+    b, e = _q_coefficients(x)
+    WV, VW = _mm(W, V), _mm(V, W)
+    WVW = _mm(WV, W)
+    WW = _mm(W, W)
+    Q = 0.5 * V + C * (WV + VW + WVW) + b * (_mm(W, WV) + _mm(VW, W) - 3 * WVW)
+    Q = Q + e * (_mm(WVW, W) + _mm(WW, VW))
+    Ji = jnp.eye(3, dtype=xi.dtype) - 0.5 * W + _g_inverse_coefficient(x) * WW
+    Z = jnp.zeros_like(Ji)
+    return jnp.concatenate(
+        [jnp.concatenate([Ji, Z], axis=1), jnp.concatenate([-_mm(_mm(Ji, Q), Ji), Ji], axis=1)]
+    )
+
+
 def make_transform(R, p):
     """T = [[R, p], [0, 1]], shape ``(4, 4)`` from R ``(3, 3)`` and p ``(3,)``."""
     R = jnp.asarray(R)

@@ -82,6 +82,34 @@ def test_exp_log_match_modern_robotics():
         np.testing.assert_allclose(screw.exp_so3(v[:3]), ref[:3, :3], atol=1e-14)
 
 
+def test_left_jacobian_inverse_against_scipy_and_autodiff():
+    """J_l(ξ)⁻¹ δ = d/dε log(exp(ε[δ]) exp([ξ])): central differences of scipy's expm/logm
+    (independent of rbx's exp and log, error ~1e-9) and forward-mode autodiff of rbx's log∘exp
+    (to rounding), from θ = 0 to θ = π − 1e-6; values and derivatives finite at θ = 0."""
+    eps = 1e-6
+    for xi in _twists():
+        Jl = np.asarray(screw.left_jacobian_inverse_se3(jnp.asarray(xi)))
+        X = scipy.linalg.expm(mr.VecTose3(xi))
+        if np.linalg.norm(xi[:3]) < np.pi - 1e-3:  # logm's branch is ambiguous at π
+            fd = np.stack(
+                [
+                    mr.se3ToVec(
+                        scipy.linalg.logm(scipy.linalg.expm(mr.VecTose3(eps * e)) @ X).real
+                        - scipy.linalg.logm(scipy.linalg.expm(mr.VecTose3(-eps * e)) @ X).real
+                    )
+                    / (2 * eps)
+                    for e in np.eye(6)
+                ],
+                1,
+            )
+            np.testing.assert_allclose(Jl, fd, atol=2e-8)
+        Xj = screw.exp_se3(jnp.asarray(xi))
+        ad = jax.jacfwd(lambda d, Xj=Xj: screw.log_se3(screw.exp_se3(d) @ Xj))(jnp.zeros(6))
+        np.testing.assert_allclose(Jl, np.asarray(ad), atol=1e-12 * max(1.0, np.abs(Jl).max()))
+    g = jax.jacfwd(screw.left_jacobian_inverse_se3)(jnp.asarray([0.0, 0, 0, 1, 2, 3]))
+    assert bool(jnp.all(jnp.isfinite(g)))
+
+
 def test_log_at_pi_is_a_logarithm():
     for axis in [
         np.array([1.0, 0, 0]),
