@@ -210,14 +210,9 @@ def figures(r: TrackingResult, run: rbx.run.Run):
     """tracking.png and torque_speed.png."""
     run.save_figure(_tracking_figure(r), "tracking.png")
     run.save_figure(_torque_speed_figure(r), "torque_speed.png")
-    run.save_arrays(
-        "tracking.npz",
-        t=r.t,
-        q_ref=r.q_ref,
-        qd_ref=r.qd_ref,
-        **{
-            f"{n}|{case}|{k}".replace(" ", "_"): getattr(tr, k)
-            for (n, case), tr in r.trajectories.items()
-            for k in ("q", "qd", "tau")
-        },
-    )
+    runs = {
+        f"{n}|{case}|{k}".replace(" ", "_"): getattr(tr, k)
+        for (n, case), tr in r.trajectories.items()
+        for k in ("q", "qd", "tau")
+    }
+    run.save_fields("tracking.npz", r, "t", "q_ref", "qd_ref", **runs)

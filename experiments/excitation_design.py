@@ -221,9 +221,5 @@ def figures(r: ExcitationResult, run: rbx.run.Run):
     """excitation.png (q, q̇, τ against the limits) and uncertainty.png (LS std per parameter)."""
     run.save_figure(_trajectory_figure(r), "excitation.png")
     run.save_figure(_uncertainty_figure(r), "uncertainty.png")
-    run.save_arrays(
-        "trajectories.npz",
-        t=r.t,
-        **{f"{k}_q": v[0] for k, v in r.trajectories.items()},
-        loss=r.loss,
-    )
+    designs = {f"{k}_q": v[0] for k, v in r.trajectories.items()}
+    run.save_fields("trajectories.npz", r, "t", "loss", **designs)

@@ -196,12 +196,5 @@ def figures(r: IKSweepResult, run: rbx.run.Run):
     )
     fig.tight_layout()
     run.save_figure(fig, "ik_sweep.png")
-    run.save_arrays(
-        "ik_sweep.npz",
-        targets=r.targets,
-        q=r.q,
-        status=r.status,
-        iterations=r.iterations,
-        error=r.error,
-        reachable=r.reachable,
-    )
+    fields = ("targets", "q", "status", "iterations", "error", "reachable")
+    run.save_fields("ik_sweep.npz", r, *fields)

@@ -620,27 +620,11 @@ def figures(r: LyapunovResult, run: rbx.run.Run):
     run.save_figure(_samples_figure(r), "lyapunov_V.png")
     run.save_figure(_candidates_figure(r), "candidates.png")
     for name, (cex, _) in r.candidates.items():
-        run.save_arrays(
-            f"counterexamples_{name.replace(':', '_')}.npz",
-            q=cex.q,
-            qd=cex.qd,
-            vdot=cex.vdot,
-            q_start=cex.q_start,
-            qd_start=cex.qd_start,
-        )
-    run.save_arrays(
-        "lasalle.npz",
-        q0=r.q0,
-        qd0=r.qd0,
-        damping=r.damping,
-        q_final=r.q_final,
-        qd_final=r.qd_final,
-        V0=r.V0,
-        V_final=r.V_final,
-        t_conv=r.carry["t_conv"],
-        max_vdot=r.carry["max_vdot"],
-        max_increase=r.carry["max_increase"],
-    )
+        path = f"counterexamples_{name.replace(':', '_')}.npz"
+        run.save_fields(path, cex, "q", "qd", "vdot", "q_start", "qd_start")
+    carry = {k: r.carry[k] for k in ("t_conv", "max_vdot", "max_increase")}
+    fields = ("q0", "qd0", "damping", "q_final", "qd_final", "V0", "V_final")
+    run.save_fields("lasalle.npz", r, *fields, **carry)
 
 
 # ------------------------------------------------------------------ experiment

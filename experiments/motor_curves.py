@@ -288,18 +288,13 @@ def figures(r: MotorCurvesResult, run: rbx.run.Run):
     """torque_speed_envelopes.png and ak80_6_gear_ratio.png."""
     run.save_figure(_envelopes_figure(r), "torque_speed_envelopes.png")
     run.save_figure(_gear_ratio_figure(r), "ak80_6_gear_ratio.png")
-    run.save_arrays(
+    fields = ("demand_q", "demand_qd", "demand_tau", "tau", "qd", "t_up", "success", "feasible")
+    run.save_fields(
         "motor_curves.npz",
+        r,
+        *fields,
+        "gear_ratios",
         names=np.asarray(r.names),
-        demand_q=r.demand_q,
-        demand_qd=r.demand_qd,
-        demand_tau=r.demand_tau,
         envelope_lower=r.lower,
         envelope_upper=r.upper,
-        tau=r.tau,
-        qd=r.qd,
-        t_up=r.t_up,
-        success=r.success,
-        feasible=r.feasible,
-        gear_ratios=r.gear_ratios,
     )

@@ -510,16 +510,8 @@ def figures(r: PortraitResult, run: rbx.run.Run):
     ``wrap``), energy.png, basins.npz and trajectories.npz."""
     run.save_figure(_portrait_figure(r, r.wrap), "phase_portrait.png")
     run.save_figure(_energy_figure(r), "energy.png")
-    run.save_arrays(
-        "basins.npz",
-        q=r.qs,
-        qd=r.vs,
-        damping=r.damping,
-        basin=r.basin,
-        q_final=r.q_final,
-        qd_final=r.qd_final,
-        energy_final=r.e_final,
-    )
+    fields = ("damping", "basin", "q_final", "qd_final")
+    run.save_fields("basins.npz", r, *fields, q=r.qs, qd=r.vs, energy_final=r.e_final)
     run.save_arrays("trajectories.npz", t=r.traj.t[0, 0], q=r.traj.q, qd=r.traj.qd)
 
 

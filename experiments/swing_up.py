@@ -281,13 +281,15 @@ def figures(r: SwingUpResult, run: rbx.run.Run):
     run.save_figure(_trajectory_figure(r), "swing_up_trajectory.png")
     run.save_figure(_phase_figure(r), "swing_up_phase.png")
     run.save_figure(_success_figure(r), "success_map.png")
-    run.save_arrays(
+    nominal = {f"nominal_{k}": v for k, v in r.nominal.items()}
+    run.save_fields(
         "swing_up.npz",
+        r,
+        "t_up",
+        "success",
+        "tau_peak",
+        "qd_peak",
         torque_limit=r.torque_limits,
         damping=r.dampings,
-        t_up=r.t_up,
-        success=r.success,
-        tau_peak=r.tau_peak,
-        qd_peak=r.qd_peak,
-        **{f"nominal_{k}": v for k, v in r.nominal.items()},
+        **nominal,
     )

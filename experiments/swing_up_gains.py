@@ -292,11 +292,7 @@ def figures(r: SwingUpGainsResult, run: rbx.run.Run):
     """training.png (loss, gradient norm, swing-ups) and horizons.png (σ, FTLE, ‖∂L_T/∂g‖)."""
     run.save_figure(_training_figure(r), "training.png")
     run.save_figure(_horizon_figure(r), "horizons.png")
-    run.save_arrays(
-        "swing_up_gains.npz",
-        loss=r.loss,
-        gradient_norm=r.gradient_norm,
-        sigma_initial=r.before.sigma,
-        sigma_trained=r.after.sigma,
-        horizons=r.before.horizon,
+    sigma = dict(sigma_initial=r.before.sigma, sigma_trained=r.after.sigma)
+    run.save_fields(
+        "swing_up_gains.npz", r, "loss", "gradient_norm", horizons=r.before.horizon, **sigma
     )

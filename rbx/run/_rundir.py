@@ -210,6 +210,11 @@ class Run:
         np.savez(buf, **{k: np.asarray(v) for k, v in arrays.items()})
         return write_atomic(self.file(name), buf.getvalue())
 
+    def save_fields(self, name: str, source, *fields: str, **arrays) -> Path:
+        """Write the attributes ``fields`` of ``source`` (a result) under their own names,
+        and ``arrays``, to ``name`` (:meth:`save_arrays`)."""
+        return self.save_arrays(name, **{f: getattr(source, f) for f in fields}, **arrays)
+
     def save_figure(self, fig, name: str, *, dpi: int = 150) -> Path:
         """Write a matplotlib figure as PNG and close it.
 
