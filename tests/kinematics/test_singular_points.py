@@ -88,6 +88,7 @@ def _cases():
     c["log_so3"] = [V(K.log_so3, ROTS)]
     c["exp_se3"] = [V(K.exp_se3, TWISTS)]
     c["log_se3"] = [V(K.log_se3, [np.eye(4), T_PI])]
+    c["left_jacobian_inverse_se3"] = [V(K.left_jacobian_inverse_se3, TWISTS)]
     c["make_transform"] = [Case(lambda R: K.make_transform(R, np.zeros(3)), np.eye(3))]
     c["inverse_transform"] = [Case(K.inverse_transform, np.eye(4)), Case(K.inverse_transform, T_PI)]
     c["adjoint"] = [Case(K.adjoint, np.eye(4))]
