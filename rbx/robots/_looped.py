@@ -128,15 +128,14 @@ def _frame_pass(robot: Robot, q):
     return tree, S, Rs, ps
 
 
-def _kinematic_pass(robot: Robot, params: RobotParams, q, qd, inertias=None):
+def _kinematic_pass(robot: Robot, params: RobotParams, q, qd):
     """World poses, screw axes S_b, twists V_b = Σ_{j on the path to b} S_j θ̇_j,
     velocity-product accelerations c_b = V_b × S_b θ̇_b and world inertias of every
     moving body (stacked over bodies, body b at index b − 1): the frames from
     :func:`_frame_pass`, the rest vectorised over the bodies (the ancestor sum as a
-    product with the static ancestor mask). ``inertias``: (m ``(B,)``, h ``(B, 3)``,
-    I_O ``(B, 3, 3)``) of every body in its frame, if not those of ``params``."""
+    product with the static ancestor mask)."""
     tree, S, Rs, ps = _frame_pass(robot, q)
-    mass, h, I = body_inertias(robot, params) if inertias is None else inertias
+    mass, h, I = body_inertias(robot, params)
     rate = _joint_values(robot, qd)
     Sd = S * rate[:, None]
     V = jnp.asarray(robot.topology.ancestor_mask, q.dtype) @ Sd

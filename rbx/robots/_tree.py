@@ -22,6 +22,7 @@ import warnings
 import jax.numpy as jnp
 import numpy as np
 
+from ._kinematics import host_link_poses
 from ._model import PRISMATIC, REVOLUTE, Body, JointLimits, Robot, RobotParams
 from ._topology import host_body_frames
 
@@ -399,12 +400,11 @@ def mass_matrix_diagonal(robot: Robot, mass, com, inertia, armature, q) -> tuple
     t = robot.topology
     E = t.mimic
     rev = t.revolute.astype(float)
-    Rb, pb, a = (x[0] for x in host_body_frames(t, np.asarray(q, float)[None]))
+    q = np.asarray(q, float)[None]
+    _, pb, a = (x[0] for x in host_body_frames(t, q))
     anchor = pb[1:]  # o_b: on a revolute joint's axis (a prismatic one's is not used)
-    lb = np.asarray(robot.link_body)
-    off = np.asarray(robot.link_offset)
-    Rl = Rb[lb] @ off[:, :3, :3]
-    pl = pb[lb] + np.einsum("lij,lj->li", Rb[lb], off[:, :3, 3])
+    T = host_link_poses(robot, q)[0]
+    Rl, pl = T[:, :3, :3], T[:, :3, 3]
     c = pl + np.einsum("lij,lj->li", Rl, com)
     Iw = Rl @ inertia @ np.swapaxes(Rl, -1, -2)
     d = c[:, None, :] - anchor[None, :, :]  # (L, n_m, 3)
