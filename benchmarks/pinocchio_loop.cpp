@@ -7,9 +7,10 @@
 // model.txt is written by benchmarks/robots.py from pin.buildModelFromUrdf: one line per
 // joint "parent type ax ay az R00..R22 px py pz mass cx cy cz Ixx Ixy Iyy Ixz Iyz Izz"
 // (the joint types, placements and inertias of the Python model, so both loops run the same
-// model). Prints the mean nanoseconds per aba and per crba call over N random states.
+// model; a free-flyer root too). Prints the mean nanoseconds per aba and per crba call over N random states.
 #include <pinocchio/algorithm/aba.hpp>
 #include <pinocchio/algorithm/crba.hpp>
+#include <pinocchio/algorithm/joint-configuration.hpp>
 #include <pinocchio/multibody.hpp>
 
 #include <chrono>
@@ -30,6 +31,7 @@ static JointModel make_joint(const std::string& t, const Eigen::Vector3d& a) {
   if (t == "JointModelPZ") return JointModelPZ();
   if (t == "JointModelRevoluteUnaligned") return JointModelRevoluteUnaligned(a);
   if (t == "JointModelPrismaticUnaligned") return JointModelPrismaticUnaligned(a);
+  if (t == "JointModelFreeFlyer") return JointModelFreeFlyer();
   throw std::runtime_error("unsupported joint type " + t);
 }
 
@@ -58,6 +60,7 @@ int main(int argc, char** argv) {
     q[k] = Eigen::VectorXd(model.nq); v[k] = Eigen::VectorXd(model.nv); tau[k] = Eigen::VectorXd(model.nv);
     for (int i = 0; i < model.nq; ++i) q[k][i] = U(rng);
     for (int i = 0; i < model.nv; ++i) { v[k][i] = U(rng); tau[k][i] = U(rng); }
+    normalize(model, q[k]);  // unit quaternions for a free-flyer root
   }
   double sink = 0;
   auto t0 = std::chrono::steady_clock::now();

@@ -26,6 +26,9 @@ __version__ = "0.2.0"
 from .core._types import State as State
 from .core._system import System as System
 from .core._system import params_dataclass as params_dataclass
+from .core._configuration import difference as difference
+from .core._configuration import integrate as integrate
+from .core._configuration import neutral_configuration as neutral_configuration
 from .core._dynamics import bias_force as bias_force
 from .core._dynamics import coriolis_matrix as coriolis_matrix
 from .core._dynamics import forward_dynamics as forward_dynamics

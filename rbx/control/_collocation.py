@@ -38,7 +38,7 @@ import jax.numpy as jnp
 from jax.tree_util import Partial
 
 from ..core import Array, PyTree, descend
-from ..core.internal import System, forward_dynamics
+from ..core.internal import System, forward_dynamics, require_flat
 
 METHODS = ("trapezoidal", "hermite_simpson")
 
@@ -50,6 +50,7 @@ def _vector_field(system, params, actuation, x, u):
 
 def state_derivative(system: System, params: PyTree, *, actuation=None) -> Partial:
     """ẋ = f(x, u) = (q̇, FD(q, q̇, B_a u)) of ``system`` (shapes ``(2n,), (m,) -> (2n,)``)."""
+    require_flat(system, "rbx.control.state_derivative")
     B = jnp.eye(system.n_q) if actuation is None else jnp.asarray(actuation)
     if B.ndim != 2 or B.shape[0] != system.n_q:
         raise ValueError(f"actuation must have shape ({system.n_q}, m), got {B.shape}")

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 from jax.tree_util import Partial
 
 from ..core import Array, PyTree
-from ..core.internal import State, System
+from ..core.internal import State, System, require_flat
 from ..sim import make_accel, rk4_step
 
 
@@ -61,6 +61,7 @@ def rk4_dynamics(
     """
     if not isinstance(substeps, int) or substeps < 1:
         raise ValueError(f"substeps must be a positive int, got {substeps!r}")
+    require_flat(system, "rbx.control.rk4_dynamics")
     n = system.n_q
     B = jnp.eye(n) if actuation is None else jnp.asarray(actuation)
     if B.ndim != 2 or B.shape[0] != n:

@@ -12,6 +12,7 @@ re-exported at the top level, ``rbx.<name>``; rbx's own packages take it from
 from ._angles import wrap_angle as wrap_angle
 from ._compiled import eager_entry as eager_entry
 from ._compiled import eager_jit as eager_jit
+from ._configuration import ConfigurationSpace as ConfigurationSpace
 from ._descent import Descent as Descent
 from ._descent import descend as descend
 from ._extend import base_params as base_params

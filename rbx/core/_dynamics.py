@@ -7,6 +7,22 @@ For a Lagrangian L(q, q̇) = T(q, q̇) − V(q) with T = ½ q̇ᵀ M(q) q̇:
 Every function here takes one example (``q``, ``qd`` of shape ``(n,)``);
 batch with ``jax.vmap``. All are differentiable in ``params`` and the state
 and keep the input dtype.
+
+**On a manifold** (a :class:`~rbx.core.ConfigurationSpace`, a floating base) q has
+n_q entries and the velocity v = ``qd`` has n_v; the equations are written in v,
+M(q) v̇ + h(q, v) = τ + Q_nc, all of size n_v. They are the Euler–Lagrange equations
+in the chart δ ↦ q ⊕ δ at δ = 0, where the chart velocity δ̇ and the velocity agree:
+with v = J_r(δ) δ̇ (J_r(0) = 𝟙),
+
+    T̃(δ, δ̇) = T(q ⊕ δ, J_r(δ) δ̇),   Ṽ(δ) = V(q ⊕ δ),
+    M = ∂²T̃/∂δ̇²,   h = (∂²T̃/∂δ̇∂δ) δ̇ − ∂T̃/∂δ + ∂Ṽ/∂δ,   δ̈ = v̇ + ∂_δ(J_r⁻¹ v)[δ̇]
+
+at δ = 0 (C in Christoffel form from ∂M̃/∂δ, M̃ = J_rᵀ M(q ⊕ δ) J_r). Only the first
+derivatives of the chart enter, so these are exact, and J_r is taken as 2𝟙 − J_r⁻¹
+(equal to first order, J_r⁻¹ from ``chart_rate``: no inverse is formed). The chart is a
+Lie group's exponential one (J_r(δ) = 𝟙 − ½ ad_δ + O(δ²)), so J̇_r v = 0 and
+:func:`coriolis_matrix` returns C = C̃ − M J̇_r: the same C v, with Ṁ − 2C skew for
+Ṁ = dM(q(t))/dt.
 """
 
 from __future__ import annotations
@@ -89,6 +105,49 @@ def _vary_like(x: Array, ref: Array) -> Array:
     return jax.lax.pvary(x, axes)
 
 
+def _chart(system: System, params: PyTree, q: Array):
+    """The energies and force of ``system`` in the chart δ ↦ q ⊕ δ (module docstring):
+    ``(T̃(δ, δ̇), Ṽ(δ), Q̃(δ, δ̇), J_r(δ))``, with Q̃ = J_rᵀ Q_nc."""
+    space = system.configuration_space
+
+    def velocity(delta, rate):  # J_r(δ) δ̇ = 2 δ̇ − J_r(δ)⁻¹ δ̇ + O(δ²): exact to first order
+        return 2.0 * rate - space.chart_rate(delta, rate)
+
+    def jacobian(delta):
+        n = delta.shape[0]
+        return jax.vmap(lambda e: velocity(delta, e), out_axes=1)(jnp.eye(n, dtype=delta.dtype))
+
+    def T(d, dd):
+        return system.kinetic_energy(params, space.integrate(q, d), velocity(d, dd))
+
+    def V(d):
+        return system.potential_energy(params, space.integrate(q, d))
+
+    def Q(d, dd):
+        if system.generalized_force is None:
+            return jnp.zeros_like(dd)
+        J = jacobian(d)
+        return J.T @ system.generalized_force(params, space.integrate(q, d), J @ dd)
+
+    return T, V, Q, jacobian
+
+
+def _chart_momentum_rate(system, params, q, v, vdot):
+    """M v̇ + C v + G on a manifold: the Euler–Lagrange left side in the chart at δ = 0,
+    with δ̇ = v and δ̈ = v̇ + ∂_δ(J_r⁻¹ v)[v] (module docstring)."""
+    T, V, _, _ = _chart(system, params, q)
+    space = system.configuration_space
+    zero = jnp.zeros_like(v)
+    _, dd_rate = jax.jvp(lambda d: space.chart_rate(d, v), (zero,), (v,))
+    ddd = vdot + dd_rate
+
+    def p(d, dd):
+        return jax.grad(T, argnums=1)(d, dd)
+
+    _, dp = jax.jvp(p, (zero, v), (v, ddd))
+    return dp - jax.grad(T, argnums=0)(zero, v) + jax.grad(V)(zero)
+
+
 def _mass_entries(system: System, params: PyTree, q: Array) -> list[list[Array]]:
     """M_ij = ∂²T/∂q̇_i∂q̇_j at q̇ = 0 as nested lists of scalars (forward-over-forward).
 
@@ -155,9 +214,9 @@ def mass_matrix(system: System, params: PyTree, q: Array) -> Array:
     """
     if system.mass_matrix is not None:
         return jnp.asarray(system.mass_matrix(params, q), dtype=q.dtype)
-    if _entrywise(system, params, q):
+    if system.configuration_space is None and _entrywise(system, params, q):
         return jnp.stack([jnp.stack(row) for row in _mass_entries(system, params, q)])
-    qd0 = jnp.zeros_like(q)
+    qd0 = jnp.zeros(system.n_v, q.dtype)
     return jax.hessian(system.kinetic_energy, argnums=2)(params, q, qd0)
 
 
@@ -168,9 +227,30 @@ def coriolis_matrix(system: System, params: PyTree, q: Array, qd: Array) -> Arra
         C_ij = Σ_k Γ_ijk q̇_k,   Γ_ijk = ½ (∂M_ij/∂q_k + ∂M_ik/∂q_j − ∂M_jk/∂q_i)
 
     With this choice Ṁ − 2C is skew-symmetric and C q̇ equals the velocity part
-    of :func:`bias_force`.
+    of :func:`bias_force`. On a manifold, shape ``(n_v, n_v)``, from the chart (module
+    docstring), with the same two properties in the velocity coordinates.
     """
-    dM = jax.jacfwd(mass_matrix, argnums=2)(system, params, q)  # dM[i, j, k] = ∂M_ij/∂q_k
+    if system.configuration_space is None:
+        dM = jax.jacfwd(mass_matrix, argnums=2)(system, params, q)  # dM[i, j, k] = ∂M_ij/∂q_k
+    else:  # ∂M̃/∂δ in the chart at δ = 0, M̃(δ) = J_rᵀ M(q ⊕ δ) J_r
+        space = system.configuration_space
+        _, _, _, jacobian = _chart(system, params, q)
+
+        def chart_mass(d):
+            J = jacobian(d)
+            return J.T @ mass_matrix(system, params, space.integrate(q, d)) @ J
+
+        zero = jnp.zeros(system.n_v, q.dtype)
+        dM = jax.jacfwd(chart_mass)(zero)
+        # C̃ − M J̇_r (J̇_r = ∂J_r/∂δ[v]): the same C v (J̇_r v = −½ ad_v v = 0 on a group)
+        # with Ṁ − 2C skew for Ṁ = dM(q(t))/dt, the derivative in the velocity coordinates
+        J_dot = jax.jvp(jacobian, (zero,), (qd.astype(q.dtype),))[1]
+        Ct = 0.5 * (
+            jnp.einsum("ijk,k->ij", dM, qd)
+            + jnp.einsum("ikj,k->ij", dM, qd)
+            - jnp.einsum("jki,k->ij", dM, qd)
+        )
+        return Ct - mass_matrix(system, params, q) @ J_dot
     return 0.5 * (
         jnp.einsum("ijk,k->ij", dM, qd)
         + jnp.einsum("ikj,k->ij", dM, qd)
@@ -180,7 +260,11 @@ def coriolis_matrix(system: System, params: PyTree, q: Array, qd: Array) -> Arra
 
 @eager_jit
 def gravity_vector(system: System, params: PyTree, q: Array) -> Array:
-    """Gravity (potential) force G(q) = ∂V/∂q, shape ``(n,)`` [N·m or N]."""
+    """Gravity (potential) force G(q) = ∂V/∂q, shape ``(n,)`` [N·m or N] (on a manifold,
+    ∂V(q ⊕ δ)/∂δ at δ = 0, shape ``(n_v,)``)."""
+    if system.configuration_space is not None:
+        _, V, _, _ = _chart(system, params, q)
+        return jax.grad(V)(jnp.zeros(system.n_v, q.dtype))
     return jax.grad(system.potential_energy, argnums=1)(params, q)
 
 
@@ -195,6 +279,8 @@ def bias_force(system: System, params: PyTree, q: Array, qd: Array) -> Array:
     """
     if system.bias_force is not None:
         return jnp.asarray(system.bias_force(params, q, qd), dtype=qd.dtype)
+    if system.configuration_space is not None:
+        return _chart_momentum_rate(system, params, q, qd, jnp.zeros_like(qd))
     if _entrywise(system, params, q):
         return jnp.stack(_bias_entries(system, params, q, qd))
     return _momentum_rate(system, params, q, qd, jnp.zeros_like(qd))
@@ -217,7 +303,7 @@ def forward_dynamics(system: System, params: PyTree, q: Array, qd: Array, tau: A
     if system.forward_dynamics is not None:
         return system.forward_dynamics(params, q, qd, tau).astype(qd.dtype)
     Q = generalized_force(system, params, q, qd)
-    if _entrywise(system, params, q):
+    if system.configuration_space is None and _entrywise(system, params, q):
         M = _mass_entries(system, params, q)
         h = _bias_entries(system, params, q, qd)
         rhs = [tau[i] + Q[i] - h[i] for i in range(q.shape[-1])]
@@ -239,12 +325,15 @@ def inverse_dynamics(system: System, params: PyTree, q: Array, qd: Array, qdd: A
     if system.inverse_dynamics is not None:
         return system.inverse_dynamics(params, q, qd, qdd).astype(qd.dtype)
     Q = generalized_force(system, params, q, qd)
-    if _entrywise(system, params, q):
+    routes = system.mass_matrix is not None or system.bias_force is not None
+    if system.configuration_space is not None and not routes:
+        tau = _chart_momentum_rate(system, params, q, qd, qdd.astype(qd.dtype))
+    elif system.configuration_space is None and _entrywise(system, params, q):
         n = q.shape[-1]
         M = _mass_entries(system, params, q)
         h = _bias_entries(system, params, q, qd)
         tau = jnp.stack([sum(M[i][j] * qdd[j] for j in range(n)) + h[i] for i in range(n)])
-    elif system.mass_matrix is not None or system.bias_force is not None:  # their routes
+    elif routes:  # their routes
         tau = mass_matrix(system, params, q) @ qdd + bias_force(system, params, q, qd)
     else:
         tau = _momentum_rate(system, params, q, qd, qdd.astype(qd.dtype))

@@ -7,6 +7,7 @@ from collections.abc import Callable
 
 import jax
 
+from ._configuration import ConfigurationSpace
 from ._types import Array, PyTree
 
 
@@ -54,6 +55,11 @@ class System:
         bias_force: optional ``h(params, q, qd) -> (n,)`` = C q̇ + G by another exact
             route (Newton–Euler at q̈ = 0, say), used by :func:`rbx.bias_force`.
             G stays derived from the potential energy.
+        configuration_space: optional :class:`~rbx.core.ConfigurationSpace` when q lives
+            on a manifold (a floating base): q has ``n_q`` entries, the velocity ``qd``
+            (then v, the twist of the base and the joint rates), τ and every force have
+            ``configuration_space.n_v``; M, C, G are in those velocity coordinates.
+            ``None``: q ∈ ℝⁿ, q̇ its velocity.
 
     :meth:`without_shortcuts` drops the four optional routes: every term then
     comes from the energies alone.
@@ -69,6 +75,13 @@ class System:
     inverse_dynamics: Callable[[PyTree, Array, Array, Array], Array] | None = None
     mass_matrix: Callable[[PyTree, Array], Array] | None = None
     bias_force: Callable[[PyTree, Array, Array], Array] | None = None
+    configuration_space: ConfigurationSpace | None = None
+
+    @property
+    def n_v(self) -> int:
+        """Entries of a velocity (and of τ): ``n_q`` unless q lives on a manifold."""
+        space = self.configuration_space
+        return self.n_q if space is None else space.n_v
 
     def __post_init__(self):
         if not isinstance(self.n_q, int) or self.n_q < 1:
@@ -79,6 +92,11 @@ class System:
                 f"System.coordinate_names has {len(names)} names for n_q={self.n_q} coordinates"
             )
         object.__setattr__(self, "coordinate_names", names)
+        space = self.configuration_space
+        if space is not None and space.n_q != self.n_q:
+            raise ValueError(
+                f"System.configuration_space has n_q={space.n_q}, the system n_q={self.n_q}"
+            )
 
     def replace(self, **changes) -> System:
         """Return a copy with some fields replaced (e.g. an extra energy term)."""

@@ -6,6 +6,10 @@ the engine from here. The rest are building blocks of the robot recursions and t
 run folders: fences, scalar factorisations, atomic writes.
 """
 
+from ._configuration import difference as difference
+from ._configuration import integrate as integrate
+from ._configuration import require_flat as require_flat
+from ._dynamics import bias_force as bias_force
 from ._dynamics import coriolis_matrix as coriolis_matrix
 from ._dynamics import forward_dynamics as forward_dynamics
 from ._dynamics import generalized_force as generalized_force

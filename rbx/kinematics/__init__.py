@@ -9,6 +9,11 @@ from ._closed_chain import constraint_singularity as constraint_singularity
 from ._closed_chain import dependent_velocity as dependent_velocity
 from ._closed_chain import independent_force as independent_force
 from ._closed_chain import project_onto_constraint as project_onto_constraint
+from ._free_flyer import free_flyer_chart_rate as free_flyer_chart_rate
+from ._free_flyer import free_flyer_difference as free_flyer_difference
+from ._free_flyer import free_flyer_integrate as free_flyer_integrate
+from ._free_flyer import free_flyer_rotation as free_flyer_rotation
+from ._free_flyer import free_flyer_space as free_flyer_space
 from ._ik import IKResult as IKResult
 from ._ik import IKStatus as IKStatus
 from ._ik import ik_dls as ik_dls

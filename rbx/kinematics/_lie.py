@@ -126,7 +126,12 @@ def log_so3(R):
     Returns:
         ω, shape ``(3,)`` [rad].
     """
-    q = matrix_to_quat(R)
+    return quat_log(matrix_to_quat(R))
+
+
+def quat_log(q):
+    """Rotation vector ω = 2 atan2(‖q_v‖, q_w) q_v/‖q_v‖ of a unit quaternion q = (q_w, q_v)
+    with q_w ≥ 0, shape ``(3,)`` [rad] (smooth at θ = 0 and θ = π; see :func:`log_so3`)."""
     w, v = q[0], q[1:]
     n2 = jnp.dot(v, v)
     # 2 atan2(n, w)/n is accurate to an ulp for every n > 0 (atan2 has no cancellation), so the

@@ -33,6 +33,7 @@ from ._mjcf import load_mjcf as load_mjcf
 from ._model import JointLimits as JointLimits
 from ._model import Robot as Robot
 from ._model import RobotParams as RobotParams
+from ._random import random_configuration as random_configuration
 from ._recursive import crba as crba
 from ._recursive import recursive_forward_dynamics as recursive_forward_dynamics
 from ._recursive import rnea as rnea
@@ -48,3 +49,8 @@ from ._robot_excitation import excitation_score as excitation_score
 from ._tree import InertiaWarning as InertiaWarning
 from ._tree import ModelError as ModelError
 from ._urdf import load_urdf as load_urdf
+from ._whole_body import center_of_mass as center_of_mass
+from ._whole_body import center_of_mass_jacobian as center_of_mass_jacobian
+from ._whole_body import centroidal_momentum as centroidal_momentum
+from ._whole_body import centroidal_momentum_matrix as centroidal_momentum_matrix
+from ._whole_body import total_mass as total_mass

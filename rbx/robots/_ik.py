@@ -78,7 +78,7 @@ from ._kinematics import (
     host_link_poses,
     screw_axes,
 )
-from ._model import PRISMATIC, Robot
+from ._model import PRISMATIC, Robot, require_fixed_base
 
 
 class RobotIKResult(NamedTuple):
@@ -482,6 +482,7 @@ def solve_ik(
         ValueError: a bad shape or option, or a concrete finite target that is not a
             rigid transform (naming its batch index and what is wrong).
     """
+    require_fixed_base(robot, "rbx.robots.solve_ik")
     target = jnp.asarray(target)
     if target.shape[-2:] != (4, 4) or target.ndim not in (2, 3):
         raise ValueError(f"target must have shape (4, 4) or (B, 4, 4), got {target.shape}")

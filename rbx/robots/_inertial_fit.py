@@ -30,7 +30,7 @@ from ._inertial import (
     pseudo_inertia,
 )
 from ._lagrangian import joint_spring_torque
-from ._model import Robot, RobotParams
+from ._model import Robot, RobotParams, require_fixed_base
 from ._regressor import BaseParameters, stacked_regressor
 
 # ---------------------------------------------------------------------------
@@ -153,6 +153,7 @@ def fit_inertial_parameters(
         q, qd, qdd, tau: samples, each ``(T, n)`` [rad, rad/s, rad/s², N·m].
         basis: from :func:`base_parameters`.
     """
+    require_fixed_base(robot, "rbx.robots.fit_inertial_parameters")
     q, qd, qdd, tau = (jnp.asarray(x) for x in (q, qd, qdd, tau))
     for name, x in (("qd", qd), ("qdd", qdd), ("tau", tau)):
         if x.shape != q.shape:

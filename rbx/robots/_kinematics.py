@@ -122,7 +122,7 @@ def host_link_poses(robot: Robot, q) -> np.ndarray:
     Returns:
         poses, shape ``(B, L, 4, 4)`` in ``robot.link_names`` order.
     """
-    q = np.asarray(q, np.float64).reshape(-1, robot.n_q)
+    q = np.atleast_2d(np.asarray(q, np.float64))
     R, p, _ = host_body_frames(robot.topology, q)
     off = np.asarray(robot.link_offset)
     b = np.asarray(robot.link_body)
@@ -187,7 +187,7 @@ def link_pose(robot: Robot, params: RobotParams, q, link) -> jnp.ndarray:
 
 def _space_columns(robot, S, b):
     """Columns of the space Jacobian of body b as a list (length n) of 6-tuples (or None)."""
-    cols = [None] * robot.n_q
+    cols = [None] * robot.n_joints
     for j in robot.topology.path[b]:
         body = robot.bodies[j]
         m = s.const(body.multiplier)

@@ -8,6 +8,10 @@ that origin,
       = Σ_b ½ (ω_b·I_b ω_b + 2 ω_b·(h_b × v_b) + m_b v_b·v_b) + ½ Σ_j a_j θ̇_j²
     V = −g · Σ_b (m_b p_b + R_b h_b) + ½ Σ_j k_j (θ_j − θ_s,j)²
 
+With a floating base (``robot.floating_base``) the base body moves too: its world
+twist is X(q_b) v_b (v_b the base velocity in the base frame, Pinocchio's order) and it
+enters T and V like every other body; the joints' twists add to it.
+
 (a_j: armature of moving joint j, θ = E q + θ₀ and θ̇ = E q̇; k_j, θ_s,j its
 spring's stiffness and rest value, so the springs' part of G is
 Eᵀ (k ⊙ (θ − θ_s)), :func:`joint_spring_torque`). The non-conservative force is
@@ -22,6 +26,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from ..kinematics._free_flyer import free_flyer_rotation
 from . import _scalar as s
 from . import _spatial as sp
 from ._model import Robot, RobotParams, body_inertias
@@ -29,6 +34,31 @@ from ._model import Robot, RobotParams, body_inertias
 
 def _joint_rates(robot: Robot, qd):
     return [s.mul(s.const(b.multiplier), qd[b.coordinate]) for b in robot.bodies[1:]]
+
+
+def split_configuration(robot: Robot, q):
+    """(base pose (R ``(3, 3)``, p ``(3,)``) or ``None`` for a fixed base, joint coordinates)."""
+    q = jnp.asarray(q)
+    if not robot.floating_base:
+        return None, q
+    return (free_flyer_rotation(q[:7]), q[:3]), q[7:]
+
+
+def split_velocity(robot: Robot, v):
+    """(base velocity (ν, ω) ``(6,)`` or ``None`` for a fixed base, joint rates)."""
+    v = jnp.asarray(v)
+    if not robot.floating_base:
+        return None, v
+    return v[:6], v[6:]
+
+
+def with_base(robot: Robot, y, base=None):
+    """A joint-space vector ``(n_joints,)`` as a velocity-space one ``(n_v,)``: the base part
+    (``base``, zeros by default) in front for a floating base."""
+    if not robot.floating_base:
+        return y
+    base = jnp.zeros(6, y.dtype) if base is None else base.astype(y.dtype)
+    return jnp.concatenate([base, y])
 
 
 def _frames(robot: Robot, q):
@@ -41,7 +71,11 @@ def _frames(robot: Robot, q):
     """
     t = robot.topology
     dt = jnp.result_type(q)
-    R, p, axis = [jnp.eye(3, dtype=dt)], [jnp.zeros(3, dt)], [None]
+    base, q = split_configuration(robot, q)
+    if base is None:
+        R, p, axis = [jnp.eye(3, dtype=dt)], [jnp.zeros(3, dt)], [None]
+    else:
+        R, p, axis = [base[0]], [base[1]], [None]
     for i in range(t.n_moving):
         par = t.parent[i + 1]
         th = float(t.multiplier[i]) * q[t.coordinate[i]] + float(t.offset[i])
@@ -65,8 +99,19 @@ def kinetic_energy(robot: Robot, params: RobotParams, q, qd):
     R, p, axis = _frames(robot, q)
     mass, h, I = body_inertias(robot, params)
     dt = jnp.result_type(q, qd)
-    W = [jnp.zeros(6, dt)]  # world twists (ω, v at the world origin)
-    T = jnp.zeros((), dt)
+    vb, qd = split_velocity(robot, qd)
+
+    def body_energy(b, Vb):  # 2 T of body b from its body twist
+        wb, vb = Vb[:3], Vb[3:]
+        return wb @ (I[b] @ wb) + 2.0 * wb @ jnp.cross(h[b], vb) + mass[b] * (vb @ vb)
+
+    if vb is None:
+        W = [jnp.zeros(6, dt)]  # world twists (ω, v at the world origin)
+        T = jnp.zeros((), dt)
+    else:
+        Vb = jnp.concatenate([vb[3:], vb[:3]]).astype(dt)
+        W = [sp.from_body(R[0], p[0], Vb)]
+        T = body_energy(0, Vb)
     rates = []
     t = robot.topology
     for i in range(t.n_moving):
@@ -74,10 +119,9 @@ def kinetic_energy(robot: Robot, params: RobotParams, q, qd):
         rate = float(t.multiplier[i]) * qd[t.coordinate[i]]
         rates.append(rate)
         W.append(W[t.parent[b]] + rate * sp.screw(p[b], axis[b], t.revolute[i]))
-        Vb = sp.to_body(R[b], p[b], W[b])
-        wb, vb = Vb[:3], Vb[3:]
-        T = T + wb @ (I[b] @ wb) + 2.0 * wb @ jnp.cross(h[b], vb) + mass[b] * (vb @ vb)
-    T = T + jnp.sum(params.armature * jnp.stack(rates) ** 2)
+        T = T + body_energy(b, sp.to_body(R[b], p[b], W[b]))
+    if rates:
+        T = T + jnp.sum(params.armature * jnp.stack(rates) ** 2)
     return 0.5 * T
 
 
@@ -85,14 +129,16 @@ def potential_energy(robot: Robot, params: RobotParams, q):
     """V(q) = −g · Σ_b (m_b p_b + R_b h_b) + ½ Σ_j k_j (θ_j − θ_s,j)² [J]."""
     R, p, _ = _frames(robot, q)
     mass, h, _ = body_inertias(robot, params)
-    first = sum(mass[b] * p[b] + R[b] @ h[b] for b in range(1, len(robot.bodies)))
+    start = 0 if robot.floating_base else 1
+    first = sum(mass[b] * p[b] + R[b] @ h[b] for b in range(start, len(robot.bodies)))
     stretch = joint_values(robot, q) - params.spring_reference
     return -params.gravity @ first + 0.5 * jnp.sum(params.stiffness * stretch**2)
 
 
 def joint_values(robot: Robot, q):
-    """θ = E q + θ₀ of every moving joint, shape ``(n_m,)`` [rad or m]."""
-    q = jnp.asarray(q)
+    """θ = E q + θ₀ of every moving joint, shape ``(n_m,)`` [rad or m] (q: the robot's
+    whole configuration)."""
+    _, q = split_configuration(robot, q)
     t = robot.topology
     return q[t.coordinate] * jnp.asarray(t.multiplier, q.dtype) + jnp.asarray(t.offset, q.dtype)
 
@@ -102,24 +148,26 @@ def to_coordinates(robot: Robot, y):
     multiplier, shape ``(n,)``."""
     t = robot.topology
     mult = jnp.asarray(t.multiplier, y.dtype)
-    return jnp.zeros(robot.n_q, y.dtype).at[t.coordinate].add(mult * y)
+    return jnp.zeros(robot.n_joints, y.dtype).at[t.coordinate].add(mult * y)
 
 
 def joint_spring_torque(robot: Robot, params: RobotParams, q):
     """τ_s = ∂V_s/∂q = Eᵀ (k ⊙ (θ − θ_s)), the torque that holds the joint springs
-    (their part of G; the springs push with −τ_s), shape ``(n,)`` [N·m or N]."""
+    (their part of G; the springs push with −τ_s), shape ``(n_v,)`` [N·m or N] (zero on a
+    floating base)."""
     q = jnp.asarray(q)
-    return to_coordinates(
-        robot, params.stiffness * (joint_values(robot, q) - params.spring_reference)
-    )
+    stretch = params.stiffness * (joint_values(robot, q) - params.spring_reference)
+    return with_base(robot, to_coordinates(robot, stretch))
 
 
 def joint_friction_force(robot: Robot, params: RobotParams, q, qd):
-    """Q = Eᵀ (−d ⊙ θ̇ − f ⊙ sign θ̇), shape ``(n,)`` [N·m or N]."""
+    """Q = Eᵀ (−d ⊙ θ̇ − f ⊙ sign θ̇), shape ``(n_v,)`` [N·m or N] (zero on a floating base)."""
     del q
+    _, qd = split_velocity(robot, qd)
     rates = _joint_rates(robot, qd)
-    Q = [0.0] * robot.n_q
+    Q = [0.0] * robot.n_joints
     for j, (body, r) in enumerate(zip(robot.bodies[1:], rates, strict=True)):
         tau = -params.damping[j] * r - params.friction[j] * jnp.sign(r)
         Q[body.coordinate] = s.add(Q[body.coordinate], s.mul(s.const(body.multiplier), tau))
-    return jnp.stack([jnp.asarray(x, jnp.result_type(qd)) * jnp.ones((), qd.dtype) for x in Q])
+    Q = [jnp.asarray(x, jnp.result_type(qd)) * jnp.ones((), qd.dtype) for x in Q]
+    return with_base(robot, jnp.stack(Q) if Q else jnp.zeros(0, qd.dtype))

@@ -26,7 +26,19 @@ and a_b the rotor inertia (armature):
 3. out, A'_b = A_p + c_b, θ̈_b = (u_b − U_b·A'_b) / D_b, A_b = A'_b + S_b θ̈_b,
 
 with A_base = (0, −g) (gravity as a base acceleration). Cost O(n) in the
-number of bodies. A mimic joint couples two bodies' accelerations, which the
+number of bodies.
+
+**Floating base.** The base body 0 then moves with world twist V_0 = X v_b, where
+v_b = (ν, ω) is its velocity in the base frame (Pinocchio's order) and
+X = [[0, R], [R, [p]× R]] (:func:`rbx.robots._spatial.free_flyer_columns`); its six
+columns are the base's screw axes, carried by every body (Ẋ v_b = V_0 × V_0 = 0, so
+A_0 = X v̇_b + (0, −g)). The base's inertia 𝕀_0 joins the sums: Newton–Euler returns the
+base wrench Xᵀ F_0 with F_0 = 𝕀_0 A_0 + V_0 ×* 𝕀_0 V_0 + Σ_children F; the composite
+algorithm gives M_bb = Xᵀ 𝕀ᶜ_0 X and M_bj = Xᵀ 𝕀ᶜ_j S_j; the articulated-body algorithm
+starts its inward pass with 𝕀ᴬ_0 = 𝕀_0, pᴬ_0 = V_0 ×* 𝕀_0 V_0, solves the base's equation
+𝕀ᴬ_0 A'_0 + pᴬ_0 = X⁻ᵀ τ_b for the gravity-shifted A'_0 (one 6×6 Cholesky solve), runs the
+outward pass from it and returns v̇_b = X⁻¹ (A'_0 + (0, g)) (Featherstone, *Rigid Body
+Dynamics Algorithms*, §7.3 and §9.4). A mimic joint couples two bodies' accelerations, which the
 articulated-body recursion cannot express; for such robots
 :func:`looped_forward_dynamics` solves M q̈ = τ + Q − h with M from the
 looped composite-rigid-body algorithm and h from the looped Newton–Euler pass
@@ -41,8 +53,16 @@ import numpy as np
 
 from ..core import eager_entry, sincos
 from ..core.internal import lapack_cholesky_solve
+from ..kinematics._free_flyer import from_twist, to_twist
 from . import _spatial as sp
-from ._lagrangian import joint_friction_force, joint_spring_torque, to_coordinates
+from ._lagrangian import (
+    joint_friction_force,
+    joint_spring_torque,
+    split_configuration,
+    split_velocity,
+    to_coordinates,
+    with_base,
+)
 from ._model import Robot, RobotParams, body_inertias
 
 METHODS = ("auto", "unrolled", "looped")
@@ -67,6 +87,13 @@ def uses_loops(robot: Robot, method: str) -> bool:
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if robot.floating_base:
+        if method == "unrolled":
+            raise ValueError(
+                f"robot {robot.name!r} has a floating base, which only the looped path "
+                "supports: use method='looped' or 'auto'"
+            )
+        return True
     if method != "auto":
         return method == "looped"
     nb = len(robot.bodies) - 1
@@ -103,19 +130,22 @@ def _joint_values(robot: Robot, x):
 def _frame_pass(robot: Robot, q):
     """The one walk down the tree: world rotation R_b, origin p_b and screw axis S_b of
     every body, in one scan (S stacked over the moving bodies, body b at index b − 1;
-    R ``(B, 3, 3)`` and p ``(B, 3)`` over all bodies, the base at index 0)."""
+    R ``(B, 3, 3)`` and p ``(B, 3)`` over all bodies, the base at index 0; q the whole
+    configuration, a floating base's pose first)."""
     dt = q.dtype
+    base, qj = split_configuration(robot, q)
     tree = _static_tree(robot, dt)
     nb = len(robot.bodies)
     offset = jnp.asarray(robot.topology.offset, dt)
-    theta = _joint_values(robot, q) + offset
+    theta = _joint_values(robot, qj) + offset
     s, c = sincos(theta)
     xs = (tree["parent"], tree["R0"], tree["p0"], tree["axis"], tree["revolute"])
     xs = xs + (theta, s, c, jnp.arange(1, nb))
     z = _zero_like(q)
+    R_base, p_base = (jnp.eye(3, dtype=dt), jnp.zeros(3, dt)) if base is None else base
     init = (
-        (jnp.zeros((nb, 3, 3), dt) + z).at[0].set(jnp.eye(3, dtype=dt)),
-        jnp.zeros((nb, 3), dt) + z,
+        (jnp.zeros((nb, 3, 3), dt) + z).at[0].set(R_base),
+        (jnp.zeros((nb, 3), dt) + z).at[0].set(p_base),
     )
 
     def step(carry, x):
@@ -133,27 +163,40 @@ def _kinematic_pass(robot: Robot, params: RobotParams, q, qd):
     velocity-product accelerations c_b = V_b × S_b θ̇_b and world inertias of every
     moving body (stacked over bodies, body b at index b − 1): the frames from
     :func:`_frame_pass`, the rest vectorised over the bodies (the ancestor sum as a
-    product with the static ancestor mask)."""
+    product with the static ancestor mask). The last item is ``None`` for a fixed base,
+    else the floating base's (X, V_0, 𝕀_0) (module docstring)."""
     tree, S, Rs, ps = _frame_pass(robot, q)
     mass, h, I = body_inertias(robot, params)
-    rate = _joint_values(robot, qd)
+    vb, qdj = split_velocity(robot, qd)
+    rate = _joint_values(robot, qdj)
     Sd = S * rate[:, None]
     V = jnp.asarray(robot.topology.ancestor_mask, q.dtype) @ Sd
+    base = None
+    if vb is not None:
+        X = sp.free_flyer_columns(Rs[0], ps[0])
+        V0 = X @ vb.astype(q.dtype)
+        V = V + V0
+        base = (X, V0, sp.world_inertia(mass[0], h[0], I[0], Rs[0], ps[0]))
     cvel = jax.vmap(sp.motion_cross)(V, Sd)
     In = jax.vmap(sp.world_inertia)(mass[1:], h[1:], I[1:], Rs[1:], ps[1:])
-    return tree, (S, V, cvel, In), (Rs, ps)
+    return tree, (S, V, cvel, In), (Rs, ps), base
 
 
-def _aba(robot: Robot, params: RobotParams, q, qd, tau_theta):
-    """The articulated-body algorithm (module docstring) for robots without mimic joints."""
+def _aba(robot: Robot, params: RobotParams, q, qd, tau_theta, tau_base=None):
+    """The articulated-body algorithm (module docstring) for robots without mimic joints:
+    the joint accelerations θ̈ ``(n_m,)`` and the floating base's v̇_b ``(6,)`` (``None``
+    for a fixed base; ``tau_base`` its applied wrench (f, n) in the base frame)."""
     dt = q.dtype
-    tree, (S, V, cvel, In), _ = _kinematic_pass(robot, params, q, qd)
+    tree, (S, V, cvel, In), (Rs, ps), base = _kinematic_pass(robot, params, q, qd)
     nb = len(robot.bodies)
     pA0 = jax.vmap(lambda V, In: sp.force_cross(V, In @ V))(V, In)
     arm = params.armature
     parent = tree["parent"]
     IA = jnp.zeros((nb, 6, 6), dt).at[1:].set(In)
     pA = jnp.zeros((nb, 6), dt).at[1:].set(pA0)
+    if base is not None:
+        _, V0, In0 = base
+        IA, pA = IA.at[0].set(In0), pA.at[0].set(sp.force_cross(V0, In0 @ V0))
 
     def inward(carry, x):
         IA, pA = carry
@@ -164,13 +207,19 @@ def _aba(robot: Robot, params: RobotParams, q, qd, tau_theta):
         u = tb - Sb @ pb
         Ia = Ib - jnp.outer(U, U) / D
         pa = pb + Ia @ cb + U * (u / D)
-        # the base (index 0) collects the root bodies' terms, never read back
+        # the base (index 0) collects the root bodies' terms (read back if it floats)
         return (IA.at[par].add(Ia), pA.at[par].add(pa)), (U, D, u)
 
     bodies = jnp.arange(1, nb)
     xs = (bodies, parent, S, cvel, arm, tau_theta)
-    _, (U, D, u) = jax.lax.scan(inward, (IA, pA), xs, reverse=True)
-    A0 = (jnp.zeros((nb, 6), dt) + _zero_like(q)).at[0, 3:].set(-params.gravity.astype(dt))
+    (IA, pA), (U, D, u) = jax.lax.scan(inward, (IA, pA), xs, reverse=True)
+    g = params.gravity.astype(dt)
+    A0 = jnp.zeros((nb, 6), dt) + _zero_like(q)
+    if base is None:
+        A0 = A0.at[0, 3:].set(-g)
+    else:  # the base's equation 𝕀ᴬ_0 A'_0 + pᴬ_0 = X⁻ᵀ τ_b, A'_0 shifted by gravity
+        F0 = sp.wrench_to_world(Rs[0], ps[0], to_twist(tau_base.astype(dt)))
+        A0 = A0.at[0].set(lapack_cholesky_solve(IA[0], F0 - pA[0]))
 
     def outward(A, x):
         b, par, Sb, cb, Ub, Db, ub = x
@@ -179,20 +228,31 @@ def _aba(robot: Robot, params: RobotParams, q, qd, tau_theta):
         return A.at[b].set(Ap + Sb * acc), acc
 
     _, acc = jax.lax.scan(outward, A0, (bodies, parent, S, cvel, U, D, u))
-    return acc
+    if base is None:
+        return acc, None
+    A_true = A0[0] + jnp.concatenate([jnp.zeros(3, dt), g])
+    return acc, from_twist(sp.to_body(Rs[0], ps[0], A_true))
 
 
 def _newton_euler_outward(robot: Robot, params: RobotParams, q, qd, qdd, *, gravity, passed):
     """The outward Newton–Euler pass: spatial accelerations A_b = A_p + c_b + S_b θ̈_b
-    (A_base = (0, −g)) and body wrenches F_b = 𝕀_b A_b + V_b ×* 𝕀_b V_b, ``(n_m, 6)`` each,
-    with the kinematic pass they used."""
+    (A_base = X v̇_b + (0, −g), X v̇_b = 0 for a fixed base) and body wrenches
+    F_b = 𝕀_b A_b + V_b ×* 𝕀_b V_b, ``(n_m, 6)`` each, with the kinematic pass they used
+    and the floating base's own wrench F_0 (``None`` for a fixed base)."""
     dt = q.dtype
     passed = passed or _kinematic_pass(robot, params, q, qd)
-    tree, (S, V, cvel, In), _ = passed
+    tree, (S, V, cvel, In), _, base = passed
     nb = len(robot.bodies)
-    acc = _joint_values(robot, qdd)
+    ab, qddj = split_velocity(robot, qdd)
+    acc = _joint_values(robot, qddj)
     g = params.gravity.astype(dt) if gravity else jnp.zeros(3, dt)
-    A0 = (jnp.zeros((nb, 6), dt) + _zero_like(q)).at[0, 3:].set(-g)
+    A_root = jnp.concatenate([jnp.zeros(3, dt), -g])
+    F0 = None
+    if base is not None:
+        X, V0, In0 = base
+        A_root = A_root + X @ ab.astype(dt)
+        F0 = In0 @ A_root + sp.force_cross(V0, In0 @ V0)
+    A0 = (jnp.zeros((nb, 6), dt) + _zero_like(q)).at[0].set(A_root)
 
     def outward(A, x):
         b, par, Sb, cb, Vb, Ib, ab = x
@@ -202,15 +262,18 @@ def _newton_euler_outward(robot: Robot, params: RobotParams, q, qd, qdd, *, grav
 
     xs = (jnp.arange(1, nb), tree["parent"], S, cvel, V, In, acc)
     _, (A, F) = jax.lax.scan(outward, A0, xs)
-    return passed, A, F
+    return passed, A, F, F0
 
 
 def _rnea_theta(robot: Robot, params: RobotParams, q, qd, qdd, *, gravity=True, passed=None):
-    """Looped Newton–Euler: joint-space forces S_b·F_b (+ a_b θ̈_b) per moving body
-    (``passed``: the kinematic pass at (q, q̇), if already made)."""
+    """Looped Newton–Euler: joint-space forces S_b·F_b (+ a_b θ̈_b) per moving body, and the
+    floating base's wrench Xᵀ (F_0 + Σ_children F) (f, n) in the base frame (``None`` for a
+    fixed base); ``passed``: the kinematic pass at (q, q̇), if already made."""
     dt = q.dtype
-    passed, _, F = _newton_euler_outward(robot, params, q, qd, qdd, gravity=gravity, passed=passed)
-    tree, (S, *_), _ = passed
+    passed, _, F, F0 = _newton_euler_outward(
+        robot, params, q, qd, qdd, gravity=gravity, passed=passed
+    )
+    tree, (S, *_), _, base = passed
     nb = len(robot.bodies)
     bodies = jnp.arange(1, nb)
     Fs = jnp.zeros((nb, 6), dt).at[1:].set(F)
@@ -220,38 +283,50 @@ def _rnea_theta(robot: Robot, params: RobotParams, q, qd, qdd, *, gravity=True, 
         Fb = Fs[b]
         return Fs.at[par].add(Fb), Sb @ Fb
 
-    _, t = jax.lax.scan(inward, Fs, (bodies, tree["parent"], S), reverse=True)
-    return t + params.armature * _joint_values(robot, qdd)
+    Fs, t = jax.lax.scan(inward, Fs, (bodies, tree["parent"], S), reverse=True)
+    t = t + params.armature * _joint_values(robot, split_velocity(robot, qdd)[1])
+    if base is None:
+        return t, None
+    return t, base[0].T @ (Fs[0] + F0)
 
 
 def newton_euler_motion(robot: Robot, params: RobotParams, q, qd, qdd):
     """What the Newton–Euler wrenches act on, for the regressor: the world pose (R_b, p_b),
     screw axis S_b, twist V_b and spatial acceleration A_b (gravity included) of every
     moving body, stacked ``(n_m, …)``; F_b = 𝕀_b A_b + V_b ×* 𝕀_b V_b is linear in 𝕀_b."""
-    passed, A, _ = _newton_euler_outward(robot, params, q, qd, qdd, gravity=True, passed=None)
-    _, (S, V, _, _), (Rs, ps) = passed
+    passed, A, _, _ = _newton_euler_outward(robot, params, q, qd, qdd, gravity=True, passed=None)
+    _, (S, V, _, _), (Rs, ps), _ = passed
     return Rs[1:], ps[1:], S, V, A
 
 
 def _crba_theta(robot: Robot, params: RobotParams, q, *, passed=None):
     """Looped composite-rigid-body algorithm over the moving bodies, ``(n_m, n_m)``:
-    M_θ[i, j] = S_j · 𝕀ᶜ_i S_i for j an ancestor of i (or i), symmetric (``passed``: a
-    kinematic pass at q, any q̇: S and 𝕀 do not depend on it)."""
+    M_θ[i, j] = S_j · 𝕀ᶜ_i S_i for j an ancestor of i (or i), symmetric; with a floating
+    base also its rows (M_bb ``(6, 6)``, M_bθ ``(6, n_m)``) (``None`` for a fixed base).
+    ``passed``: a kinematic pass at q, any q̇ (S and 𝕀 do not depend on it)."""
     dt = q.dtype
-    tree, (S, _, _, In), _ = passed or _kinematic_pass(robot, params, q, jnp.zeros_like(q))
+    if passed is None:
+        passed = _kinematic_pass(robot, params, q, jnp.zeros(robot.n_v, dt))
+    tree, (S, _, _, In), _, base = passed
     nb = len(robot.bodies)
     Ic = jnp.zeros((nb, 6, 6), dt).at[1:].set(In)
+    if base is not None:
+        Ic = Ic.at[0].set(base[2])
 
     def inward(Ic, x):
         b, par = x
         return Ic.at[par].add(Ic[b]), Ic[b]
 
-    _, Ic = jax.lax.scan(inward, Ic, (jnp.arange(1, nb), tree["parent"]), reverse=True)
+    Ic_all, Ic = jax.lax.scan(inward, Ic, (jnp.arange(1, nb), tree["parent"]), reverse=True)
     F = jnp.einsum("bij,bj->bi", Ic, S)
     A = jnp.asarray(robot.topology.ancestor_mask, dt)
     G = (F @ S.T) * A  # G[i, j] = S_j · F_i on and below the diagonal of the tree order
     lower = G + G.T - jnp.diag(jnp.diag(G))
-    return lower + jnp.diag(params.armature)
+    M = lower + jnp.diag(params.armature)
+    if base is None:
+        return M, None
+    X = base[0]
+    return M, (X.T @ Ic_all[0] @ X, X.T @ F.T)
 
 
 def _mimic_matrix(robot: Robot, dtype):
@@ -259,17 +334,29 @@ def _mimic_matrix(robot: Robot, dtype):
 
 
 def looped_mass_matrix(robot: Robot, params: RobotParams, q):
-    """M(q) by the looped composite-rigid-body algorithm, shape ``(n, n)``: M = Eᵀ M_θ E."""
+    """M(q) by the looped composite-rigid-body algorithm, shape ``(n_v, n_v)``: M = Eᵀ M_θ E
+    (a floating base's rows and columns first)."""
     q = jnp.asarray(q)
+    return _assemble_mass_matrix(robot, q, *_crba_theta(robot, params, q))
+
+
+def _assemble_mass_matrix(robot: Robot, q, M_theta, base_rows):
     E = _mimic_matrix(robot, q.dtype)
-    return E.T @ _crba_theta(robot, params, q) @ E
+    M = E.T @ M_theta @ E
+    if base_rows is None:
+        return M
+    Mbb, Mbt = base_rows
+    B = Mbt @ E
+    return jnp.block([[Mbb, B], [B.T, M]])
 
 
 def looped_inverse_dynamics(robot: Robot, params: RobotParams, q, qd, qdd):
-    """Rigid-body τ = M q̈ + C q̇ + G by the looped Newton–Euler passes, shape ``(n,)``
-    (no joint damping or friction, as :func:`rbx.robots.rnea`)."""
+    """Rigid-body τ = M q̈ + C q̇ + G by the looped Newton–Euler passes, shape ``(n_v,)``
+    (no joint damping or friction, as :func:`rbx.robots.rnea`; a floating base's wrench
+    (f, n) in its frame first)."""
     q, qd, qdd = jnp.asarray(q), jnp.asarray(qd), jnp.asarray(qdd)
-    return to_coordinates(robot, _rnea_theta(robot, params, q, qd, qdd))
+    t, tb = _rnea_theta(robot, params, q, qd, qdd)
+    return with_base(robot, to_coordinates(robot, t), tb)
 
 
 def has_mimic(robot: Robot) -> bool:
@@ -294,13 +381,14 @@ def looped_forward_dynamics(robot: Robot, params: RobotParams, q, qd, tau):
     Q = joint_friction_force(robot, params, q, qd) - joint_spring_torque(robot, params, q)
     if not has_mimic(robot):
         order = robot.topology.coordinate
-        acc = _aba(robot, params, q, qd, (tau + Q)[order])
-        return jnp.zeros_like(qd).at[order].set(acc)
+        tau_base, tau_joints = split_velocity(robot, tau + Q)
+        acc, base_acc = _aba(robot, params, q, qd, tau_joints[order], tau_base)
+        joints = jnp.zeros(robot.n_joints, qd.dtype).at[order].set(acc)
+        return with_base(robot, joints, base_acc)
     passed = _kinematic_pass(robot, params, q, qd)  # one pass for M and h
-    E = _mimic_matrix(robot, q.dtype)
-    M = E.T @ _crba_theta(robot, params, q, passed=passed) @ E
-    h = _rnea_theta(robot, params, q, qd, jnp.zeros_like(qd), passed=passed)
-    h = to_coordinates(robot, h)
+    M = _assemble_mass_matrix(robot, q, *_crba_theta(robot, params, q, passed=passed))
+    t, tb = _rnea_theta(robot, params, q, qd, jnp.zeros_like(qd), passed=passed)
+    h = with_base(robot, to_coordinates(robot, t), tb)
     return lapack_cholesky_solve(M, tau + Q - h)
 
 
@@ -334,6 +422,9 @@ def looped_link_jacobians(robot: Robot, params: RobotParams, q, *, frame: str = 
     mask = robot.topology.link_mask  # (L, n_m): moving body j + 1 carries link l
     cols = jnp.asarray(mask, q.dtype)[:, :, None] * S[None]  # (L, n_m, 6)
     J = jnp.einsum("lbr,bk->lrk", cols, _mimic_matrix(robot, q.dtype))
+    if robot.floating_base:  # every link rides on the base's six columns
+        X = sp.free_flyer_columns(Rs[0], ps[0])
+        J = jnp.concatenate([jnp.broadcast_to(X, (J.shape[0], 6, 6)), J], axis=-1)
     if frame == "space":
         return J
     R, p = _link_frames(robot, Rs, ps)

@@ -10,10 +10,11 @@ inertia from geoms); the compiled tree is read back into the same
 so each joint gets a massless frame link ``"<body>/<joint>"`` at its anchor
 and the body itself hangs from the last one by a fixed joint (which the tree
 merges). A joint's ``ref`` becomes its offset θ = q − ref (MuJoCo moves a body
-by qpos − qpos0), so q is MuJoCo's qpos. Hinge and slide joints of fixed-base
-models only: ball and free joints, equality constraints and every attribute
-that changes the dynamics in a way rbx cannot represent are a clear error
-naming them (see :func:`load_mjcf`).
+by qpos − qpos0), so q is MuJoCo's qpos. Hinge and slide joints, and one free
+joint on the world's only child (a floating base, in Pinocchio's layout); ball
+joints, other free joints, equality constraints and every attribute that changes
+the dynamics in a way rbx cannot represent are a clear error naming them (see
+:func:`load_mjcf`).
 """
 
 from __future__ import annotations
@@ -130,8 +131,27 @@ def _refuse_unsupported(mujoco, m, name_of):
                 )
 
 
+def _free_body(mujoco, m, name_of):
+    """The body of the model's ``freejoint`` (``None`` without one): it must be a child of
+    the world, its only joint, and the world's only child (one floating robot per model)."""
+    free = [t for t in range(m.njnt) if int(m.jnt_type[t]) == int(mujoco.mjtJoint.mjJNT_FREE)]
+    if not free:
+        return None
+    t = free[0]
+    jname = name_of(mujoco.mjtObj.mjOBJ_JOINT, t)
+    b = int(m.jnt_bodyid[t])
+    roots = [k for k in range(1, m.nbody) if int(m.body_parentid[k]) == 0]
+    if len(free) > 1 or int(m.body_parentid[b]) != 0 or m.body_jntnum[b] != 1 or roots != [b]:
+        raise ModelError(
+            f"joint {jname!r}: rbx supports one free joint, alone on the world's only child "
+            f"body (a floating-base robot); this model has {len(free)} free joint(s) and "
+            f"{len(roots)} bodies on the world"
+        )
+    return b
+
+
 def load_mjcf(source, *, dtype=None) -> Robot:
-    """Load a fixed-base robot from MJCF (a path or the XML text) via MuJoCo's compiler.
+    """Load a robot from MJCF (a path or the XML text) via MuJoCo's compiler.
 
     The robot's q is MuJoCo's ``qpos`` (same order, same values). Read from the
     compiled model, per hinge or slide joint:
@@ -152,12 +172,18 @@ def load_mjcf(source, *, dtype=None) -> Robot:
     - ``<option gravity>``; the disable flags ``gravity``, ``spring``, ``damper``,
       ``frictionloss`` and ``constraint`` zero what they disable.
 
+    A ``<freejoint>`` (a free joint) on the world's only child body makes that body a
+    floating base (:attr:`Robot.floating_base`). rbx then uses Pinocchio's layout, not
+    MuJoCo's: q = (p, x, y, z, w, joints) where ``qpos`` = (p, w, x, y, z, joints), and
+    v = (Rᵀ ν_world, ω_body, joints) where ``qvel`` = (ν_world, ω_body, joints), ν the
+    velocity of the body origin; τ's base part likewise (base-frame force, then moment).
+
     Not read, because they are not the joint's dynamics: ``group``, ``user``,
     ``solref``/``solimp``, ``timestep`` and the integrator, actuators (their
     ``gear``, gains and biases: τ is the generalised joint force, MuJoCo's
     ``qfrc_applied``), geoms and contacts. Refused with a ModelError naming the
-    element and the attribute: ball and free joints, equality constraints,
-    plugins, fluid forces (``density``, ``viscosity``, ``wind``), body
+    element and the attribute: ball joints, free joints elsewhere, equality
+    constraints, plugins, fluid forces (``density``, ``viscosity``, ``wind``), body
     ``gravcomp``, tendons with stiffness, damping, frictionloss, armature or
     limits, joints with polynomial stiffness or damping terms, ``springyield``,
     a limit ``margin`` or an asymmetric ``actuatorfrcrange``.
@@ -172,7 +198,12 @@ def load_mjcf(source, *, dtype=None) -> Robot:
         int(mujoco.mjtJoint.mjJNT_HINGE): "revolute",
         int(mujoco.mjtJoint.mjJNT_SLIDE): "prismatic",
     }
-    links = [LinkSpec(name_of(mujoco.mjtObj.mjOBJ_BODY, 0), 0.0, np.zeros(3), np.zeros((3, 3)))]
+    free_body = _free_body(mujoco, m, name_of)
+    links = []
+    if free_body is None:
+        links.append(
+            LinkSpec(name_of(mujoco.mjtObj.mjOBJ_BODY, 0), 0.0, np.zeros(3), np.zeros((3, 3)))
+        )
     joints = []
     for b in range(1, m.nbody):
         body = name_of(mujoco.mjtObj.mjOBJ_BODY, b)
@@ -185,6 +216,8 @@ def load_mjcf(source, *, dtype=None) -> Robot:
                 R @ np.diag(m.body_inertia[b]) @ R.T,
             )
         )
+        if b == free_body:  # the floating base: the root link, placed by q
+            continue
         parent = name_of(mujoco.mjtObj.mjOBJ_BODY, int(m.body_parentid[b]))
         X = _transform(_quat_matrix(*m.body_quat[b]), m.body_pos[b])
         back = np.zeros(3)  # −p of the previous joint's anchor
@@ -222,6 +255,13 @@ def load_mjcf(source, *, dtype=None) -> Robot:
         joints.append(
             JointSpec(f"{body}/fixed", "fixed", parent, body, X @ _transform(p=back), np.zeros(3))
         )
-    robot = build_robot("mjcf", links, joints, sibling_order="file", dtype=dtype)
+    robot = build_robot(
+        "mjcf",
+        links,
+        joints,
+        sibling_order="file",
+        floating_base=free_body is not None,
+        dtype=dtype,
+    )
     g = np.zeros(3) if flag("mjDSBL_GRAVITY") else np.asarray(m.opt.gravity, float)
     return robot.replace(params=robot.params.replace(gravity=robot.params.gravity * 0 + g))

@@ -126,6 +126,12 @@ class Robot:
         link_offset: transform body frame → link frame of each link, ``(L, 4, 4)``.
         limits: :class:`JointLimits` of q.
         params: default :class:`RobotParams` read from the model file.
+        floating_base: whether the base moves freely (a free-flyer root joint): then
+            q = (base position [m], base quaternion (x, y, z, w), joint coordinates) and
+            v = (base linear velocity, base angular velocity — both in the base frame —,
+            joint rates), Pinocchio's layout (:mod:`rbx.kinematics._free_flyer`);
+            ``n_q = 7 + n_joints``, ``n_v = 6 + n_joints``. Otherwise the base is fixed
+            to the world and q holds the joint coordinates only.
         system: an ``rbx.System`` over q (Lagrangian: energies from link twists).
     """
 
@@ -141,10 +147,22 @@ class Robot:
     limits: JointLimits
     params: RobotParams
     system: System = dataclasses.field(repr=False, default=None)
+    floating_base: bool = False
+
+    @property
+    def n_joints(self) -> int:
+        """Joint coordinates (``len(joint_names)``)."""
+        return len(self.joint_names)
 
     @property
     def n_q(self) -> int:
-        return len(self.joint_names)
+        """Entries of a configuration q: the joint coordinates, plus 7 for a floating base."""
+        return self.n_joints + 7 * self.floating_base
+
+    @property
+    def n_v(self) -> int:
+        """Entries of a velocity (and of τ): the joint rates, plus 6 for a floating base."""
+        return self.n_joints + 6 * self.floating_base
 
     def link_index(self, link: str | int) -> int:
         """Index of a link given by name or index; ValueError naming the link otherwise."""
@@ -163,7 +181,7 @@ class Robot:
     def topology(self) -> Topology:
         """The tree's static :class:`~rbx.robots._topology.Topology` (parents, paths,
         ancestor masks, joint constants, home frames at q = 0), built once per robot."""
-        return build_topology(self.bodies, self.n_q, self.link_body)
+        return build_topology(self.bodies, self.n_joints, self.link_body)
 
     def mimic_matrix(self) -> np.ndarray:
         """E with θ = E q + θ₀ over the moving joints, shape ``(n_m, n)``."""
@@ -171,6 +189,16 @@ class Robot:
 
     def replace(self, **changes) -> Robot:
         return dataclasses.replace(self, **changes)
+
+
+def require_fixed_base(robot: Robot, what: str) -> None:
+    """ValueError naming ``what`` for a floating-base robot (an algorithm over the joint
+    coordinates of a fixed-base tree)."""
+    if robot.floating_base:
+        raise ValueError(
+            f"{what} takes a fixed-base robot; {robot.name!r} has a floating base "
+            f"(load it with floating_base=False to bolt its root link to the world)"
+        )
 
 
 def body_inertias(robot: Robot, params: RobotParams):

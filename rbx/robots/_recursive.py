@@ -118,7 +118,7 @@ def _mass_entries(robot: Robot, params: RobotParams, q, geometry=None):
         par = robot.bodies[b].parent
         if par > 0:
             comp[par] = fence(_inertia_sum(comp[par], comp[b]), one)
-    n = robot.n_q
+    n = robot.n_joints
     M = [[0.0] * n for _ in range(n)]
     arm = params.armature
     for b in range(1, nb):
@@ -175,7 +175,7 @@ def _rnea_entries(robot: Robot, params: RobotParams, q, qd, qdd, *, gravity=True
         par = robot.bodies[b].parent
         if par > 0:
             F[par] = fence((s.vadd(F[par][0], F[b][0]), s.vadd(F[par][1], F[b][1])), one)
-    tau = [0.0] * robot.n_q
+    tau = [0.0] * robot.n_joints
     arm = params.armature
     for b in range(1, nb):
         bb = robot.bodies[b]
@@ -221,7 +221,7 @@ def _unrolled_forward_dynamics(robot: Robot, params: RobotParams, q, qd, tau):
     M = _mass_entries(robot, params, q, geometry)
     h = _rnea_entries(robot, params, q, qd, None, geometry=geometry)
     Q = joint_friction_force(robot, params, q, qd) - joint_spring_torque(robot, params, q)
-    rhs = [tau[i] + Q[i] - h[i] for i in range(robot.n_q)]
+    rhs = [tau[i] + Q[i] - h[i] for i in range(robot.n_joints)]
     return jnp.stack(ldl_solve_scalars(M, rhs, fence_like=q)).astype(qd.dtype)
 
 

@@ -40,7 +40,7 @@ from . import _spatial as sp
 from ._inertial import body_from_inertial, parameter_names
 from ._lagrangian import joint_spring_torque
 from ._looped import newton_euler_motion
-from ._model import Robot, RobotParams
+from ._model import Robot, RobotParams, require_fixed_base
 from ._recursive import rnea
 
 # ---------------------------------------------------------------------------
@@ -90,6 +90,7 @@ def torque_regressor(robot: Robot, params: RobotParams, q, qd, qdd) -> Array:
     (the damping, friction and armature columns). Only ``params.gravity`` is used.
     Batch over states with ``jax.vmap``; :func:`stacked_regressor` does it jitted.
     """
+    require_fixed_base(robot, "rbx.robots.torque_regressor")
     q = jnp.asarray(q)
     dt = jnp.result_type(q, qd, qdd, params.gravity)
     q, qd, qdd = (jnp.asarray(x, dt) for x in (q, qd, qdd))
@@ -249,6 +250,7 @@ def base_parameters(
     result is the structural base set (it does not depend on a trajectory).
     Only ``params.gravity`` matters (default ``robot.params``).
     """
+    require_fixed_base(robot, "rbx.robots.base_parameters")
     params = robot.params if params is None else params
     q, qd, qdd = random_robot_states(robot, n_samples, seed=seed)
     W = stacked_regressor(robot, params, q, qd, qdd)

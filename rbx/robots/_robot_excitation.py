@@ -18,7 +18,7 @@ from ..identification import (
 )
 from ._inertial import parameter_vector
 from ._lagrangian import joint_spring_torque
-from ._model import Robot, RobotParams
+from ._model import Robot, RobotParams, require_fixed_base
 from ._regressor import BaseParameters, torque_regressor
 
 # ---------------------------------------------------------------------------
@@ -159,6 +159,7 @@ def design_robot_excitation(
     Returns:
         ``(coefficients, loss_history)``.
     """
+    require_fixed_base(robot, "rbx.robots.design_robot_excitation")
     c = _coefficients(init)
     dt = c.a.dtype
     lims = _limits(robot, q_limits, qd_max, tau_max, dt)

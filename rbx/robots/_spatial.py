@@ -136,6 +136,21 @@ def to_body(R, p, V):
     return jnp.concatenate([R.T @ w, R.T @ (v + jnp.cross(w, p))])
 
 
+def from_body(R, p, V):
+    """A body twist (ω, ν) (ν the velocity of the body origin, body axes) of a body at
+    (R, p) as a world twist at the world origin: (R ω, R ν + p × R ω), ``(6,)``; the inverse
+    of :func:`to_body`."""
+    w = R @ V[:3]
+    return jnp.concatenate([w, R @ V[3:] + jnp.cross(p, w)])
+
+
+def free_flyer_columns(R, p):
+    """X with V_world = X v for a floating base at (R, p) and v = (ν, ω) in Pinocchio's order
+    (base frame), ``(6, 6)``: X = [[0, R], [R, [p]× R]] (:func:`from_body` of (ω, ν))."""
+    Z = jnp.zeros_like(R)
+    return jnp.block([[Z, R], [R, skew(p) @ R]])
+
+
 def wrench_to_world(R, p, F):
     """A wrench (n, f) in the body frame (R, p) in world coordinates, moment about the
     world origin: (R n + p × R f, R f); ``F`` ``(6,)`` or ``(6, k)`` (k wrenches)."""

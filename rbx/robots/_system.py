@@ -19,6 +19,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from ..core.internal import System
+from ..kinematics._free_flyer import free_flyer_space
 from ._lagrangian import (
     joint_friction_force,
     joint_spring_torque,
@@ -28,9 +29,14 @@ from ._lagrangian import (
 from ._model import Robot
 from ._recursive import crba, joint_space_inverse_dynamics, recursive_forward_dynamics, rnea
 
+BASE_COORDINATE_NAMES = ("base_x", "base_y", "base_z", "base_qx", "base_qy", "base_qz", "base_qw")
+"""Names of a floating base's seven entries of q (position, quaternion (x, y, z, w))."""
+
 
 def robot_system(robot: Robot) -> System:
-    """The ``rbx.System`` of a robot over its coordinates q (names: ``robot.joint_names``)."""
+    """The ``rbx.System`` of a robot over its configuration q (names: ``robot.joint_names``,
+    after :data:`BASE_COORDINATE_NAMES` for a floating base, whose q lives on
+    SE(3) × ℝⁿ: ``system.configuration_space``)."""
 
     def inverse(params, q, qd, qdd):
         return joint_space_inverse_dynamics(rnea, robot, params, q, qd, qdd)
@@ -39,11 +45,16 @@ def robot_system(robot: Robot) -> System:
         h = rnea(robot, params, q, qd, jnp.zeros_like(qd))
         return h + joint_spring_torque(robot, params, q).astype(h.dtype)
 
+    names, space = robot.joint_names, None
+    if robot.floating_base:
+        names = BASE_COORDINATE_NAMES + names
+        space = free_flyer_space(robot.n_joints)
     return System(
         kinetic_energy=lambda params, q, qd: kinetic_energy(robot, params, q, qd),
         potential_energy=lambda params, q: potential_energy(robot, params, q),
         n_q=robot.n_q,
-        coordinate_names=robot.joint_names,
+        coordinate_names=names,
+        configuration_space=space,
         generalized_force=lambda params, q, qd: joint_friction_force(robot, params, q, qd),
         name=robot.name,
         forward_dynamics=lambda params, q, qd, tau: recursive_forward_dynamics(

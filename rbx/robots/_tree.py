@@ -211,7 +211,8 @@ def _children_and_root(links, joints, sibling_order):
         if j.kind in UNSUPPORTED:
             raise ModelError(
                 f"joint {j.name!r} has type {j.kind!r}: rbx supports revolute, continuous, "
-                f"prismatic and fixed joints (fixed-base models)"
+                f"prismatic and fixed joints, and a free-flying root link "
+                f"(load_urdf(..., floating_base=True), an MJCF <freejoint>)"
             )
         if j.kind not in MOVING + ("fixed",):
             raise ModelError(f"joint {j.name!r} has unknown type {j.kind!r}")
@@ -279,12 +280,14 @@ def build_robot(
     joints: list[JointSpec],
     *,
     sibling_order: str = "name",
+    floating_base: bool = False,
     dtype=None,
 ) -> Robot:
     """Validate the tree and assemble the :class:`Robot` (see module docstring).
 
     ``sibling_order``: ``"name"`` (child joints of a link sorted by name, as
     Pinocchio orders a URDF) or ``"file"`` (as declared, as MuJoCo orders an MJCF).
+    ``floating_base``: the root link moves freely (:attr:`Robot.floating_base`).
     """
     if sibling_order not in SIBLING_ORDERS:
         raise ValueError(f"sibling_order must be one of {SIBLING_ORDERS}, got {sibling_order!r}")
@@ -349,7 +352,7 @@ def build_robot(
         stiffness=jnp.asarray([j.stiffness for j in movers], dt).reshape(-1),
         spring_reference=jnp.asarray([j.spring_reference for j in movers], dt).reshape(-1),
     )
-    if not coords:
+    if not coords and not floating_base:
         raise ModelError(f"model {name!r} has no moving joints")
     from ._system import robot_system  # local: the system closes over the finished tree
 
@@ -365,7 +368,15 @@ def build_robot(
         link_offset=np.stack(link_offset),
         limits=limits,
         params=params,
+        floating_base=bool(floating_base),
     )
+    if floating_base:
+        _check_floating_inertia(
+            robot,
+            np.array([spec[n].mass for n in names], float),
+            np.stack([spec[n].com for n in names]).astype(float),
+            np.stack([spec[n].inertia for n in names]).astype(float),
+        )
     _check_moving_inertia(
         robot,
         np.array([spec[n].mass for n in names], float),
@@ -419,6 +430,44 @@ def mass_matrix_diagonal(robot: Robot, mass, com, inertia, armature, q) -> tuple
     tr = np.trace(inertia, axis1=-2, axis2=-1)
     bound = np.einsum("l,lk->k", mass, r**2) + np.einsum("l,lk->k", tr, wr**2) + arm
     return diag, bound
+
+
+def _check_floating_inertia(robot: Robot, mass, com, inertia) -> None:
+    """A floating robot must have a positive total mass and a rotational inertia about its
+    centre of mass that is positive definite at q0 (else the base's 6×6 block of M is
+    singular: a point mass, or all mass on one line), and a base link that is not a bare
+    frame carrying a single joint (whose motion would duplicate the base's)."""
+    total = float(np.sum(mass))
+    root_children = robot.topology.children[0]
+    base_links = [i for i, b in enumerate(robot.link_body) if b == 0]
+    bare = not np.any(mass[base_links]) and not np.any(inertia[base_links])
+    if bare and len(root_children) == 1:
+        joint = robot.bodies[root_children[0]].joint
+        raise ModelError(
+            f"model {robot.name!r}: the floating base link {robot.link_names[0]!r} has no "
+            f"mass or inertia and carries one joint, {joint!r}: the base's motion along that "
+            f"joint is the joint's own and the mass matrix is singular (give the base link "
+            f"an <inertial>, or make that joint's child the root)"
+        )
+    if not total > 0:
+        raise ModelError(
+            f"model {robot.name!r} has a floating base but total mass {total}: a free body "
+            f"needs mass > 0"
+        )
+    T = host_link_poses(robot, configuration_q0(robot.limits))[0]
+    Rl, pl = T[:, :3, :3], T[:, :3, 3]
+    c = pl + np.einsum("lij,lj->li", Rl, com)
+    d = c - (mass @ c) / total
+    I = np.einsum("lij,ljk,lmk->im", Rl, inertia, Rl)
+    I = I + np.einsum("l,lij->ij", mass, np.einsum("li,li->l", d, d)[:, None, None] * np.eye(3))
+    I = I - np.einsum("l,li,lj->ij", mass, d, d)
+    lam = np.linalg.eigvalsh(I)
+    if not lam[0] > 1e-12 * max(lam[-1], 1e-300):
+        raise ModelError(
+            f"model {robot.name!r} has a floating base but its rotational inertia about its "
+            f"centre of mass has eigenvalues {lam.tolist()} at q = "
+            f"{configuration_q0(robot.limits).tolist()}: the base's mass matrix is singular"
+        )
 
 
 def _check_moving_inertia(robot: Robot, mass, com, inertia, armature) -> None:

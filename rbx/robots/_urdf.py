@@ -166,11 +166,18 @@ def _read_root(source) -> tuple[ET.Element, str]:
     return root, origin
 
 
-def load_urdf(source, *, mimic: bool = True, dtype=None) -> Robot:
-    """Load a fixed-base robot from URDF.
+def load_urdf(source, *, floating_base: bool = False, mimic: bool = True, dtype=None) -> Robot:
+    """Load a robot from URDF, its root link fixed to the world or free.
 
     Args:
         source: a path to a ``.urdf`` file, or the XML text itself.
+        floating_base: if True, the root link moves freely (a free-flyer root joint, as
+            Pinocchio's ``buildModelFromUrdf(path, JointModelFreeFlyer())``): q gains the
+            base pose (position, quaternion (x, y, z, w)) in front and v the base twist
+            (:attr:`Robot.floating_base`). A URDF cannot say this itself, so the default
+            (False) bolts the root link to the world, as Pinocchio's default does. A file
+            whose root is a massless link joined to the robot by one ``floating`` joint
+            (the "world → base" idiom) loads with that joint as the free-flyer either way.
         mimic: if True (default), a ``<mimic>`` joint follows its master exactly
             (θ = multiplier · q_master + offset) and owns no coordinate; if
             False it becomes an independent coordinate (as most parsers do).
@@ -191,11 +198,11 @@ def load_urdf(source, *, mimic: bool = True, dtype=None) -> Robot:
 
     Raises:
         ModelError (a ValueError) naming the link or joint (and the attribute and
-        value, for numbers) for malformed XML, unsupported joint types (floating,
-        planar), unknown link references, duplicate names, numbers that do not
-        parse or are not finite, negative masses, velocity or effort limits,
-        damping or friction, inertia tensors that are not physical, and joints
-        that move no inertia; FileNotFoundError for a missing file.
+        value, for numbers) for malformed XML, unsupported joint types (planar, and
+        floating joints anywhere but at a massless root), unknown link references,
+        duplicate names, numbers that do not parse or are not finite, negative masses,
+        velocity or effort limits, damping or friction, inertia tensors that are not
+        physical, and joints that move no inertia; FileNotFoundError for a missing file.
     """
     root, _ = _read_root(source)
     links = [_link(el) for el in root.findall("link")]
@@ -206,4 +213,32 @@ def load_urdf(source, *, mimic: bool = True, dtype=None) -> Robot:
     if not mimic:
         for j in joints:
             j.mimic = None
-    return build_robot(root.get("name") or "robot", links, joints, dtype=dtype)
+    links, joints, floating_base = _floating_root(links, joints, floating_base)
+    name = root.get("name") or "robot"
+    return build_robot(name, links, joints, floating_base=floating_base, dtype=dtype)
+
+
+def _floating_root(links, joints, floating_base):
+    """The "world → base" idiom: a ``floating`` joint from a massless root link that holds
+    nothing else becomes the free-flyer (the root link and the joint are dropped); any
+    other ``floating`` joint is refused, naming it."""
+    floating = [j for j in joints if j.kind == "floating"]
+    if not floating:
+        return links, joints, floating_base
+    children = {lk.name for lk in links} - {j.child for j in joints}
+    j = floating[0]
+    root = next((lk for lk in links if lk.name == j.parent), None)
+    others = [k for k in joints if k.parent == j.parent and k is not j]
+    if len(floating) > 1 or root is None or j.parent not in children or others or root.mass:
+        raise ModelError(
+            f"joint {j.name!r} has type 'floating' below the root: rbx supports one floating "
+            f"joint, from a massless root link with no other child (or floating_base=True on "
+            f"a file without it)"
+        )
+    if not np.allclose(j.origin, np.eye(4), atol=0):
+        raise ModelError(
+            f"joint {j.name!r}: a floating root joint must have the identity <origin> (q holds "
+            f"the base pose in the world), got {np.asarray(j.origin).tolist()}"
+        )
+    links = [lk for lk in links if lk.name != j.parent]
+    return links, [k for k in joints if k is not j], True

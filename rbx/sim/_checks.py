@@ -116,10 +116,10 @@ def check_initial_state(system: System, q0, qd0):
     if jnp.issubdtype(qd0.dtype, jnp.complexfloating):
         raise ValueError(f"qd0 must be real, got dtype {qd0.dtype}")
     qd0 = qd0.astype(q0.dtype)
-    if q0.shape != (system.n_q,) or qd0.shape != (system.n_q,):
+    if q0.shape != (system.n_q,) or qd0.shape != (system.n_v,):
         raise ValueError(
-            f"q0 and qd0 must have shape ({system.n_q},) for {system.name}, "
-            f"got {q0.shape} and {qd0.shape}"
+            f"q0 and qd0 must have shapes ({system.n_q},) and ({system.n_v},) for "
+            f"{system.name}, got {q0.shape} and {qd0.shape}"
         )
     _check_finite(q0, "q0")
     _check_finite(qd0, "qd0")
@@ -137,12 +137,12 @@ def check_initial_states(system: System, q0s, qd0s):
     if not np.issubdtype(q0s.dtype, np.floating):
         q0s = q0s.astype(jnp.result_type(float))
     qd0s = qd0s.astype(q0s.dtype)
-    n = system.n_q
+    n, nv = system.n_q, system.n_v
     if q0s.ndim == 1 and n == 1:
         q0s, qd0s = q0s[:, None], qd0s.reshape(-1, 1)
-    if q0s.ndim != 2 or q0s.shape[1] != n or qd0s.shape != q0s.shape:
+    if q0s.ndim != 2 or q0s.shape[1] != n or qd0s.shape != (q0s.shape[0], nv):
         raise ValueError(
-            f"q0s and qd0s must have shape (B, {n}) for {system.name}, "
+            f"q0s and qd0s must have shapes (B, {n}) and (B, {nv}) for {system.name}, "
             f"got {q0s.shape} and {qd0s.shape}"
         )
     if q0s.shape[0] == 0:

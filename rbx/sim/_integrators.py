@@ -4,6 +4,12 @@ Every step has the signature ``step(accel, state, t, dt) -> State`` (the
 :class:`~rbx.core.Step` contract) where ``accel(q, qd, t) -> qdd``; the
 registry :data:`INTEGRATORS` maps a name to an :class:`Integrator` that knows
 its global order and whether it is symplectic.
+
+On a configuration manifold (``accel.space``, a :class:`~rbx.core.ConfigurationSpace`
+that :func:`rbx.sim.make_accel` attaches for a floating-base robot) every q + h v below
+is the group's q ⊕ h v, so a unit quaternion stays unit to rounding; Runge–Kutta runs
+in the chart δ ↦ q ⊕ δ at the step's start (Munthe-Kaas), its stages' rates
+δ̇ = J_r(δ)⁻¹ v, which keeps order 4.
 """
 
 from __future__ import annotations
@@ -17,17 +23,23 @@ from ..core import Accel, Step
 from ..core.internal import State
 
 
+def _advance(accel: Accel, q, delta):
+    """q ⊕ δ: q + δ, or the configuration space's group step (module docstring)."""
+    space = getattr(accel, "space", None)
+    return q + delta if space is None else space.integrate(q, delta)
+
+
 def euler_step(accel: Accel, state: State, t, dt) -> State:
     """Explicit Euler (order 1): q⁺ = q + h q̇,  q̇⁺ = q̇ + h a(q, q̇)."""
     q, qd = state
-    return State(q + dt * qd, qd + dt * accel(q, qd, t))
+    return State(_advance(accel, q, dt * qd), qd + dt * accel(q, qd, t))
 
 
 def semi_implicit_euler_step(accel: Accel, state: State, t, dt) -> State:
     """Semi-implicit (symplectic) Euler (order 1): q̇⁺ = q̇ + h a(q, q̇),  q⁺ = q + h q̇⁺."""
     q, qd = state
     qd_new = qd + dt * accel(q, qd, t)
-    return State(q + dt * qd_new, qd_new)
+    return State(_advance(accel, q, dt * qd_new), qd_new)
 
 
 def verlet_step(accel: Accel, state: State, t, dt, *, iterations: int = 2) -> State:
@@ -42,7 +54,7 @@ def verlet_step(accel: Accel, state: State, t, dt, *, iterations: int = 2) -> St
     q, qd = state
     half = 0.5 * dt
     qd_half = qd + half * accel(q, qd, t)
-    q_new = q + dt * qd_half
+    q_new = _advance(accel, q, dt * qd_half)
     qd_new = qd_half
     for _ in range(iterations):
         qd_new = qd_half + half * accel(q_new, qd_new, t + dt)
@@ -63,6 +75,8 @@ def rk4_step(accel: Accel, state: State, t, dt) -> State:
     A cheap field stays inline, where XLA fuses the whole step into one kernel
     (a stage loop runs the 2R arm's step 6× slower).
     """
+    if getattr(accel, "space", None) is not None:
+        return _rk4_chart(accel, state, t, dt)
     if getattr(accel, "compile_once", False):
         return _rk4_stage_loop(accel, state, t, dt)
     q, qd = state
@@ -99,6 +113,31 @@ def _rk4_stage_loop(accel: Accel, state: State, t, dt) -> State:
     (_, _, sq, sv), _ = jax.lax.scan(stage, (zq, zv, zq, zv), (c, w))
     s = dt / 6.0
     return State(q + s * sq, qd + s * sv)
+
+
+def _rk4_chart(accel: Accel, state: State, t, dt) -> State:
+    """:func:`rk4_step` on a configuration manifold: the classical stages on (δ, v) with
+    q = q₀ ⊕ δ, δ(0) = 0 and δ̇ = J_r(δ)⁻¹ v, then q⁺ = q₀ ⊕ δ⁺ (one ``lax.scan`` over the
+    stages, as :func:`_rk4_stage_loop`)."""
+    q, qd = state
+    space = accel.space
+    dtype = jnp.result_type(q, qd, dt)
+    c = jnp.asarray([0.0, 0.5, 0.5, 1.0], dtype)
+    w = jnp.asarray([1.0, 2.0, 2.0, 1.0], dtype)
+    t = jnp.asarray(t, jnp.result_type(t, dt))
+
+    def stage(carry, cw):
+        kd, kv, sd, sv = carry
+        ci, wi = cw
+        hc = ci * dt
+        di, vi = hc * kd, qd + hc * kv
+        kd, kv = space.chart_rate(di, vi), accel(space.integrate(q, di), vi, t + hc)
+        return (kd, kv, sd + wi * kd, sv + wi * kv), None
+
+    z = jnp.zeros_like(qd)
+    (_, _, sd, sv), _ = jax.lax.scan(stage, (z, z, z, z), (c, w))
+    s = dt / 6.0
+    return State(space.integrate(q, s * sd), qd + s * sv)
 
 
 class Integrator(NamedTuple):

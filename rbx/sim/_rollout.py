@@ -76,6 +76,7 @@ def make_accel(system: System, params: PyTree, controller: Controller | None = N
         return forward_dynamics(system, params, q, qd, tau)
 
     accel.compile_once = system.forward_dynamics is not None  # see rbx.sim.rk4_step
+    accel.space = system.configuration_space  # q ⊕ h v on a manifold (rbx.sim._integrators)
     return accel
 
 

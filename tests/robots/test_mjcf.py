@@ -60,11 +60,21 @@ def test_ball_joint_is_a_clear_error():
         rr.load_mjcf(xml)
 
 
-def test_free_joint_is_a_clear_error():
+def test_free_joint_makes_a_floating_base():
+    """A <freejoint> on the world's only child: a free body (q = position, quaternion);
+    two free bodies are a clear error (tests/robots/test_floating_base.py checks M and
+    the forward dynamics against MuJoCo)."""
     xml = """<mujoco><worldbody><body name="b"><freejoint name="float"/>
     <geom type="sphere" size="0.1" mass="1"/></body></worldbody></mujoco>"""
-    with pytest.raises(rr.ModelError, match="joint 'float'"):
-        rr.load_mjcf(xml)
+    robot = rr.load_mjcf(xml)
+    assert robot.floating_base and (robot.n_q, robot.n_v) == (7, 6)
+    two = xml.replace(
+        "</worldbody>",
+        '<body name="c"><freejoint name="other"/>'
+        '<geom type="sphere" size="0.1" mass="1"/></body></worldbody>',
+    )
+    with pytest.raises(rr.ModelError, match="joint 'float': rbx supports one free joint"):
+        rr.load_mjcf(two)
 
 
 def test_hinges_with_anchors_and_two_joints_in_one_body():

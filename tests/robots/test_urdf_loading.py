@@ -77,7 +77,19 @@ def _two_links(joint_kind="revolute", inertial=None, extra=""):
     ("text", "match"),
     [
         ("<robot><link name='a'>", "malformed XML"),
-        (_two_links("floating"), "joint 'j' has type 'floating'"),
+        (
+            urdf(
+                "t",
+                [
+                    link("base"),
+                    link("arm"),
+                    link("hand"),
+                    joint("j", "revolute", "base", "arm"),
+                    joint("f", "floating", "arm", "hand"),
+                ],
+            ),
+            "joint 'f' has type 'floating' below the root",
+        ),
         (_two_links("planar"), "joint 'j' has type 'planar'"),
         (_two_links("screw"), "joint 'j' has unknown type 'screw'"),
         (_two_links(inertial='<link name="arm"/>'), "joint 'j' moves no mass"),

@@ -48,7 +48,8 @@ import rbx.systems
 
 @dataclasses.dataclass(frozen=True)
 class SystemCase:
-    """One system under test: ``sample(key, n_q, count) -> (q, qd, tau)``, each ``(count, n_q)``."""
+    """One system under test: ``sample(key, n_q, count) -> (q, qd, tau)``, q ``(count, n_q)``,
+    q̇ and τ ``(count, n_v)`` (n_v = n_q unless q lives on a manifold)."""
 
     name: str
     system: rbx.System
@@ -253,6 +254,22 @@ def _register_robots():
         lo = np.where(np.isfinite(robot.limits.lower), robot.limits.lower, -np.pi)
         hi = np.where(np.isfinite(robot.limits.upper), robot.limits.upper, np.pi)
         register(name, robot.system, robot.params, sample=box_states(lo, hi), tol=10.0)
+    solo = rbx.robots.load_urdf(data / "solo12" / "solo12.urdf", floating_base=True)
+    register("urdf_solo12_floating", solo.system, solo.params, sample=floating_states(solo))
+
+
+def floating_states(robot, *, speed: float = 2.0, torque: float = 3.0):
+    """A sampler for a floating-base robot: q = rbx.robots.random_configuration (base in
+    the unit cube, uniform orientation, joints within limits), v and τ of size n_v."""
+
+    def sample(key, n_q, count):
+        k1, k2, k3 = jax.random.split(key, 3)
+        keys = jax.random.split(k1, count)
+        q = jax.vmap(lambda k: rbx.robots.random_configuration(robot, k))(keys)
+        qd = speed * jax.random.normal(k2, (count, robot.n_v))
+        return q, qd, torque * jax.random.normal(k3, (count, robot.n_v))
+
+    return sample
 
 
 _register_robots()

@@ -1,11 +1,12 @@
 """Structural identities of the derived dynamics, run on every system case of conftest.py.
 
-    M(q) symmetric positive definite        Ṁ − 2C skew-symmetric (Ṁ by jvp along q̇)
+    M(q) symmetric positive definite        Ṁ − 2C skew-symmetric (Ṁ by jvp along q ⊕ s q̇)
     FD(ID(q̈)) = q̈,   h = C q̇ + G           dE/dt = q̇ᵀ(τ + Q_nc) along q̈ = FD(τ)
     vmap = loop,  jit = eager,  float32 in → float32 out (and ≈ float64)
 
-Tolerances are relative to each quantity's magnitude, a few hundred ulp of
-float64 (times the case's ``tol``).
+On a configuration manifold (a floating base) q̇ is the velocity v and the motion is
+q ⊕ s v (``rbx.integrate``). Tolerances are relative to each quantity's magnitude, a few
+hundred ulp of float64 (times the case's ``tol``).
 """
 
 from __future__ import annotations
@@ -22,9 +23,16 @@ COUNT = 64
 EPS = 1e-12  # relative tolerance in float64
 
 
+def _moved(system, q, qd, s):
+    """q ⊕ s q̇ (q + s q̇ on a flat space): the configuration a time s along the motion."""
+    return rbx.integrate(system, q, qd, s)
+
+
 def _quantities(system, p, q, qd, tau, qdd):
     M = rbx.mass_matrix(system, p, q)
-    Mdot = jax.jvp(lambda q_: rbx.mass_matrix(system, p, q_), (q,), (qd,))[1]
+    Mdot = jax.jvp(lambda s: rbx.mass_matrix(system, p, _moved(system, q, qd, s)), (0.0,), (1.0,))[
+        1
+    ]
     C = rbx.coriolis_matrix(system, p, q, qd)
     G = rbx.gravity_vector(system, p, q)
     h = rbx.bias_force(system, p, q, qd)
@@ -32,7 +40,7 @@ def _quantities(system, p, q, qd, tau, qdd):
     fd_id = rbx.forward_dynamics(system, p, q, qd, id_tau)
     acc = rbx.forward_dynamics(system, p, q, qd, tau)
     E = lambda q_, v_: rbx.total_energy(system, p, q_, v_)
-    dE = jax.jvp(E, (q, qd), (qd, acc))[1]
+    dE = jax.jvp(lambda s: E(_moved(system, q, qd, s), qd + s * acc), (0.0,), (1.0,))[1]
     Q = rbx.generalized_force(system, p, q, qd)
     power = qd @ (tau + Q)
     return dict(

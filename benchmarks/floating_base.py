@@ -1,0 +1,140 @@
+"""Floating-base forward dynamics: rbx against Pinocchio's free-flyer ``aba``.
+
+    .venv/bin/python benchmarks/floating_base.py [--states 51200] [--reps 5] [--no-cpp]
+
+One run, float64. Robots: Solo-12 (data/robots, 12 joints on a free base) and a
+30-link random chain on a free base (the unseen-robot chain of the tests, its base link
+given a mass). For each:
+
+- first call: a fresh ``rbx.forward_dynamics(robot.system, ...)`` on concrete arrays
+  (trace + compile + run, what a notebook cell waits for), then the same call with new
+  values (the cached executable);
+- rbx default: ``rbx.forward_dynamics`` on ``robot.system`` (a floating robot always
+  takes the looped articulated-body algorithm with a 6-DoF root), jit + vmap over
+  chunks of states, split over the host devices (one per core), as benchmarks/robots.py;
+- Pinocchio ``aba`` on ``buildModelFromXML(text, JointModelFreeFlyer())``: a Python loop
+  (timed on a sample) and the one-core C++ loop of benchmarks/pinocchio_loop.cpp (needs
+  g++ and Eigen headers; skipped otherwise).
+
+Prints states/s and the ratio rbx / Pinocchio for each, like with like (the same model,
+the same random states, unit quaternions).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+import robots as fixed  # noqa: E402  (sets XLA_FLAGS before JAX starts)
+
+jax.config.update("jax_enable_x64", True)
+
+import rbx  # noqa: E402
+import rbx.robots as rr  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests" / "robots"))
+from _robot_models import link, random_chain  # noqa: E402
+
+
+def texts():
+    chain = random_chain(30, seed=30).replace('<link name="base"/>', link("base", 2.0), 1)
+    return {
+        "Solo-12 (6 + 12)": (ROOT / "data/robots/solo12/solo12.urdf").read_text(),
+        "30-link chain (6 + 30)": chain,
+    }
+
+
+def states(robot, n, seed=0):
+    keys = jax.random.split(jax.random.PRNGKey(seed), n)
+    q = np.asarray(jax.jit(jax.vmap(lambda k: rr.random_configuration(robot, k)))(keys))
+    rng = np.random.default_rng(seed)
+    v, tau = (rng.uniform(-1, 1, (n, robot.n_v)) for _ in range(2))
+    return q, v, tau
+
+
+def bench(label, text, args, n_dev):
+    import pinocchio as pin
+
+    t0 = time.perf_counter()
+    robot = rr.load_urdf(text, floating_base=True)
+    t_load = time.perf_counter() - t0
+    z = jnp.zeros_like(robot.params.damping)
+    P = robot.params.replace(damping=z, friction=z)
+    q, v, tau = states(robot, args.states)
+    t0 = time.perf_counter()
+    jax.block_until_ready(rbx.forward_dynamics(robot.system, P, q[0], v[0], tau[0]))
+    t_first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for k in range(1, 21):
+        jax.block_until_ready(rbx.forward_dynamics(robot.system, P, q[k], v[k], tau[k]))
+    t_eager = (time.perf_counter() - t0) / 20
+    print(f"\n{label}: n_q = {robot.n_q}, n_v = {robot.n_v}, {args.states} states", flush=True)
+    print(
+        f"  load_urdf {t_load * 1e3:.1f} ms; first eager FD call {t_first:.2f} s; "
+        f"repeated eager call {t_eager * 1e3:.2f} ms",
+        flush=True,
+    )
+
+    fn = lambda q, v, t: rbx.forward_dynamics(robot.system, P, q, v, t)
+    f, shard = fixed.batched(fn, n_dev, args.chunk)
+    xs = [jax.device_put(jnp.asarray(x), shard) for x in (q, v, tau)]
+    compiled, t_trace, t_comp = fixed.time_first_call(f, *xs)
+    print(f"  first call, batched: trace {t_trace:.2f} s + compile {t_comp:.2f} s", flush=True)
+    model = pin.buildModelFromXML(text, pin.JointModelFreeFlyer())
+    data = model.createData()
+    got = np.asarray(compiled(*xs))[:8]
+    ref = np.stack([pin.aba(model, data, q[k], v[k], tau[k]) for k in range(8)])
+    err = np.abs(got - ref).max() / np.abs(ref).max()
+    assert err < 1e-10, f"rbx and Pinocchio differ by {err:.2e} (relative)"
+    sample = args.states // 10
+
+    def aba_loop():
+        for k in range(sample):
+            pin.aba(model, data, q[k], v[k], tau[k])
+
+    contenders = {
+        "rbx default (robot.system), all cores": lambda: jax.block_until_ready(compiled(*xs)),
+        "Pinocchio aba, Python loop": aba_loop,
+    }
+    per_state = {k: args.states for k in contenders}
+    per_state["Pinocchio aba, Python loop"] = sample
+    cpp = None
+    if args.cpp:
+        exe, why = fixed.build_cpp_loop()
+        if exe is None:
+            print(f"  skipped: Pinocchio C++ loop ({why})")
+        else:
+            run, cpp = fixed.cpp_contender(exe, model, args.states)
+            contenders["C++ loop"] = run
+    t = fixed.median_rounds(contenders, args.reps)
+    rate = {k: per_state[k] / t[k] for k in t if k != "C++ loop"}
+    if cpp is not None:
+        rate["Pinocchio aba, C++ loop (1 core)"] = args.states / cpp["aba"]
+    ref = rate["rbx default (robot.system), all cores"]
+    for k, r in rate.items():
+        print(f"  FD: {k:40s} {r:10.3g} states/s   rbx / this = {ref / r:6.2f}")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--states", type=int, default=51200)
+    ap.add_argument("--reps", type=int, default=5)
+    ap.add_argument("--chunk", type=int, default=fixed.CHUNK)
+    ap.add_argument("--no-cpp", dest="cpp", action="store_false")
+    args = ap.parse_args(argv)
+    n_dev = len(jax.devices())
+    print(f"jax {jax.__version__}, {n_dev} devices, load {os.getloadavg()}")
+    for label, text in texts().items():
+        bench(label, text, args, n_dev)
+
+
+if __name__ == "__main__":
+    main()
