@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from ..kinematics._free_flyer import free_flyer_rotation
+from ..kinematics import free_flyer_rotation
 from . import _scalar as s
 from . import _spatial as sp
 from ._model import Robot, RobotParams, body_inertias

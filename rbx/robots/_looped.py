@@ -51,9 +51,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core import eager_entry, sincos
+from ..core import cholesky_solve, eager_entry, sincos
 from ..core.internal import lapack_cholesky_solve
-from ..kinematics._free_flyer import from_twist, to_twist
+from ..kinematics.internal import from_twist, to_twist
 from . import _spatial as sp
 from ._lagrangian import (
     joint_friction_force,
@@ -219,7 +219,7 @@ def _aba(robot: Robot, params: RobotParams, q, qd, tau_theta, tau_base=None):
         A0 = A0.at[0, 3:].set(-g)
     else:  # the base's equation 𝕀ᴬ_0 A'_0 + pᴬ_0 = X⁻ᵀ τ_b, A'_0 shifted by gravity
         F0 = sp.wrench_to_world(Rs[0], ps[0], to_twist(tau_base.astype(dt)))
-        A0 = A0.at[0].set(lapack_cholesky_solve(IA[0], F0 - pA[0]))
+        A0 = A0.at[0].set(cholesky_solve(IA[0], F0 - pA[0]))  # 6×6: unrolled L D Lᵀ
 
     def outward(A, x):
         b, par, Sb, cb, Ub, Db, ub = x

@@ -129,7 +129,7 @@ class Robot:
         floating_base: whether the base moves freely (a free-flyer root joint): then
             q = (base position [m], base quaternion (x, y, z, w), joint coordinates) and
             v = (base linear velocity, base angular velocity — both in the base frame —,
-            joint rates), Pinocchio's layout (:mod:`rbx.kinematics._free_flyer`);
+            joint rates), Pinocchio's layout (``rbx.kinematics.free_flyer_space``);
             ``n_q = 7 + n_joints``, ``n_v = 6 + n_joints``. Otherwise the base is fixed
             to the world and q holds the joint coordinates only.
         system: an ``rbx.System`` over q (Lagrangian: energies from link twists).

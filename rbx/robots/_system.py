@@ -19,7 +19,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from ..core.internal import System
-from ..kinematics._free_flyer import free_flyer_space
+from ..kinematics import free_flyer_space
 from ._lagrangian import (
     joint_friction_force,
     joint_spring_torque,

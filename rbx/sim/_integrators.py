@@ -75,10 +75,9 @@ def rk4_step(accel: Accel, state: State, t, dt) -> State:
     A cheap field stays inline, where XLA fuses the whole step into one kernel
     (a stage loop runs the 2R arm's step 6× slower).
     """
-    if getattr(accel, "space", None) is not None:
-        return _rk4_chart(accel, state, t, dt)
-    if getattr(accel, "compile_once", False):
-        return _rk4_stage_loop(accel, state, t, dt)
+    space = getattr(accel, "space", None)
+    if space is not None or getattr(accel, "compile_once", False):
+        return _rk4_stage_loop(accel, state, t, dt, space)
     q, qd = state
     h2 = 0.5 * dt
     k1q, k1v = qd, accel(q, qd, t)
@@ -92,35 +91,16 @@ def rk4_step(accel: Accel, state: State, t, dt) -> State:
     )
 
 
-def _rk4_stage_loop(accel: Accel, state: State, t, dt) -> State:
+def _rk4_stage_loop(accel: Accel, state: State, t, dt, space=None) -> State:
     """:func:`rk4_step` with stage i = 0…3 evaluated at x + c_i h k_{i−1}, c = (0, ½, ½, 1),
-    and accumulated with weights w = (1, 2, 2, 1), in one ``lax.scan``."""
+    and accumulated with weights w = (1, 2, 2, 1), in one ``lax.scan``.
+
+    On a configuration manifold (``space``) the stages run in the chart at q₀: on (δ, v)
+    with q = q₀ ⊕ δ, δ(0) = 0 and δ̇ = J_r(δ)⁻¹ v, then q⁺ = q₀ ⊕ δ⁺ (flat: ⊕ is +, δ̇ = v).
+    """
     q, qd = state
-    dtype = jnp.result_type(q, qd, dt)
-    c = jnp.asarray([0.0, 0.5, 0.5, 1.0], dtype)
-    w = jnp.asarray([1.0, 2.0, 2.0, 1.0], dtype)
-    t = jnp.asarray(t, jnp.result_type(t, dt))
-
-    def stage(carry, cw):
-        kq, kv, sq, sv = carry
-        ci, wi = cw
-        hc = ci * dt
-        qi, vi = q + hc * kq, qd + hc * kv
-        kq, kv = vi, accel(qi, vi, t + hc)
-        return (kq, kv, sq + wi * kq, sv + wi * kv), None
-
-    zq, zv = jnp.zeros_like(q), jnp.zeros_like(qd)
-    (_, _, sq, sv), _ = jax.lax.scan(stage, (zq, zv, zq, zv), (c, w))
-    s = dt / 6.0
-    return State(q + s * sq, qd + s * sv)
-
-
-def _rk4_chart(accel: Accel, state: State, t, dt) -> State:
-    """:func:`rk4_step` on a configuration manifold: the classical stages on (δ, v) with
-    q = q₀ ⊕ δ, δ(0) = 0 and δ̇ = J_r(δ)⁻¹ v, then q⁺ = q₀ ⊕ δ⁺ (one ``lax.scan`` over the
-    stages, as :func:`_rk4_stage_loop`)."""
-    q, qd = state
-    space = accel.space
+    integrate = (lambda q, d: q + d) if space is None else space.integrate
+    rate = (lambda d, v: v) if space is None else space.chart_rate
     dtype = jnp.result_type(q, qd, dt)
     c = jnp.asarray([0.0, 0.5, 0.5, 1.0], dtype)
     w = jnp.asarray([1.0, 2.0, 2.0, 1.0], dtype)
@@ -131,13 +111,13 @@ def _rk4_chart(accel: Accel, state: State, t, dt) -> State:
         ci, wi = cw
         hc = ci * dt
         di, vi = hc * kd, qd + hc * kv
-        kd, kv = space.chart_rate(di, vi), accel(space.integrate(q, di), vi, t + hc)
+        kd, kv = rate(di, vi), accel(integrate(q, di), vi, t + hc)
         return (kd, kv, sd + wi * kd, sv + wi * kv), None
 
-    z = jnp.zeros_like(qd)
-    (_, _, sd, sv), _ = jax.lax.scan(stage, (z, z, z, z), (c, w))
+    zd, zv = jnp.zeros_like(qd), jnp.zeros_like(qd)
+    (_, _, sd, sv), _ = jax.lax.scan(stage, (zd, zv, zd, zv), (c, w))
     s = dt / 6.0
-    return State(space.integrate(q, s * sd), qd + s * sv)
+    return State(integrate(q, s * sd), qd + s * sv)
 
 
 class Integrator(NamedTuple):

@@ -111,6 +111,23 @@ def _cases():
     c["matrix_to_rpy"] = [V(K.matrix_to_rpy, ROTS)]
     c["matrix_to_axis_angle"] = [V(K.matrix_to_axis_angle, ROTS)]
     c["quat_to_matrix"] = [V(K.quat_to_matrix, (Q_ID, Q_PI))]
+    # free-flyer poses (p, x, y, z, w): identity, a half turn (w = 0) and its sign flip
+    ff_id, ff_pi = np.r_[0.1, 0.2, 0.3, 0, 0, 0, 1.0], np.r_[0.1, 0.2, 0.3, 0, 1.0, 0, 0]
+    ff_flip = np.r_[0.1, 0.2, 0.3, 0, 0, 0, -1.0]
+    c["free_flyer_rotation"] = [V(K.free_flyer_rotation, (ff_id, ff_pi, ff_flip))]
+    c["free_flyer_integrate"] = [
+        V(lambda v: K.free_flyer_integrate(ff_pi, v), [np.r_[t[3:], t[:3]] for t in TWISTS])
+    ]
+    c["free_flyer_difference"] = [
+        V(lambda q: K.free_flyer_difference(ff_id, q), (ff_id, ff_pi, ff_flip)),
+        V(lambda q: K.free_flyer_difference(q, ff_pi), (ff_id, ff_pi)),
+    ]
+    c["free_flyer_chart_rate"] = [
+        V(lambda d: K.free_flyer_chart_rate(d, np.ones(6)), [np.r_[t[3:], t[:3]] for t in TWISTS])
+    ]
+    c["free_flyer_space"] = [
+        Case(lambda d: K.free_flyer_space(1).integrate(np.r_[ff_pi, 0.5], d), np.zeros(7))
+    ]
     c["quat_to_rpy"] = [V(K.quat_to_rpy, (Q_ID, Q_PI, np.r_[0.5, 0.5, 0.5, 0.5]))]
     c["quat_to_axis_angle"] = [V(K.quat_to_axis_angle, (Q_ID, -Q_ID, Q_PI))]
     c["quat_canonical"] = [V(K.quat_canonical, (Q_ID, -Q_ID, Q_PI))]

@@ -261,8 +261,8 @@ def _chart_gradient_error(f, q, v, tau, space, eps=1e-6):
 
 @pytest.mark.parametrize("angle", [0.3, np.pi])
 def test_forward_dynamics_gradients_match_central_differences(angle):
-    """∂FD/∂(δ, v, τ) on the group (δ the chart q ⊕ δ), at a generic base rotation and at a
-    rotation of π (quaternion w = 0, where its sign flips)."""
+    """∂FD/∂(δ, v, τ) on the group (δ the chart q ⊕ δ) and ∂FD/∂(masses, centres of mass),
+    at a generic base rotation and at a rotation of π (quaternion w = 0, its sign flip)."""
     robot = rr.load_urdf(SHIPPED["solo12"].read_text(), floating_base=True)
     P = robot.params
     q = np.array(rr.random_configuration(robot, jax.random.PRNGKey(5)))
@@ -273,6 +273,24 @@ def test_forward_dynamics_gradients_match_central_differences(angle):
     fd = jax.jit(lambda q, v, tau: rbx.forward_dynamics(robot.system, P, q, v, tau))
     err = _chart_gradient_error(fd, q, v, tau, robot.system.configuration_space)
     assert err < 1e-6, err
+    # and the inertial parameters: every link's mass and centre of mass
+    theta0 = jnp.concatenate([P.mass, P.com.ravel()])
+    L = P.mass.shape[0]
+
+    @jax.jit
+    def fd_theta(theta):
+        Pt = P.replace(mass=theta[:L], com=theta[L:].reshape(L, 3))
+        return rbx.forward_dynamics(robot.system, Pt, q, v, tau)
+
+    J = jax.jacfwd(fd_theta)(theta0)
+    eps = 1e-6
+    cols = [
+        (fd_theta(theta0.at[i].add(eps)) - fd_theta(theta0.at[i].add(-eps))) / (2 * eps)
+        for i in range(theta0.shape[0])
+    ]
+    central = jnp.stack(cols, axis=1)
+    rel = float(jnp.abs(J - central).max() / (1 + jnp.abs(central).max()))
+    assert rel < 1e-6, rel
 
 
 def test_rollout_gradients_match_central_differences():
