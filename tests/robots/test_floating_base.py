@@ -8,8 +8,9 @@ total mass. The configuration layout is Pinocchio's, so arrays pass unchanged. T
 autodiff Lagrangian in the chart q ⊕ δ (``robot.system.without_shortcuts()``) is checked
 against the same reference; ``integrate``/``difference`` against ``pin.integrate`` and
 ``pin.difference``; gradients against central differences on the group; the shared
-structural properties (SPD M, Ṁ − 2C skew, energy balance, vmap, float32) on a floating
-robot; and a free body's rollout conserves energy and momentum.
+structural properties (SPD M, Ṁ − 2C skew, energy balance, vmap, float32) run on the
+floating Solo-12 in tests/systems/test_structure.py; and a free body's rollout conserves
+energy and momentum.
 """
 
 from __future__ import annotations
@@ -36,9 +37,9 @@ CASES = {
     "ur5": lambda: SHIPPED["ur5"].read_text(),
     "chain30": lambda: CHAIN30,  # unseen: 30 random axes, prismatic joints mid-chain
 }
-# The autodiff route's compile grows as n³ (docs/robots.md): the bias on Solo-12, M and G
-# on the UR5, G on the 30-link chain (inverse dynamics on a small tree below).
-LAGRANGIAN_KEYS = {"solo12": ("M", "h", "G"), "ur5": ("M", "G"), "chain30": ("G",)}
+# The autodiff route's compile grows as n³ (docs/robots.md): the bias on the UR5, M and G
+# on Solo-12, G on the 30-link chain (inverse and forward dynamics on a small tree below).
+LAGRANGIAN_KEYS = {"solo12": ("M", "G"), "ur5": ("M", "h", "G"), "chain30": ("G",)}
 FREE_BOX = """<robot name="box"><link name="box"><inertial><origin xyz="0.05 -0.02 0.01"
  rpy="0 0 0"/><mass value="2.0"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.2" iyz="0"
  izz="0.3"/></inertial></link></robot>"""
@@ -374,48 +375,6 @@ def test_falling_robot_momentum_balance():
     t = np.asarray(tr.t)[:, None]
     np.testing.assert_allclose(H[:, :3] - H[0, :3], m * t * np.asarray(P.gravity), atol=1e-9)
     np.testing.assert_allclose(H[:, 3:], np.broadcast_to(H[0, 3:], H[:, 3:].shape), atol=1e-9)
-
-
-def test_structural_properties_on_a_floating_robot():
-    """SPD M, Ṁ − 2C skew in the velocity coordinates (Ṁ the chart derivative along v),
-    dE/dt = vᵀτ without damping, vmap equal to a loop, float32 kept."""
-    robot = rr.load_urdf(SHIPPED["solo12"].read_text(), floating_base=True)
-    P = robot.params.replace(damping=0 * robot.params.damping, friction=0 * robot.params.friction)
-    system, space = robot.system, robot.system.configuration_space
-    q = np.asarray(rr.random_configuration(robot, jax.random.PRNGKey(9)))
-    v = np.linspace(-1, 1, robot.n_v)
-    tau = np.linspace(1, -1, robot.n_v)
-    M = np.asarray(rbx.mass_matrix(system, P, q))
-    assert np.linalg.eigvalsh(M).min() > 0
-    dM = jax.jvp(
-        lambda d: rbx.mass_matrix(system, P, space.integrate(jnp.asarray(q), d)),
-        (jnp.zeros(robot.n_v),),
-        (jnp.asarray(v),),
-    )[1]
-    C = rbx.coriolis_matrix(system, P, q, v)
-    S = np.asarray(dM - 2 * C)
-    np.testing.assert_allclose(S, -S.T, atol=1e-10)
-    h_minus_g = rbx.bias_force(system, P, q, v) - rbx.gravity_vector(system, P, q)
-    np.testing.assert_allclose(np.asarray(C @ v), np.asarray(h_minus_g), atol=1e-10)
-    a = rbx.forward_dynamics(system, P, q, v, tau)
-    power = jax.jvp(
-        lambda s: rbx.total_energy(
-            system, P, space.integrate(jnp.asarray(q), s * jnp.asarray(v)), v + s * a
-        ),
-        (0.0,),
-        (1.0,),
-    )[1]
-    np.testing.assert_allclose(float(power), float(np.dot(v, tau)), rtol=1e-10)
-    keys = jax.random.split(jax.random.PRNGKey(0), 4)
-    qs = jax.vmap(lambda k: rr.random_configuration(robot, k))(keys)
-    batched = jax.vmap(lambda q: rbx.forward_dynamics(system, P, q, v, tau))(qs)
-    looped = np.stack([np.asarray(rbx.forward_dynamics(system, P, qk, v, tau)) for qk in qs])
-    np.testing.assert_allclose(np.asarray(batched), looped, rtol=1e-10, atol=1e-10)
-    P32 = jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), P)
-    a32 = rbx.forward_dynamics(system, P32, q.astype(np.float32), v.astype(np.float32), 0.0)
-    assert a32.dtype == jnp.float32
-    a64 = rbx.forward_dynamics(system, P, q, v, 0.0)
-    np.testing.assert_allclose(np.asarray(a32), np.asarray(a64), rtol=2e-3, atol=2e-3)
 
 
 def test_loading_floating_bases():
