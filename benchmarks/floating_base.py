@@ -9,9 +9,12 @@ given a mass). For each:
 - first call: a fresh ``rbx.forward_dynamics(robot.system, ...)`` on concrete arrays
   (trace + compile + run, what a notebook cell waits for), then the same call with new
   values (the cached executable);
-- rbx default: ``rbx.forward_dynamics`` on ``robot.system`` (a floating robot always
-  takes the looped articulated-body algorithm with a 6-DoF root), jit + vmap over
-  chunks of states, split over the host devices (one per core), as benchmarks/robots.py;
+- rbx default: ``rbx.forward_dynamics`` on ``robot.system`` (the route of
+  ``method="auto"``), jit + vmap over chunks of states, split over the host devices
+  (one per core), as benchmarks/robots.py; up to ``--max-unrolled`` joints also both
+  explicit routes of ``rr.recursive_forward_dynamics``: ``"unrolled"`` (CRBA + Newton–Euler
+  written out as scalars, an unrolled LDLᵀ solve) and ``"looped"`` (the articulated-body
+  algorithm as ``lax.scan`` loops, with a 6-DoF root);
 - Pinocchio ``aba`` on ``buildModelFromXML(text, JointModelFreeFlyer())``: a Python loop
   (timed on a sample) and the one-core C++ loop of benchmarks/pinocchio_loop.cpp (needs
   g++ and Eigen headers; skipped otherwise).
@@ -23,6 +26,7 @@ the same random states, unit quaternions).
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import sys
 import time
@@ -83,11 +87,21 @@ def bench(label, text, args, n_dev):
         flush=True,
     )
 
-    fn = lambda q, v, t: rbx.forward_dynamics(robot.system, P, q, v, t)
-    f, shard = fixed.batched(fn, n_dev, args.chunk)
-    xs = [jax.device_put(jnp.asarray(x), shard) for x in (q, v, tau)]
-    compiled, t_trace, t_comp = fixed.time_first_call(f, *xs)
-    print(f"  first call, batched: trace {t_trace:.2f} s + compile {t_comp:.2f} s", flush=True)
+    routes = {"rbx default (robot.system), all cores": None}
+    if robot.n_joints <= args.max_unrolled:
+        routes.update({"rbx unrolled, all cores": "unrolled", "rbx looped, all cores": "looped"})
+    runs = {}
+    for name, method in routes.items():
+        if method is None:
+            fn = lambda q, v, t: rbx.forward_dynamics(robot.system, P, q, v, t)
+        else:
+            fn = functools.partial(rr.recursive_forward_dynamics, robot, P, method=method)
+        f, shard = fixed.batched(fn, n_dev, args.chunk)
+        xs = [jax.device_put(jnp.asarray(x), shard) for x in (q, v, tau)]
+        compiled, t_trace, t_comp = fixed.time_first_call(f, *xs)
+        print(f"  first batched call, {name}: trace {t_trace:.2f} s + compile {t_comp:.2f} s")
+        runs[name] = compiled
+    compiled = runs["rbx default (robot.system), all cores"]
     model = pin.buildModelFromXML(text, pin.JointModelFreeFlyer())
     data = model.createData()
     got = np.asarray(compiled(*xs))[:8]
@@ -101,11 +115,10 @@ def bench(label, text, args, n_dev):
             pin.aba(model, data, q[k], v[k], tau[k])
 
     contenders = {
-        "rbx default (robot.system), all cores": lambda: jax.block_until_ready(compiled(*xs)),
-        "Pinocchio aba, Python loop": aba_loop,
+        k: functools.partial(lambda c: jax.block_until_ready(c(*xs)), c) for k, c in runs.items()
     }
-    per_state = {k: args.states for k in contenders}
-    per_state["Pinocchio aba, Python loop"] = sample
+    contenders["Pinocchio aba, Python loop"] = aba_loop
+    per_state = {"Pinocchio aba, Python loop": sample}
     cpp = None
     if args.cpp:
         exe, why = fixed.build_cpp_loop()
@@ -115,7 +128,7 @@ def bench(label, text, args, n_dev):
             run, cpp = fixed.cpp_contender(exe, model, args.states)
             contenders["C++ loop"] = run
     t = fixed.median_rounds(contenders, args.reps)
-    rate = {k: per_state[k] / t[k] for k in t if k != "C++ loop"}
+    rate = {k: per_state.get(k, args.states) / t[k] for k in t if k != "C++ loop"}
     if cpp is not None:
         rate["Pinocchio aba, C++ loop (1 core)"] = args.states / cpp["aba"]
     ref = rate["rbx default (robot.system), all cores"]
@@ -129,6 +142,12 @@ def main(argv=None):
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--chunk", type=int, default=fixed.CHUNK)
     ap.add_argument("--no-cpp", dest="cpp", action="store_false")
+    ap.add_argument(
+        "--max-unrolled",
+        type=int,
+        default=12,
+        help="also time both explicit paths up to this many joints",
+    )
     args = ap.parse_args(argv)
     n_dev = len(jax.devices())
     print(f"jax {jax.__version__}, {n_dev} devices, load {os.getloadavg()}")

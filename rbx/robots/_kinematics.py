@@ -15,7 +15,9 @@ axes of the bodies between it and the base that k drives:
 
 with rows (ω, v), v the velocity of the point at the world origin (as
 :func:`rbx.kinematics.jacobian_space`); the body Jacobian is
-J_b = Ad_{T⁻¹} J_s, in the link's own frame.
+J_b = Ad_{T⁻¹} J_s, in the link's own frame. A floating base's pose is q[:7] and its six
+columns (first, for v = (ν, ω) in the base frame) are X = [[0, R], [R, [p]× R]] in
+every link's Jacobian.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import numpy as np
 from ..core import eager_jit, sincos
 from ..core.internal import fence, runtime_one
 from . import _scalar as s
+from ._lagrangian import split_configuration
 from ._looped import looped_link_jacobians, looped_link_poses, uses_loops
 from ._model import PRISMATIC, Robot, RobotParams
 from ._topology import host_body_frames
@@ -65,18 +68,25 @@ def joint_angles(robot: Robot, q):
 def body_frames(robot: Robot, q):
     """World pose (R, p) of every body, and the world joint axis a_w, as folded tuples.
 
-    Each body's values are fenced (:func:`rbx.core._fence.fence`): XLA stores
+    Index 0 is the base: the world frame for a fixed base, the pose q[:7] of a floating
+    one. Each body's values are fenced (:func:`rbx.core._fence.fence`): XLA stores
     them once instead of recomputing the chain of rotations in every entry
     that reads them.
 
     Returns:
         R: list of 3×3 tuples, p: list of 3-tuples, axis: list of 3-tuples (None for the base).
     """
-    R = [s.const_mat(np.eye(3))]
-    p = [(0.0, 0.0, 0.0)]
+    one = runtime_one(q)
+    base, q = split_configuration(robot, q)
+    if base is None:
+        R = [s.const_mat(np.eye(3))]
+        p = [(0.0, 0.0, 0.0)]
+    else:
+        Rb, pb = fence(base, one)
+        R = [tuple(tuple(Rb[i, j] for j in range(3)) for i in range(3))]
+        p = [tuple(pb[i] for i in range(3))]
     axis = [None]
     theta = joint_angles(robot, q)
-    one = runtime_one(q)
     for b, body in enumerate(robot.bodies[1:], start=1):
         Rp, pp = R[body.parent], p[body.parent]
         Ro = s.matmul(Rp, s.const_mat(body.origin[:3, :3]))
@@ -107,6 +117,17 @@ def screw_axes(robot: Robot, p, axis, q):
         else:
             S.append((a, fence(s.cross(p[b], a), one)))
     return S
+
+
+def base_screw_axes(robot: Robot, R, p):
+    """The six world screw axes (ω, v) of a floating base at (R[0], p[0]), one per entry of
+    its velocity (ν, ω) in the base frame: (0, R e_i) for ν_i and (R e_i, p × R e_i) for ω_i
+    (the columns of X = [[0, R], [R, [p]× R]]); ``None`` for a fixed base."""
+    if not robot.floating_base:
+        return None
+    cols = [tuple(R[0][r][i] for r in range(3)) for i in range(3)]
+    linear = [((0.0, 0.0, 0.0), c) for c in cols]
+    return linear + [(c, s.cross(p[0], c)) for c in cols]
 
 
 def host_link_poses(robot: Robot, q) -> np.ndarray:
@@ -185,14 +206,18 @@ def link_pose(robot: Robot, params: RobotParams, q, link) -> jnp.ndarray:
     return _pose_matrix(*_link_pose_tuples(robot, R, p, i), q.dtype)
 
 
-def _space_columns(robot, S, b):
-    """Columns of the space Jacobian of body b as a list (length n) of 6-tuples (or None)."""
-    cols = [None] * robot.n_joints
+def _space_columns(robot, S, b, base=None):
+    """Columns of the space Jacobian of body b as a list (length n_v) of 6-tuples (or
+    None); ``base``: the floating base's six screw axes (:func:`base_screw_axes`)."""
+    o = 6 if base is not None else 0
+    cols = [None] * (o + robot.n_joints)
+    if base is not None:
+        cols[:6] = [(*w, *v) for w, v in base]
     for j in robot.topology.path[b]:
         body = robot.bodies[j]
         m = s.const(body.multiplier)
         sw = tuple(s.mul(m, x) for x in (*S[j][0], *S[j][1]))
-        k = body.coordinate
+        k = o + body.coordinate
         if cols[k] is not None:
             sw = tuple(s.add(x, y) for x, y in zip(cols[k], sw, strict=True))
         cols[k] = sw
@@ -202,7 +227,7 @@ def _space_columns(robot, S, b):
 def _jacobian_tuples(robot, R, p, S, link, frame):
     if frame not in FRAMES:
         raise ValueError(f"frame must be one of {FRAMES}, got {frame!r}")
-    cols = _space_columns(robot, S, robot.link_body[link])
+    cols = _space_columns(robot, S, robot.link_body[link], base_screw_axes(robot, R, p))
     if frame == "body":
         Rl, pl = _link_pose_tuples(robot, R, p, link)
         out = []
@@ -228,7 +253,7 @@ def _stack_jacobian(cols, dtype):
 
 @eager_jit(static_argnames=("link",))
 def link_jacobian(robot: Robot, params: RobotParams, q, link, *, frame: str = "space"):
-    """Geometric Jacobian of a link frame, shape ``(6, n)``, rows (ω, v).
+    """Geometric Jacobian of a link frame, shape ``(6, n_v)``, rows (ω, v).
 
     ``frame="space"``: V_s = J q̇ is the link's spatial twist (v: velocity of the
     point at the world origin). ``frame="body"``: the body twist, in the link's

@@ -87,13 +87,6 @@ def uses_loops(robot: Robot, method: str) -> bool:
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    if robot.floating_base:
-        if method == "unrolled":
-            raise ValueError(
-                f"robot {robot.name!r} has a floating base, which only the looped path "
-                "supports: use method='looped' or 'auto'"
-            )
-        return True
     if method != "auto":
         return method == "looped"
     nb = len(robot.bodies) - 1

@@ -15,7 +15,12 @@ the origin),
   summed over subtrees, τ_θ = S_b · F_b^{subtree}; τ = Eᵀ (τ_θ + a ⊙ θ̈).
 - **Forward dynamics**: M q̈ = τ + Q_nc − τ_s − h(q, q̇) with h the RNEA at q̈ = 0
   and τ_s = Eᵀ (k ⊙ (θ − θ_s)) the joint springs' torque,
-  solved by an unrolled square-root-free Cholesky.
+  solved by an unrolled square-root-free Cholesky taken leaves first (no fill-in
+  between branches).
+- **Floating base**: body 0 moves with world twist V_0 = X v_b (v_b = (ν, ω) in the base
+  frame, X = [[0, R], [R, [p]× R]] its six screw axes, carried by every body):
+  A_0 = X v̇_b + (0, −g), the base's inertia joins the sums, its rows of M are
+  M_bb = Xᵀ 𝕀ᶜ_0 X and M_bk = Xᵀ 𝕀ᶜ_b S_b, and Newton–Euler returns its wrench Xᵀ F_0.
 
 Every quantity is a tuple of scalars (one batch array per scalar under
 ``vmap``), with the model's zeros and ones folded at trace time. Each body's
@@ -40,8 +45,8 @@ import jax.numpy as jnp
 from ..core import eager_jit
 from ..core.internal import fence, lapack_cholesky_solve, ldl_solve_scalars, runtime_one
 from . import _scalar as s
-from ._kinematics import body_frames, screw_axes
-from ._lagrangian import joint_friction_force, joint_spring_torque
+from ._kinematics import base_screw_axes, body_frames, screw_axes
+from ._lagrangian import joint_friction_force, joint_spring_torque, split_velocity
 from ._looped import (
     looped_forward_dynamics,
     looped_inverse_dynamics,
@@ -54,15 +59,16 @@ _ZERO3 = (0.0, 0.0, 0.0)
 
 
 def _world_inertias(robot: Robot, params: RobotParams, R, p, q):
-    """(m, h, I_O) of each body about the world origin in world axes (index 0: None).
+    """(m, h, I_O) of each body about the world origin in world axes (index 0: the
+    floating base, None for a fixed one).
 
     I_Oʷ = R I_O Rᵀ + m (|p|² 𝟙 − p pᵀ) + 2 (p·h_w) 𝟙 − p h_wᵀ − h_w pᵀ,  h_w = R h,
     first moment about the origin m p + h_w.
     """
     mass, h, I = body_inertias(robot, params)
     one = runtime_one(q)
-    out = [None]
-    for b in range(1, len(robot.bodies)):
+    out = [None] * (not robot.floating_base)
+    for b in range(len(out), len(robot.bodies)):
         m = mass[b]
         hw = s.matvec(R[b], tuple(h[b, i] for i in range(3)))
         Ib = tuple(tuple(I[b, i, j] for j in range(3)) for i in range(3))
@@ -103,48 +109,85 @@ def _inertia_sum(a, b):
 
 
 def _geometry(robot: Robot, params: RobotParams, q):
-    """World screw axes and spatial inertias of every body (index 0: None)."""
+    """World screw axes and spatial inertias of every body (index 0: None, or the floating
+    base's inertia), and the floating base's six screw axes (``None`` for a fixed base)."""
     R, p, axis = body_frames(robot, q)
-    return screw_axes(robot, p, axis, q), _world_inertias(robot, params, R, p, q)
+    inertia = _world_inertias(robot, params, R, p, q)
+    return screw_axes(robot, p, axis, q), inertia, base_screw_axes(robot, R, p)
+
+
+def _pair(S, F):
+    """S · F = ω · n + v · f of a motion (ω, v) and a force (n, f)."""
+    return s.add(s.dot(S[0], F[0]), s.dot(S[1], F[1]))
 
 
 def _mass_entries(robot: Robot, params: RobotParams, q, geometry=None):
-    """M as nested lists of scalars (CRBA, see module docstring)."""
-    S, inertia = geometry or _geometry(robot, params, q)
+    """M as nested lists of scalars (CRBA, see module docstring); a floating base's six
+    rows and columns first: M_bb = Xᵀ 𝕀ᶜ_0 X, M_bk = Xᵀ 𝕀ᶜ_b S_b (X its screw axes)."""
+    S, inertia, X = geometry or _geometry(robot, params, q)
     one = runtime_one(q)
     nb = len(robot.bodies)
     comp = list(inertia)
-    for b in reversed(range(2, nb)):
+    root = 0 if X is not None else 1  # the lowest body whose composite inertia is summed
+    for b in reversed(range(1 + root, nb)):
         par = robot.bodies[b].parent
-        if par > 0:
+        if par >= root:
             comp[par] = fence(_inertia_sum(comp[par], comp[b]), one)
-    n = robot.n_joints
+    o = 6 * (X is not None)
+    n = o + robot.n_joints
     M = [[0.0] * n for _ in range(n)]
     arm = params.armature
+    if X is not None:
+        for j in range(6):
+            F = fence(_apply_inertia(comp[0], *X[j]), one)
+            for i in range(j, 6):
+                M[i][j] = M[j][i] = _pair(X[i], F)
     for b in range(1, nb):
         bb = robot.bodies[b]
-        n_, f_ = fence(_apply_inertia(comp[b], *S[b]), one)
+        F = fence(_apply_inertia(comp[b], *S[b]), one)
+        k = o + bb.coordinate
         for j in robot.topology.path[b]:
             bj = robot.bodies[j]
-            Mbj = s.add(s.dot(S[j][0], n_), s.dot(S[j][1], f_))
-            w = s.mul(s.const(bb.multiplier * bj.multiplier), Mbj)
-            k, l = bb.coordinate, bj.coordinate
+            w = s.mul(s.const(bb.multiplier * bj.multiplier), _pair(S[j], F))
+            l = o + bj.coordinate
             M[k][l] = s.add(M[k][l], w)
             if j != b:
                 M[l][k] = s.add(M[l][k], w)
-        k = bb.coordinate
         M[k][k] = s.add(M[k][k], s.mul(s.const(bb.multiplier**2), arm[b - 1]))
+        for i in range(o):
+            w = s.mul(s.const(bb.multiplier), _pair(X[i], F))
+            M[i][k] = s.add(M[i][k], w)
+            M[k][i] = M[i][k]
     return M
 
 
 def _rnea_entries(robot: Robot, params: RobotParams, q, qd, qdd, *, gravity=True, geometry=None):
-    """τ = M q̈ + C q̇ + G as a list of scalars (RNEA, see module docstring)."""
-    S, inertia = geometry or _geometry(robot, params, q)
+    """τ = M q̈ + C q̇ + G as a list of scalars (RNEA, see module docstring); a floating
+    base's wrench Xᵀ F_0 first, with V_0 = X v_b and A_0 = X v̇_b + (0, −g)."""
+    S, inertia, X = geometry or _geometry(robot, params, q)
     one = runtime_one(q)
     nb = len(robot.bodies)
     g = params.gravity
-    V = [(_ZERO3, _ZERO3)]
-    A = [(_ZERO3, tuple(-g[i] for i in range(3)) if gravity else _ZERO3)]
+    A0 = (_ZERO3, tuple(-g[i] for i in range(3)) if gravity else _ZERO3)
+    if X is None:
+        V = [(_ZERO3, _ZERO3)]
+        A = [A0]
+    else:
+        base_qd, qd = split_velocity(robot, qd)
+        base_qdd, qdd = split_velocity(robot, qdd) if qdd is not None else (None, None)
+        w0, v0 = _ZERO3, _ZERO3
+        aw0, av0 = A0
+        for i in range(6):
+            w0, v0 = (
+                s.vadd(w0, s.vscale(base_qd[i], X[i][0])),
+                s.vadd(v0, s.vscale(base_qd[i], X[i][1])),
+            )
+            if base_qdd is not None:
+                aw0 = s.vadd(aw0, s.vscale(base_qdd[i], X[i][0]))
+                av0 = s.vadd(av0, s.vscale(base_qdd[i], X[i][1]))
+        (w0, v0), (aw0, av0) = fence(((w0, v0), (aw0, av0)), one)
+        V = [(w0, v0)]
+        A = [(aw0, av0)]
     F = [None]
     rates, accs = [None], [None]
     for b in range(1, nb):
@@ -166,24 +209,33 @@ def _rnea_entries(robot: Robot, params: RobotParams, q, qd, qdd, *, gravity=True
         (w, v), (aw, av) = fence(((w, v), (aw, av)), one)
         V.append((w, v))
         A.append((aw, av))
-        In, If = _apply_inertia(inertia[b], aw, av)
-        Pn, Pf = fence(_apply_inertia(inertia[b], w, v), one)
-        # force cross product (ω, v) ×* (n, f) = (ω × n + v × f, ω × f)
-        F.append((s.vadd(In, s.vadd(s.cross(w, Pn), s.cross(v, Pf))), s.vadd(If, s.cross(w, Pf))))
-        F[b] = fence(F[b], one)
-    for b in reversed(range(2, nb)):
+        F.append(fence(_body_force(inertia[b], (w, v), (aw, av), one), one))
+    root = 1
+    if X is not None:
+        F[0] = fence(_body_force(inertia[0], V[0], A[0], one), one)
+        root = 0
+    for b in reversed(range(1 + root, nb)):
         par = robot.bodies[b].parent
-        if par > 0:
+        if par >= root:
             F[par] = fence((s.vadd(F[par][0], F[b][0]), s.vadd(F[par][1], F[b][1])), one)
-    tau = [0.0] * robot.n_joints
+    o = 6 * (X is not None)
+    tau = [_pair(X[i], F[0]) for i in range(o)] + [0.0] * robot.n_joints
     arm = params.armature
     for b in range(1, nb):
         bb = robot.bodies[b]
-        t = s.add(s.dot(S[b][0], F[b][0]), s.dot(S[b][1], F[b][1]))
-        t = s.add(t, s.mul(arm[b - 1], accs[b]))
-        k = bb.coordinate
+        t = s.add(_pair(S[b], F[b]), s.mul(arm[b - 1], accs[b]))
+        k = o + bb.coordinate
         tau[k] = s.add(tau[k], s.mul(s.const(bb.multiplier), t))
     return tau
+
+
+def _body_force(inertia, V, A, one):
+    """F = 𝕀 A + V ×* 𝕀 V, with the force cross product (ω, v) ×* (n, f) = (ω × n + v × f,
+    ω × f); the momentum 𝕀 V fenced with ``one``."""
+    w, v = V
+    In, If = _apply_inertia(inertia, *A)
+    Pn, Pf = fence(_apply_inertia(inertia, w, v), one)
+    return s.vadd(In, s.vadd(s.cross(w, Pn), s.cross(v, Pf))), s.vadd(If, s.cross(w, Pf))
 
 
 def _stack(entries, like):
@@ -221,8 +273,15 @@ def _unrolled_forward_dynamics(robot: Robot, params: RobotParams, q, qd, tau):
     M = _mass_entries(robot, params, q, geometry)
     h = _rnea_entries(robot, params, q, qd, None, geometry=geometry)
     Q = joint_friction_force(robot, params, q, qd) - joint_spring_torque(robot, params, q)
-    rhs = [tau[i] + Q[i] - h[i] for i in range(robot.n_joints)]
-    return jnp.stack(ldl_solve_scalars(M, rhs, fence_like=q)).astype(qd.dtype)
+    rhs = [tau[i] + Q[i] - h[i] for i in range(robot.n_v)]
+    # leaves first (coordinates reversed, a floating base last): eliminating a coordinate
+    # then updates only its ancestors' entries, which are already nonzero, so the
+    # factors of a branched tree stay as sparse as M (no fill-in between branches)
+    order = range(robot.n_v - 1, -1, -1)
+    x = ldl_solve_scalars(
+        [[M[i][j] for j in order] for i in order], [rhs[i] for i in order], fence_like=q
+    )
+    return jnp.stack(x[::-1]).astype(qd.dtype)
 
 
 _auto_mass_matrix = _unrolled_value_looped_derivative(_unrolled_mass_matrix, looped_mass_matrix)

@@ -4,13 +4,14 @@ Pinocchio (``buildModelFromXML(text, JointModelFreeFlyer())`` on the same URDF t
 the independent reference at 1,000 random states per robot: M (crba), the bias force and
 gravity (rnea), inverse dynamics (rnea), forward dynamics (aba), every link's pose and
 body Jacobian, the centre of mass, its Jacobian, the centroidal momentum matrix and the
-total mass. The configuration layout is Pinocchio's, so arrays pass unchanged. The
-autodiff Lagrangian in the chart q ⊕ δ (``robot.system.without_shortcuts()``) is checked
-against the same reference; ``integrate``/``difference`` against ``pin.integrate`` and
-``pin.difference``; gradients against central differences on the group; the shared
-structural properties (SPD M, Ṁ − 2C skew, energy balance, vmap, float32) run on the
-floating Solo-12 in tests/systems/test_structure.py; and a free body's rollout conserves
-energy and momentum.
+total mass, on the robot's default route (unrolled on the UR5, looped on the larger
+trees; both routes on a small branched tree). The configuration layout is Pinocchio's,
+so arrays pass unchanged. The autodiff Lagrangian in the chart q ⊕ δ
+(``robot.system.without_shortcuts()``) is checked against the same reference;
+``integrate``/``difference`` against ``pin.integrate`` and ``pin.difference``; gradients
+against central differences on the group; the shared structural properties (SPD M,
+Ṁ − 2C skew, energy balance, vmap, float32) run on the floating Solo-12 in
+tests/systems/test_structure.py; and a free body's rollout conserves energy and momentum.
 """
 
 from __future__ import annotations
@@ -193,29 +194,32 @@ def test_floating_base_matches_pinocchio_free_flyer(name):
     assert not bad, f"{name}: {bad}"
 
 
-def test_lagrangian_inverse_and_forward_dynamics_on_a_small_floating_tree():
+def test_routes_agree_on_a_small_branched_floating_tree():
     """The chart's Euler–Lagrange equations with v̇ ≠ 0 (inverse dynamics) and the forward
-    dynamics solved from them, against the recursive route (itself checked against
-    Pinocchio above) on a free two-link arm with joint damping."""
+    dynamics solved from them against the robot's recursive route, and the unrolled
+    Newton–Euler, forward dynamics, M and Jacobians against the looped ones (checked
+    against Pinocchio above), on a free base carrying an arm and a second limb (two
+    children of the base) with joint damping."""
     text = urdf(
         "arm",
         [
             link("base", 2.0, xyz="0.02 0.01 -0.03"),
             link("upper", 0.7, xyz="0.1 0 0"),
             link("lower", 0.4, xyz="0 0.1 0.05"),
+            link("side", 0.3, xyz="0 0.05 0", rpy="0.2 0 0.1"),
             joint("shoulder", "revolute", "base", "upper", xyz="0.1 0 0", axis="0 1 0"),
             joint("elbow", "prismatic", "upper", "lower", xyz="0.2 0 0", axis="1 0 0"),
+            joint("hip", "revolute", "base", "side", xyz="0 -0.1 0", axis="0.6 0 0.8"),
         ],
     )
     robot = rr.load_urdf(text, floating_base=True)
-    P = robot.params.replace(damping=jnp.asarray([0.3, 0.1]))
-    lag = robot.system.without_shortcuts()
+    P = robot.params.replace(damping=jnp.asarray([0.3, 0.1, 0.2]))
     keys = jax.random.split(jax.random.PRNGKey(1), 8)
     q = jax.vmap(lambda k: rr.random_configuration(robot, k))(keys)
     rng = np.random.default_rng(2)
     v, a = (rng.uniform(-1, 1, (8, robot.n_v)) for _ in range(2))
 
-    def both(system):
+    def dynamics(system):
         return jax.jit(
             jax.vmap(
                 lambda q, v, a: (
@@ -225,7 +229,24 @@ def test_lagrangian_inverse_and_forward_dynamics_on_a_small_floating_tree():
             )
         )(q, v, a)
 
-    for ours, ref in zip(both(lag), both(robot.system), strict=True):
+    def recursive(method):
+        return jax.jit(
+            jax.vmap(
+                lambda q, v, a: (
+                    rr.rnea(robot, P, q, v, a, method=method),
+                    rr.recursive_forward_dynamics(robot, P, q, v, a, method=method),
+                    rr.crba(robot, P, q, method=method),
+                    rr.link_jacobians(robot, P, q, frame="body", method=method),
+                )
+            )
+        )(q, v, a)
+
+    looped, unrolled = recursive("looped"), recursive("unrolled")
+    checks = [
+        *zip(dynamics(robot.system.without_shortcuts()), dynamics(robot.system), strict=True),
+        *zip(unrolled, looped, strict=True),
+    ]
+    for ours, ref in checks:
         np.testing.assert_allclose(np.asarray(ours), np.asarray(ref), rtol=1e-11, atol=1e-11)
 
 
@@ -475,5 +496,3 @@ def test_fixed_base_algorithms_refuse_a_floating_robot():
         rr.torque_regressor(robot, robot.params, q, jnp.zeros(robot.n_v), jnp.zeros(robot.n_v))
     with pytest.raises(ValueError, match="rk4_dynamics takes a system whose configuration"):
         rbx.control.rk4_dynamics(robot.system, robot.params, dt=0.01)
-    with pytest.raises(ValueError, match="floating base, which only the looped path"):
-        rr.crba(robot, robot.params, q, method="unrolled")
