@@ -1,8 +1,12 @@
 """Direct collocation against a closed-form minimum-time solution and against iLQR's optimum."""
 
+import functools
+
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _optimized import DEFAULT_CODE_GENERATION
 from jax.tree_util import Partial
 
 from rbx.control import (
@@ -51,37 +55,63 @@ def test_minimum_time_double_integrator(method, tol):
     assert float(s.U[-1, 0]) == pytest.approx(-1.0, abs=1e-4)
 
 
+SWING_UP = dict(
+    p=pendulum.Params(mass=0.766, length=0.5, inertia=0.19, damping=0.006),
+    h=0.02,
+    N=150,
+    umax=1.5,
+    xr=jnp.array([np.pi, 0.0]),
+    Qr=jnp.array([1.0, 0.1]),
+    Rr=jnp.array([0.1]),
+    Qf=jnp.array([100.0, 10.0]),
+)
+
+
+def _run_time_bound(solve):
+    """``solve()`` compiled with XLA's default code generation: these solves run for
+    seconds (thousands of L-BFGS iterations), where the suite's quick code generation is
+    three times slower (tests/_optimized.py)."""
+    return jax.jit(solve).lower().compile(compiler_options=DEFAULT_CODE_GENERATION)()
+
+
+@functools.cache
+def _ilqr_swing_up():
+    c = SWING_UP
+    F = rk4_dynamics(pendulum.system, c["p"], dt=c["h"])
+    return _run_time_bound(
+        lambda: ilqr(
+            F,
+            quadratic_cost(Q=c["Qr"] * c["h"], R=c["Rr"] * c["h"], x_ref=c["xr"]),
+            terminal_quadratic_cost(Q=c["Qf"], x_ref=c["xr"]),
+            jnp.zeros(2),
+            jnp.zeros((c["N"], 1)),
+            lower=-c["umax"],
+            upper=c["umax"],
+            max_iterations=300,
+        )
+    )
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(("method", "rel"), [("trapezoidal", 0.03), ("hermite_simpson", 0.03)])
 def test_pendulum_swing_up_agrees_with_ilqr(method, rel):
-    p = pendulum.Params(mass=0.766, length=0.5, inertia=0.19, damping=0.006)
-    h, N, umax = 0.02, 150, 1.5
-    xr = jnp.array([np.pi, 0.0])
-    Qr, Rr, Qf = jnp.array([1.0, 0.1]), jnp.array([0.1]), jnp.array([100.0, 10.0])
-    lf = terminal_quadratic_cost(Q=Qf, x_ref=xr)
-    F = rk4_dynamics(pendulum.system, p, dt=h)
-    ref = ilqr(
-        F,
-        quadratic_cost(Q=Qr * h, R=Rr * h, x_ref=xr),
-        lf,
-        jnp.zeros(2),
-        jnp.zeros((N, 1)),
-        lower=-umax,
-        upper=umax,
-        max_iterations=300,
-    )
+    c = SWING_UP
+    p, h, N, umax, xr = c["p"], c["h"], c["N"], c["umax"], c["xr"]
+    ref = _ilqr_swing_up()
     assert bool(ref.converged)
     # from a straight-line guess, not from the iLQR solution
-    s = collocate(
-        state_derivative(pendulum.system, p),
-        quadratic_cost(Q=Qr, R=Rr, x_ref=xr),
-        lf,
-        jnp.zeros(2),
-        jnp.linspace(jnp.zeros(2), xr, N + 1),
-        jnp.zeros((N + 1, 1)),
-        T=h * N,
-        u_bounds=(-umax, umax),
-        method=method,
+    s = _run_time_bound(
+        lambda: collocate(
+            state_derivative(pendulum.system, p),
+            quadratic_cost(Q=c["Qr"], R=c["Rr"], x_ref=xr),
+            terminal_quadratic_cost(Q=c["Qf"], x_ref=xr),
+            jnp.zeros(2),
+            jnp.linspace(jnp.zeros(2), xr, N + 1),
+            jnp.zeros((N + 1, 1)),
+            T=h * N,
+            u_bounds=(-umax, umax),
+            method=method,
+        )
     )
     # not converged (stationarity 0.16 after the 30 outer iterations, measured): the cost
     # below is that of a feasible iterate, which moves with rounding by ~2 % (Hermite–Simpson:

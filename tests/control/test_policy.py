@@ -2,6 +2,7 @@
 against the matrix exponential of a linear oscillator (scipy)."""
 
 import jax
+import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 from jax.tree_util import Partial

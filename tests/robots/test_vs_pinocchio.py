@@ -183,28 +183,47 @@ def compared(request):
     return _compared(*request.param)
 
 
+_ROUTES = {}
+
+
+def _routes(name, robot, states):
+    """Every route's values at the case's states, from one compiled program per case
+    (XLA merges the system's route with the explicit path it takes, so it compiles once):
+    ``"looped"`` and, on the unrolled cases, ``"unrolled"`` (dynamics and kinematics), and
+    ``"system"`` (forward and inverse dynamics of ``robot.system``)."""
+    key = name, robot.n_q  # the Panda with and without its mimic finger
+    if key not in _ROUTES:
+        sys_, P = robot.system, robot.params
+        paths = {"looped": _recursive(robot, "looped", kinematics=True)}
+        if name in {n for n, _ in UNROLLED_CASES}:
+            paths["unrolled"] = _recursive(robot, "unrolled", kinematics=True)
+        paths["system"] = jax.vmap(
+            lambda q, qd, t: {
+                "fd": rbx.forward_dynamics(sys_, P, q, qd, t),
+                "id": rbx.inverse_dynamics(sys_, P, q, qd, t),
+            }
+        )
+        _ROUTES[key] = jax.jit(lambda *s: {k: f(*s) for k, f in paths.items()})(*states)
+    return _ROUTES[key]
+
+
 def test_looped_dynamics_and_kinematics_match_pinocchio(compared):
     name, robot, states, ref = compared
-    got = _recursive(robot, "looped", kinematics=True)(*states)
-    _assert_close(name, "looped/kinematics", got, ref)
+    _assert_close(name, "looped/kinematics", _routes(name, robot, states)["looped"], ref)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("case", UNROLLED_CASES, ids=[f"{n}-mimic{m}" for n, m in UNROLLED_CASES])
 def test_unrolled_dynamics_and_kinematics_match_pinocchio(case):
     name, robot, states, ref = _compared(*case)
-    got = _recursive(robot, "unrolled", kinematics=True)(*states)
-    _assert_close(name, "unrolled/kinematics", got, ref)
+    _assert_close(name, "unrolled/kinematics", _routes(name, robot, states)["unrolled"], ref)
 
 
 def test_robot_system_takes_the_recursive_route(compared):
     """``rbx.forward_dynamics`` / ``inverse_dynamics`` on ``robot.system`` (whose
     shortcut is the recursive path) against Pinocchio's aba and rnea."""
     name, robot, states, ref = compared
-    sys_, P = robot.system, robot.params
-    fd = jax.jit(jax.vmap(lambda q, qd, t: rbx.forward_dynamics(sys_, P, q, qd, t)))
-    iv = jax.jit(jax.vmap(lambda q, qd, a: rbx.inverse_dynamics(sys_, P, q, qd, a)))
-    _assert_close(name, "system", {"fd": fd(*states), "id": iv(*states)}, ref)
+    _assert_close(name, "system", _routes(name, robot, states)["system"], ref)
 
 
 @pytest.mark.slow
