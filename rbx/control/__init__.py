@@ -12,10 +12,12 @@ from ._costs import sum_costs as sum_costs
 from ._costs import terminal_energy_cost as terminal_energy_cost
 from ._costs import terminal_quadratic_cost as terminal_quadratic_cost
 from ._costs import terminal_upright_cost as terminal_upright_cost
+from ._discrete import StateSpace as StateSpace
 from ._discrete import ensemble_cost as ensemble_cost
 from ._discrete import ensemble_rk4_dynamics as ensemble_rk4_dynamics
 from ._discrete import open_loop_rollout as open_loop_rollout
 from ._discrete import rk4_dynamics as rk4_dynamics
+from ._discrete import state_space as state_space
 from ._discrete import trajectory_cost as trajectory_cost
 from ._feedback import computed_torque_controller as computed_torque_controller
 from ._feedback import constant_reference as constant_reference

@@ -1,8 +1,8 @@
 """Costs of trajectory optimisation as pure, composable functions.
 
 A running cost is ``cost(x, u) -> scalar`` and a terminal cost is
-``cost(x) -> scalar``, with x = (q, q̇) flat of shape ``(2n,)`` and u the
-inputs of shape ``(m,)``. The total cost of a discrete trajectory is
+``cost(x) -> scalar``, with x = (q, q̇) of shape ``(n_q + n_v,)`` (``(2n,)`` when flat)
+and u the inputs of shape ``(m,)``. The total cost of a discrete trajectory is
 
     J(X, U) = Σ_{k=0}^{N-1} ℓ(x_k, u_k) + ℓ_f(x_N)
 
@@ -13,6 +13,8 @@ its targets without recompiling. Costs add with :func:`sum_costs`.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import jax.numpy as jnp
 from jax.tree_util import Partial
@@ -40,7 +42,39 @@ def _quadratic_terminal(x_ref, Q, x):
     return 0.5 * (dx @ Q @ dx)
 
 
-def quadratic_cost(*, Q, R, x_ref, u_ref=None) -> Partial:
+@dataclasses.dataclass(frozen=True)
+class _RunningOn:
+    """The running quadratic cost on a state manifold: x ⊖ x_r for x − x_r (hashable, so
+    two costs on the same space share a compiled solver)."""
+
+    space: object
+
+    def __call__(self, x_ref, u_ref, Q, R, x, u):
+        dx = self.space.difference(x_ref, x)
+        du = u - u_ref
+        return 0.5 * (dx @ Q @ dx) + 0.5 * (du @ R @ du)
+
+
+@dataclasses.dataclass(frozen=True)
+class _TerminalOn:
+    """The terminal quadratic cost on a state manifold (see :class:`_RunningOn`)."""
+
+    space: object
+
+    def __call__(self, x_ref, Q, x):
+        dx = self.space.difference(x_ref, x)
+        return 0.5 * (dx @ Q @ dx)
+
+
+def _on_manifold(space) -> bool:
+    return space is not None and space.configuration is not None
+
+
+def _error_size(space, x_ref) -> int:
+    return space.n_dx if _on_manifold(space) else x_ref.shape[0]
+
+
+def quadratic_cost(*, Q, R, x_ref, u_ref=None, state_space=None) -> Partial:
     """Running tracking cost ℓ(x, u) = ½ (x − x_r)ᵀ Q (x − x_r) + ½ (u − u_r)ᵀ R (u − u_r).
 
     Args:
@@ -49,14 +83,18 @@ def quadratic_cost(*, Q, R, x_ref, u_ref=None) -> Partial:
             or is taken for m = 1).
         x_ref: target state, shape ``(2n,)``.
         u_ref: target input, shape ``(m,)`` (default zero of R's size).
+        state_space: a :class:`rbx.control.StateSpace` on a manifold (a floating
+            base): the error is then x ⊖ x_r ∈ ℝ^{2 n_v} (the base's pose error a twist)
+            and Q has that size; ``None``: x − x_r.
     """
     x_ref = jnp.asarray(x_ref)
-    Q = _as_matrix(Q, x_ref.shape[0])
+    Q = _as_matrix(Q, _error_size(state_space, x_ref))
     R = jnp.asarray(R)
     m = R.shape[0] if R.ndim else (1 if u_ref is None else jnp.asarray(u_ref).shape[0])
     R = _as_matrix(R, m)
     u_ref = jnp.zeros(m, R.dtype) if u_ref is None else jnp.asarray(u_ref)
-    return Partial(_quadratic_running, x_ref, u_ref, Q, R)
+    running = _RunningOn(state_space) if _on_manifold(state_space) else _quadratic_running
+    return Partial(running, x_ref, u_ref, Q, R)
 
 
 def effort_cost(*, R) -> Partial:
@@ -72,10 +110,13 @@ def _effort(R, x, u):
     return 0.5 * (u @ R @ u)
 
 
-def terminal_quadratic_cost(*, Q, x_ref) -> Partial:
-    """Terminal cost ℓ_f(x) = ½ (x − x_r)ᵀ Q (x − x_r), e.g. the upright state as x_r."""
+def terminal_quadratic_cost(*, Q, x_ref, state_space=None) -> Partial:
+    """Terminal cost ℓ_f(x) = ½ (x − x_r)ᵀ Q (x − x_r), e.g. the upright state as x_r
+    (x ⊖ x_r with a ``state_space`` on a manifold, as in :func:`quadratic_cost`)."""
     x_ref = jnp.asarray(x_ref)
-    return Partial(_quadratic_terminal, x_ref, _as_matrix(Q, x_ref.shape[0]))
+    Q = _as_matrix(Q, _error_size(state_space, x_ref))
+    terminal = _TerminalOn(state_space) if _on_manifold(state_space) else _quadratic_terminal
+    return Partial(terminal, x_ref, Q)
 
 
 def _upright(weight_angle, weight_velocity, x):

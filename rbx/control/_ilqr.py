@@ -43,6 +43,14 @@ with the larger μ. Regularisation schedule of Tassa, Erez & Todorov
 2012 (μ multiplied by a growing factor on failure, shrunk on success, 0
 below μ_min). DDP differs by the second-order dynamics terms, obtained as
 the Hessian of (x, u) ↦ V_x'·F(x, u) by autodiff, and by the regularisation.
+
+States on a manifold (a floating base, :class:`rbx.control.StateSpace`): every
+derivative is taken in the local coordinates of the nominal trajectory,
+
+    F_x, F_u = ∂/∂(δ, u) [F(x̄_k ⊕ δ, u) ⊖ x̄_{k+1}],   ℓ_x, ℓ_xx, … of δ ↦ ℓ(x̄_k ⊕ δ, u)
+
+at δ = 0, u = ū_k, and the forward pass feeds back K_k (x_k ⊖ x̄_k): the recursions
+above are unchanged, in ℝ^{2 n_v}, and a quaternion is never treated as a vector.
 """
 
 from __future__ import annotations
@@ -55,17 +63,18 @@ import jax.numpy as jnp
 
 from ..core import Array
 from ._boxqp import box_qp, check_bounds, is_positive_definite, small_solve
-from ._discrete import open_loop_rollout, trajectory_cost
+from ._discrete import StateSpace, dynamics_state_space, open_loop_rollout, trajectory_cost
 
 
 class Solution(NamedTuple):
     """Result of :func:`ilqr` / :func:`ddp`.
 
     Attributes:
-        X: states, shape ``(N+1, 2n)``.
+        X: states, shape ``(N+1, n_x)``.
         U: inputs, shape ``(N, m)``.
-        K: feedback gains of the last backward pass, shape ``(N, m, 2n)``
-            (zero rows for clamped inputs).
+        K: feedback gains of the last backward pass, shape ``(N, m, n_dx)``
+            (zero rows for clamped inputs; n_dx = n_x on a flat space, 2 n_v on a
+            manifold: K acts on x ⊖ x̄).
         k: feed-forward steps of the last backward pass, shape ``(N, m)``.
         cost: J(X, U).
         iterations: outer iterations used.
@@ -105,29 +114,50 @@ class _Derivs(NamedTuple):
     vxx: Array
 
 
-def _derivatives(dynamics, running_cost, terminal_cost, X, U):
-    fx, fu = jax.vmap(jax.jacfwd(dynamics, argnums=(0, 1)))(X[:-1], U)
-    lx, lu = jax.vmap(jax.grad(running_cost, argnums=(0, 1)))(X[:-1], U)
-    (lxx, lxu), (_, luu) = jax.vmap(jax.hessian(running_cost, argnums=(0, 1)))(X[:-1], U)
-    vx = jax.grad(terminal_cost)(X[-1])
-    vxx = jax.hessian(terminal_cost)(X[-1])
+def _local_dynamics(dynamics, space: StateSpace | None):
+    """(δ, u, x̄, x̄') ↦ F(x̄ ⊕ δ, u) ⊖ x̄': the step in the local coordinates of the nominal
+    states x̄ = x_k and x̄' = x_{k+1} = F(x̄, ū) (``None``: the flat F(x̄ + δ, u) − x̄')."""
+    if space is None:
+        return lambda d, u, xb, xn: dynamics(xb + d, u) - xn
+    return lambda d, u, xb, xn: space.difference(xn, dynamics(space.integrate(xb, d), u))
+
+
+def _derivatives(dynamics, running_cost, terminal_cost, X, U, space=None):
+    """F_x, F_u and the costs' derivatives along (X, U), in the local coordinates δx of
+    each nominal state (x̄ ⊕ δx; x̄ + δx on a flat space)."""
+    if space is None:
+        fx, fu = jax.vmap(jax.jacfwd(dynamics, argnums=(0, 1)))(X[:-1], U)
+        lx, lu = jax.vmap(jax.grad(running_cost, argnums=(0, 1)))(X[:-1], U)
+        (lxx, lxu), (_, luu) = jax.vmap(jax.hessian(running_cost, argnums=(0, 1)))(X[:-1], U)
+        vx = jax.grad(terminal_cost)(X[-1])
+        vxx = jax.hessian(terminal_cost)(X[-1])
+        return _Derivs(fx, fu, lx, lu, lxx, luu, jnp.swapaxes(lxu, -1, -2), vx, vxx)
+    D = jnp.zeros((X.shape[0], space.n_dx), X.dtype)
+    f = _local_dynamics(dynamics, space)
+    fx, fu = jax.vmap(jax.jacfwd(f, argnums=(0, 1)))(D[:-1], U, X[:-1], X[1:])
+    cost = lambda d, u, xb: running_cost(space.integrate(xb, d), u)
+    lx, lu = jax.vmap(jax.grad(cost, argnums=(0, 1)))(D[:-1], U, X[:-1])
+    (lxx, lxu), (_, luu) = jax.vmap(jax.hessian(cost, argnums=(0, 1)))(D[:-1], U, X[:-1])
+    final = lambda d: terminal_cost(space.integrate(X[-1], d))
+    vx, vxx = jax.grad(final)(D[-1]), jax.hessian(final)(D[-1])
     return _Derivs(fx, fu, lx, lu, lxx, luu, jnp.swapaxes(lxu, -1, -2), vx, vxx)
 
 
-def _backward(dynamics, d, X, U, lo, hi, k_prev, mu, second_order, qp_iterations):
+def _backward(dynamics, d, X, U, lo, hi, k_prev, mu, second_order, qp_iterations, space=None):
     """One backward pass; returns (k, K, ΔV₁, ΔV₂, ok, box QPs not converged)."""
+    local = _local_dynamics(dynamics, space)
 
     def step(carry, inp):
         vx, vxx, dv1, dv2, ok, fails = carry
-        fx, fu, lx, lu, lxx, luu, lux, x, u, l, h, kp = inp
+        fx, fu, lx, lu, lxx, luu, lux, x, xn, u, l, h, kp = inp
         qx = lx + fx.T @ vx
         qu = lu + fu.T @ vx
         qxx = lxx + fx.T @ vxx @ fx
         quu = luu + fu.T @ vxx @ fu
         qux = lux + fu.T @ vxx @ fx
         if second_order:
-            w = lambda x_, u_: vx @ dynamics(x_, u_)
-            (hxx, hxu), (_, huu) = jax.hessian(w, argnums=(0, 1))(x, u)
+            w = lambda d_, u_: vx @ local(d_, u_, x, xn)
+            (hxx, hxu), (_, huu) = jax.hessian(w, argnums=(0, 1))(jnp.zeros_like(lx), u)
             qxx, quu, qux = qxx + hxx, quu + huu, qux + hxu.T
             # Levenberg on the inputs: the Newton step of J + ½μ‖δU‖², the
             # regularised Q̃_uu also in the value update and in ΔV₂
@@ -154,15 +184,16 @@ def _backward(dynamics, d, X, U, lo, hi, k_prev, mu, second_order, qp_iterations
 
     zero = jnp.zeros((), X.dtype)
     init = (d.vx, d.vxx, zero, zero, jnp.asarray(True), jnp.asarray(0))
-    inp = (d.fx, d.fu, d.lx, d.lu, d.lxx, d.luu, d.lux, X[:-1], U, lo, hi, k_prev)
+    inp = (d.fx, d.fu, d.lx, d.lu, d.lxx, d.luu, d.lux, X[:-1], X[1:], U, lo, hi, k_prev)
     (_, _, dv1, dv2, ok, fails), (k, K) = jax.lax.scan(step, init, inp, reverse=True)
     return k, K, dv1, dv2, ok, fails
 
 
-def _forward(dynamics, running_cost, terminal_cost, x0, X, U, k, K, lo, hi, alpha):
+def _forward(dynamics, running_cost, terminal_cost, x0, X, U, k, K, lo, hi, alpha, space=None):
     def step(x, inp):
         xb, ub, kk, KK, l, h = inp
-        u = jnp.clip(ub + alpha * kk + KK @ (x - xb), l, h)
+        dx = x - xb if space is None else space.difference(xb, x)
+        u = jnp.clip(ub + alpha * kk + KK @ dx, l, h)
         return dynamics(x, u), (x, u)
 
     xN, (Xs, Us) = jax.lax.scan(step, x0, (X[:-1], U, k, K, lo, hi))
@@ -198,12 +229,13 @@ class _Options(NamedTuple):
     line_search_steps: int
     armijo: float
     qp_iterations: int
+    space: StateSpace | None = None
 
 
 def _backward_with_retries(problem, opts, d, X, U, lo, hi, k_prev, reg):
     dynamics = problem[0]
     bw = lambda mu: _backward(
-        dynamics, d, X, U, lo, hi, k_prev, mu, opts.second_order, opts.qp_iterations
+        dynamics, d, X, U, lo, hi, k_prev, mu, opts.second_order, opts.qp_iterations, opts.space
     )
 
     def cond(c):
@@ -225,7 +257,9 @@ def _line_search(problem, opts, x0, X, U, J, k, K, lo, hi, dv1, dv2, skip):
     alphas = jnp.asarray(0.5, J.dtype) ** jnp.arange(opts.line_search_steps)
 
     def trial():
-        Xs, Us, Js = jax.vmap(lambda a: _forward(*problem, x0, X, U, k, K, lo, hi, a))(alphas)
+        Xs, Us, Js = jax.vmap(lambda a: _forward(*problem, x0, X, U, k, K, lo, hi, a, opts.space))(
+            alphas
+        )
         expected = -(alphas * dv1 + alphas**2 * dv2)
         actual = J - Js
         ok = jnp.isfinite(Js) & (actual > 0) & (actual >= opts.armijo * expected)
@@ -238,7 +272,7 @@ def _line_search(problem, opts, x0, X, U, J, k, K, lo, hi, dv1, dv2, skip):
 def _iteration(problem, opts, x0, lo, hi, carry):
     X, U, J, k_prev, K_prev, reg, it, done, converged, hist, fails_prev, d, fresh = carry
     # a rejected iteration leaves (X, U) as they were: its derivatives still hold
-    d = jax.lax.cond(fresh, lambda: d, lambda: _derivatives(*problem, X, U))
+    d = jax.lax.cond(fresh, lambda: d, lambda: _derivatives(*problem, X, U, opts.space))
     k, K, dv1, dv2, ok, fails, reg = _backward_with_retries(
         problem, opts, d, X, U, lo, hi, k_prev, reg
     )
@@ -278,10 +312,11 @@ def _solve(dynamics, running_cost, terminal_cost, x0, U0, lo, hi, opts: _Options
     dtype = X0.dtype
     reg = _Reg(jnp.asarray(opts.reg_init, dtype), jnp.asarray(1.0, dtype))
     hist = jnp.full((opts.max_iterations,), jnp.nan, dtype)
-    K0 = jnp.zeros((N, m, X0.shape[1]), dtype)
+    n_dx = X0.shape[1] if opts.space is None else opts.space.n_dx
+    K0 = jnp.zeros((N, m, n_dx), dtype)
     init = (X0, U0, J0, jnp.zeros_like(U0), K0, reg, jnp.asarray(0), jnp.asarray(False))
     # placeholders: the first iteration computes the derivatives (traced once, in the loop)
-    shapes = jax.eval_shape(lambda: _derivatives(*problem, X0, U0))
+    shapes = jax.eval_shape(lambda: _derivatives(*problem, X0, U0, opts.space))
     d0 = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
     init = (*init, jnp.asarray(False), hist, jnp.asarray(0), d0, jnp.asarray(False))
 
@@ -295,11 +330,15 @@ def _solve(dynamics, running_cost, terminal_cost, x0, U0, lo, hi, opts: _Options
     return Solution(X, U, K, k, J, it, conv, reg.mu, hist, fails)
 
 
-def _check(dynamics, x0, U0, lower, upper):
+def _check(dynamics, x0, U0, lower, upper, space=None):
     x0 = jnp.asarray(x0)
     U0 = jnp.asarray(U0, x0.dtype)
     if x0.ndim != 1:
         raise ValueError(f"x0 must have shape (2n,), got {x0.shape}")
+    if space is not None and x0.shape[0] != space.n_x:
+        raise ValueError(
+            f"x0 must have shape ({space.n_x},) = (n_q + n_v,) for this state space, got {x0.shape}"
+        )
     if U0.ndim != 2:
         raise ValueError(f"U0 must have shape (N, m), got {U0.shape}")
     check_bounds(lower, upper)
@@ -328,6 +367,7 @@ def ilqr(
     line_search_steps: int = 12,
     armijo: float = 1e-4,
     qp_iterations: int = 20,
+    state_space: StateSpace | None = None,
 ) -> Solution:
     """Control-limited iLQR (Gauss–Newton dynamics model) from the initial guess ``U0``.
 
@@ -355,11 +395,19 @@ def ilqr(
         qp_iterations: projected-Newton iterations of the box QP (a stage
             whose QP does not converge in them is counted in
             ``Solution.qp_failures`` and blocks convergence).
+        state_space: where x lives (:class:`StateSpace`, static); by default that of
+            an :func:`rk4_dynamics` map and flat for any other ``dynamics``. On a
+            manifold (a floating base) the derivatives, gains and the feedback
+            K (x ⊖ x̄) are taken in the local coordinates x̄ ⊕ δx of each nominal
+            state, so K has shape ``(N, m, 2 n_v)``.
 
     Works under ``jax.vmap`` (over x0, U0, and over the numbers inside the
     dynamics and costs, e.g. targets or parameter samples).
     """
-    x0, U0, lo, hi = _check(dynamics, x0, U0, lower, upper)
+    space = dynamics_state_space(dynamics) if state_space is None else state_space
+    if space is not None and space.configuration is None:
+        space = None  # flat: x + δx
+    x0, U0, lo, hi = _check(dynamics, x0, U0, lower, upper, space)
     opts = _Options(
         int(max_iterations),
         float(tolerance),
@@ -372,6 +420,7 @@ def ilqr(
         int(line_search_steps),
         float(armijo),
         int(qp_iterations),
+        space,
     )
     return _solve(dynamics, running_cost, terminal_cost, x0, U0, lo, hi, opts)
 

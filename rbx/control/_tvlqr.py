@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core import Array
+from ._discrete import dynamics_state_space
 
 
 class TVLQR(NamedTuple):
@@ -93,6 +94,13 @@ def tvlqr(dynamics, X: Array, U: Array, Q, R, Qf) -> TVLQR:
             Concrete weights that are not raise ValueError naming the weight;
             traced ones are not checked.
     """
+    space = dynamics_state_space(dynamics)
+    if space is not None and space.configuration is not None:
+        raise ValueError(
+            "tvlqr takes dynamics on a flat state (x ∈ ℝ^{2n}); these step a state whose "
+            f"configuration lives on {space.configuration.name} (use ilqr, whose gains "
+            "act on x ⊖ x̄)"
+        )
     X, U = jnp.asarray(X), jnp.asarray(U)
     nx, m = X.shape[1], U.shape[1]
     _check_weight("Q", Q, nx, definite=False)

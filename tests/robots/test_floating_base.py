@@ -494,5 +494,5 @@ def test_fixed_base_algorithms_refuse_a_floating_robot():
         rr.solve_ik(robot, jnp.eye(4), "tool0")
     with pytest.raises(ValueError, match="torque_regressor takes a fixed-base robot"):
         rr.torque_regressor(robot, robot.params, q, jnp.zeros(robot.n_v), jnp.zeros(robot.n_v))
-    with pytest.raises(ValueError, match="rk4_dynamics takes a system whose configuration"):
-        rbx.control.rk4_dynamics(robot.system, robot.params, dt=0.01)
+    with pytest.raises(ValueError, match="state_derivative takes a system whose configuration"):
+        rbx.control.state_derivative(robot.system, robot.params)
