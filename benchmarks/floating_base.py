@@ -1,6 +1,7 @@
 """Floating-base forward dynamics: rbx against Pinocchio's free-flyer ``aba``.
 
     .venv/bin/python benchmarks/floating_base.py [--states 51200] [--reps 5] [--no-cpp]
+        [--ilqr-batch 64]
 
 One run, float64. Robots: Solo-12 (data/robots, 12 joints on a free base) and a
 30-link random chain on a free base (the unseen-robot chain of the tests, its base link
@@ -20,7 +21,8 @@ given a mass). For each:
   g++ and Eigen headers; skipped otherwise).
 
 Prints states/s and the ratio rbx / Pinocchio for each, like with like (the same model,
-the same random states, unit quaternions).
+the same random states, unit quaternions). Then iLQR on the group (rbx alone): a free
+box turned by body torques, first and repeated call, and a batch of goals in one vmap.
 """
 
 from __future__ import annotations
@@ -136,6 +138,62 @@ def bench(label, text, args, n_dev):
         print(f"  FD: {k:40s} {r:10.3g} states/s   rbx / this = {ref / r:6.2f}")
 
 
+BOX = """<robot name="box"><link name="box"><inertial><mass value="2.0"/>
+<inertia ixx="0.1" ixy="0" ixz="0" iyy="0.2" iyz="0" izz="0.3"/></inertial></link></robot>"""
+
+
+def bench_ilqr(batch):
+    """iLQR on the group (rbx only): the free box turned 1.5 rad by body torques, N = 20
+    steps of 0.1 s (docs/trajectory_optimisation.md): first call (trace + compile + solve),
+    a repeated call with a new goal, and ``batch`` goals in one vmap."""
+    from rbx.control import effort_cost, ilqr, rk4_dynamics, state_space
+    from rbx.control import terminal_quadratic_cost as terminal
+
+    robot = rr.load_urdf(BOX, floating_base=True)
+    P = robot.params.replace(gravity=jnp.zeros(3))
+    F = rk4_dynamics(robot.system, P, dt=0.1, actuation=jnp.zeros((6, 3)).at[3:].set(jnp.eye(3)))
+    S = state_space(robot.system)
+    x0 = jnp.concatenate([rbx.neutral_configuration(robot.system), jnp.zeros(6)])
+    Q = jnp.r_[jnp.ones(3), 100.0 * jnp.ones(3), jnp.ones(3), 10.0 * jnp.ones(3)]
+    run = effort_cost(R=0.01 * jnp.ones(3))
+
+    def goal(angle, axis):
+        axis = axis / jnp.linalg.norm(axis)
+        half = 0.5 * angle
+        return jnp.concatenate(
+            [jnp.zeros(3), jnp.sin(half) * axis, jnp.cos(half)[None], jnp.zeros(6)]
+        )
+
+    def solve(g):
+        return ilqr(F, run, terminal(Q=Q, x_ref=g, state_space=S), x0, jnp.zeros((20, 3)))
+
+    times, sols = [], []
+    for angle in (1.5, 1.2):
+        t0 = time.perf_counter()
+        sols.append(jax.block_until_ready(solve(goal(angle, jnp.array([0.0, 0.6, 0.8])))))
+        times.append(time.perf_counter() - t0)
+    rng = np.random.default_rng(0)
+    goals = jax.vmap(goal)(
+        jnp.asarray(rng.uniform(0.5, 2.5, batch)), jnp.asarray(rng.normal(size=(batch, 3)))
+    )
+    batched = jax.jit(jax.vmap(solve))
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(batched(goals))
+    t_first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(batched(goals))
+    t_run = time.perf_counter() - t0
+    print("\niLQR on the group: free box, 1.5 rad turn, N = 20 (12-dimensional tangent state)")
+    print(
+        f"  first call {times[0]:.2f} s ({int(sols[0].iterations)} iterations, converged "
+        f"{bool(sols[0].converged)}); repeated call, new goal {times[1] * 1e3:.1f} ms"
+    )
+    print(
+        f"  {batch} goals in one vmap: first call {t_first:.2f} s, then {t_run:.3f} s "
+        f"({batch / t_run:.3g} problems/s; converged {int(out.converged.sum())}/{batch})"
+    )
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--states", type=int, default=51200)
@@ -148,11 +206,16 @@ def main(argv=None):
         default=12,
         help="also time both explicit paths up to this many joints",
     )
+    ap.add_argument(
+        "--ilqr-batch", type=int, default=64, help="goals of the batched iLQR (0: skip)"
+    )
     args = ap.parse_args(argv)
     n_dev = len(jax.devices())
     print(f"jax {jax.__version__}, {n_dev} devices, load {os.getloadavg()}")
     for label, text in texts().items():
         bench(label, text, args, n_dev)
+    if args.ilqr_batch:
+        bench_ilqr(args.ilqr_batch)
 
 
 if __name__ == "__main__":

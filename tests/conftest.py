@@ -41,18 +41,21 @@ _OWNED_VAR = "RBX_TEST_COMPILE_CACHE_OWNED"
 # order, by number of tests, put the 3-test, 4-minute trajectory file last). A stale or
 # missing entry only changes the order.
 _SECONDS = {
-    "robots/test_vs_pinocchio.py": 205,
-    "control/test_collocation.py": 124,
-    "systems/test_structure.py": 117,
-    "kinematics/test_singular_points.py": 104,
-    "kinematics/test_ik.py": 81,
-    "identification/test_output_error.py": 53,
-    "experiments/test_identify_experiment.py": 81,
-    "experiments/test_trajopt_robot.py": 78,
+    "robots/test_vs_pinocchio.py": 150,
+    "robots/test_floating_base.py": 130,
+    "systems/test_structure.py": 110,
+    "kinematics/test_singular_points.py": 100,
+    "experiments/test_identify_experiment.py": 80,
+    "kinematics/test_ik.py": 80,
+    "experiments/test_trajopt_robot.py": 70,
     "control/test_ilqr.py": 56,
     "robots/test_robot_identification.py": 56,
+    "identification/test_output_error.py": 53,
+    "control/test_ilqr_manifold.py": 50,
     "run/test_faults.py": 47,
     "robots/test_robot_ik.py": 41,
+    "run/test_multiprocess.py": 30,
+    "control/test_collocation.py": 25,
 }
 
 

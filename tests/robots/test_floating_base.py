@@ -197,9 +197,9 @@ def test_floating_base_matches_pinocchio_free_flyer(name):
 def test_routes_agree_on_a_small_branched_floating_tree():
     """The chart's Euler–Lagrange equations with v̇ ≠ 0 (inverse dynamics) and the forward
     dynamics solved from them against the robot's recursive route, and the unrolled
-    Newton–Euler, forward dynamics, M and Jacobians against the looped ones (checked
-    against Pinocchio above), on a free base carrying an arm and a second limb (two
-    children of the base) with joint damping."""
+    Newton–Euler, forward dynamics and M against the looped ones (checked against
+    Pinocchio above; the unrolled Jacobians are checked there on the UR5), on a free base
+    carrying an arm and a second limb (two children of the base) with joint damping."""
     text = urdf(
         "arm",
         [
@@ -219,32 +219,31 @@ def test_routes_agree_on_a_small_branched_floating_tree():
     rng = np.random.default_rng(2)
     v, a = (rng.uniform(-1, 1, (8, robot.n_v)) for _ in range(2))
 
+    lagrangian = robot.system.without_shortcuts()
+
+    def run(f):  # one program per route (XLA compiles the parts faster than their union)
+        return jax.jit(jax.vmap(f))(q, v, a)
+
     def dynamics(system):
-        return jax.jit(
-            jax.vmap(
-                lambda q, v, a: (
-                    rbx.inverse_dynamics(system, P, q, v, a),
-                    rbx.forward_dynamics(system, P, q, v, a),
-                )
+        return run(
+            lambda q, v, a: (
+                rbx.inverse_dynamics(system, P, q, v, a),
+                rbx.forward_dynamics(system, P, q, v, a),
             )
-        )(q, v, a)
+        )
 
     def recursive(method):
-        return jax.jit(
-            jax.vmap(
-                lambda q, v, a: (
-                    rr.rnea(robot, P, q, v, a, method=method),
-                    rr.recursive_forward_dynamics(robot, P, q, v, a, method=method),
-                    rr.crba(robot, P, q, method=method),
-                    rr.link_jacobians(robot, P, q, frame="body", method=method),
-                )
+        return run(
+            lambda q, v, a: (
+                rr.rnea(robot, P, q, v, a, method=method),
+                rr.recursive_forward_dynamics(robot, P, q, v, a, method=method),
+                rr.crba(robot, P, q, method=method),
             )
-        )(q, v, a)
+        )
 
-    looped, unrolled = recursive("looped"), recursive("unrolled")
     checks = [
-        *zip(dynamics(robot.system.without_shortcuts()), dynamics(robot.system), strict=True),
-        *zip(unrolled, looped, strict=True),
+        *zip(dynamics(lagrangian), dynamics(robot.system), strict=True),
+        *zip(recursive("unrolled"), recursive("looped"), strict=True),
     ]
     for ours, ref in checks:
         np.testing.assert_allclose(np.asarray(ours), np.asarray(ref), rtol=1e-11, atol=1e-11)
@@ -281,33 +280,43 @@ def _chart_gradient_error(f, q, v, tau, space, eps=1e-6):
     return worst
 
 
+@functools.cache
+def _solo_forward_dynamics():
+    """Solo-12 on a free base, and its FD in (q, v, τ) and in (masses, centres of mass) at
+    fixed (q, v, τ) as jitted functions shared by every angle below (one compile each)."""
+    robot = rr.load_urdf(SHIPPED["solo12"].read_text(), floating_base=True)
+    P = robot.params
+    L = P.mass.shape[0]
+    fd = jax.jit(lambda q, v, tau: rbx.forward_dynamics(robot.system, P, q, v, tau))
+
+    @jax.jit
+    def fd_theta(theta, q, v, tau):
+        Pt = P.replace(mass=theta[:L], com=theta[L:].reshape(L, 3))
+        return rbx.forward_dynamics(robot.system, Pt, q, v, tau)
+
+    return robot, fd, fd_theta, jax.jit(jax.jacfwd(fd_theta))
+
+
 @pytest.mark.parametrize("angle", [0.3, np.pi])
 def test_forward_dynamics_gradients_match_central_differences(angle):
     """∂FD/∂(δ, v, τ) on the group (δ the chart q ⊕ δ) and ∂FD/∂(masses, centres of mass),
     at a generic base rotation and at a rotation of π (quaternion w = 0, its sign flip)."""
-    robot = rr.load_urdf(SHIPPED["solo12"].read_text(), floating_base=True)
+    robot, fd, fd_theta, jac_theta = _solo_forward_dynamics()
     P = robot.params
     q = np.array(rr.random_configuration(robot, jax.random.PRNGKey(5)))
     axis = np.array([0.0, 0.6, 0.8])
     q[3:7] = np.r_[np.sin(angle / 2) * axis, np.cos(angle / 2)]
     v = np.linspace(-1, 1, robot.n_v)
     tau = np.linspace(0.5, -0.5, robot.n_v)
-    fd = jax.jit(lambda q, v, tau: rbx.forward_dynamics(robot.system, P, q, v, tau))
     err = _chart_gradient_error(fd, q, v, tau, robot.system.configuration_space)
     assert err < 1e-6, err
     # and the inertial parameters: every link's mass and centre of mass
     theta0 = jnp.concatenate([P.mass, P.com.ravel()])
-    L = P.mass.shape[0]
-
-    @jax.jit
-    def fd_theta(theta):
-        Pt = P.replace(mass=theta[:L], com=theta[L:].reshape(L, 3))
-        return rbx.forward_dynamics(robot.system, Pt, q, v, tau)
-
-    J = jax.jacfwd(fd_theta)(theta0)
+    J = jac_theta(theta0, q, v, tau)
     eps = 1e-6
     cols = [
-        (fd_theta(theta0.at[i].add(eps)) - fd_theta(theta0.at[i].add(-eps))) / (2 * eps)
+        (fd_theta(theta0.at[i].add(eps), q, v, tau) - fd_theta(theta0.at[i].add(-eps), q, v, tau))
+        / (2 * eps)
         for i in range(theta0.shape[0])
     ]
     central = jnp.stack(cols, axis=1)
