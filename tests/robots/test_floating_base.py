@@ -38,9 +38,10 @@ CASES = {
     "ur5": lambda: SHIPPED["ur5"].read_text(),
     "chain30": lambda: CHAIN30,  # unseen: 30 random axes, prismatic joints mid-chain
 }
-# The autodiff route's compile grows as n³ (docs/robots.md): the bias on the UR5, M and G
-# on Solo-12, G on the 30-link chain (inverse and forward dynamics on a small tree below).
-LAGRANGIAN_KEYS = {"solo12": ("M", "G"), "ur5": ("M", "h", "G"), "chain30": ("G",)}
+# The autodiff route's compile grows as n³ (docs/robots.md): M and G on Solo-12 and the
+# UR5, G on the 30-link chain; its bias, inverse and forward dynamics against the recursive
+# route on a small branched tree below.
+LAGRANGIAN_KEYS = {"solo12": ("M", "G"), "ur5": ("M", "G"), "chain30": ("G",)}
 FREE_BOX = """<robot name="box"><link name="box"><inertial><origin xyz="0.05 -0.02 0.01"
  rpy="0 0 0"/><mass value="2.0"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.2" iyz="0"
  izz="0.3"/></inertial></link></robot>"""
@@ -85,6 +86,13 @@ def test_integrate_and_difference_match_pinocchio():
     np.testing.assert_allclose(sign * back[:, 3:], ref[~not_pi, 3:], atol=1e-12)
 
 
+# compiled once, shared by every angle below
+_GROUP_OPERATIONS = {
+    f.__name__: (jax.jit(f), jax.jit(jax.jacfwd(f, argnums=(0, 1))))
+    for f in (free_flyer_integrate, free_flyer_difference, rbx.kinematics.free_flyer_chart_rate)
+}
+
+
 @pytest.mark.parametrize("angle", [0.0, 1e-9, np.pi / 2, np.pi - 1e-7, np.pi])
 def test_group_operations_are_finite_with_finite_gradients(angle):
     """Values and Jacobians of ⊕, ⊖ and the chart rate at θ = 0, near and at π, and at the
@@ -94,14 +102,15 @@ def test_group_operations_are_finite_with_finite_gradients(angle):
     v = np.r_[0.1, -0.2, 0.3, angle * axis]
     flipped = np.r_[q[:3], -q[3:]]
     assert np.abs(np.asarray(free_flyer_difference(q, flipped))).max() < 1e-15
-    for f, args in (
-        (free_flyer_integrate, (q, v)),
-        (free_flyer_difference, (q, flipped)),
-        (free_flyer_difference, (flipped, free_flyer_integrate(q, v))),
-        (rbx.kinematics.free_flyer_chart_rate, (v, v)),
+    for name, args in (
+        ("free_flyer_integrate", (q, v)),
+        ("free_flyer_difference", (q, flipped)),
+        ("free_flyer_difference", (flipped, free_flyer_integrate(q, v))),
+        ("free_flyer_chart_rate", (v, v)),
     ):
+        f, jac = _GROUP_OPERATIONS[name]
         assert np.all(np.isfinite(np.asarray(f(*args))))
-        for J in jax.jacfwd(f, argnums=(0, 1))(*args):
+        for J in jac(*args):
             assert np.all(np.isfinite(np.asarray(J)))
     # (q ⊕ v) ⊖ q = v below π (the logarithm's branch)
     if angle < np.pi:

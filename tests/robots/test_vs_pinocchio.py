@@ -228,13 +228,14 @@ def test_robot_system_takes_the_recursive_route(compared):
 
 @pytest.mark.slow
 def test_lagrangian_matches_pinocchio(compared):
-    """M, C q̇ + G and G from the energies by autodiff on every tree up to 12 joints;
-    the engine's FD and ID on them too on the UR5."""
+    """M, C q̇ + G and G from the energies by autodiff on every tree up to 12 joints (the
+    engine's forward dynamics from them against both recursive routes in
+    test_joint_terms_agree_across_paths; its inverse dynamics is M q̈ + h − Q_nc)."""
     name, robot, states, ref = compared
     if name == "chain30":  # 30 joints: the Lagrangian's compile grows as n³ (docs/robots.md)
         keys = ("G",)
     else:
-        keys = ("M", "h", "G", "fd", "id") if name == "ur5" else ("M", "h", "G")
+        keys = ("M", "h", "G")
     _assert_close(name, "lagrangian", _lagrangian(robot, keys)(*states), ref)
 
 
