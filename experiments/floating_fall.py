@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import time
 from typing import NamedTuple
 
 import jax
@@ -30,6 +29,7 @@ from rbx.run import ConfigError, option, step_count
 
 from ._plotting import plt
 from ._robots import robot_path
+from ._timing import first_and_second_call
 
 
 @dataclasses.dataclass(frozen=True)
@@ -118,11 +118,9 @@ def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> FallResult:
     kw = dict(dt=cfg.dt, steps=cfg.steps, method=cfg.method, save_every=cfg.save_every)
     if ctx.log:
         ctx.log(f"{robot.name} (floating): {cfg.steps} {cfg.method} steps of dt = {cfg.dt} s")
-    times = []
-    for _ in range(2):  # the first call compiles; the second is the steady-state cost
-        t0 = time.perf_counter()
-        tr = jax.block_until_ready(rbx.simulate(robot.system, params, q0, v0, controller=pd, **kw))
-        times.append(time.perf_counter() - t0)
+    tr, first, steady = first_and_second_call(
+        lambda: rbx.simulate(robot.system, params, q0, v0, controller=pd, **kw)
+    )
     if not np.all(np.isfinite(np.asarray(tr.qd))):
         raise ConfigError(
             f"dt = {cfg.dt}: the rollout diverged (non-finite state); reduce dt or the PD gains"
@@ -156,8 +154,8 @@ def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> FallResult:
         cfg.steps,
         m,
         tuple(g.tolist()),
-        times[0],
-        times[1],
+        first,
+        steady,
         arrays,
     )
 

@@ -14,7 +14,6 @@ spin flip periodically (the tennis-racket or Dzhanibekov effect): ω₂ alternat
 from __future__ import annotations
 
 import dataclasses
-import time
 from typing import NamedTuple
 
 import jax
@@ -26,6 +25,7 @@ import rbx.robots as rr
 from rbx.run import ConfigError, option, step_count
 
 from ._plotting import plt
+from ._timing import first_and_second_call
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,11 +98,9 @@ def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> FreeBodyResult:
     kw = dict(dt=cfg.dt, steps=cfg.steps, method=cfg.method, save_every=cfg.save_every)
     if ctx.log:
         ctx.log(f"free body: {cfg.steps} {cfg.method} steps of dt = {cfg.dt} s on SE(3)")
-    times = []
-    for _ in range(2):  # the first call compiles; the second is the steady-state cost
-        t0 = time.perf_counter()
-        tr = jax.block_until_ready(rbx.simulate(robot.system, params, q0, v0, **kw))
-        times.append(time.perf_counter() - t0)
+    tr, first, steady = first_and_second_call(
+        lambda: rbx.simulate(robot.system, params, q0, v0, **kw)
+    )
     both = jax.jit(
         jax.vmap(
             lambda q, v: (
@@ -121,7 +119,7 @@ def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> FreeBodyResult:
         momentum=H,
         quaternion_norm=np.linalg.norm(q[:, 3:7], axis=1),
     )
-    return FreeBodyResult(cfg.method, cfg.dt, cfg.steps, times[0], times[1], arrays)
+    return FreeBodyResult(cfg.method, cfg.dt, cfg.steps, first, steady, arrays)
 
 
 def _flips(omega_mid) -> int:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import time
 from typing import NamedTuple
 
 import jax
@@ -17,6 +16,7 @@ from rbx.systems import rrp_leg
 
 from ._kinematics import LegLimits
 from ._plotting import plt
+from ._timing import first_and_second_call
 
 # Measured by benchmarks/precision.py against float64 (rrp_leg_ik_sweep).
 FLOAT32_CAVEAT = (
@@ -100,12 +100,7 @@ def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> IKSweepResult:
             batch_size=cfg.batch_size,
         )
     )
-    t0 = time.perf_counter()
-    res = jax.block_until_ready(solve(P))
-    t_first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    res = jax.block_until_ready(solve(P))
-    t_steady = time.perf_counter() - t0
+    res, t_first, t_steady = first_and_second_call(lambda: solve(P))
     if log:
         log(f"first call {t_first:.2f} s, steady {t_steady:.3f} s for {P.shape[0]} targets")
     err = np.linalg.norm(np.asarray(jax.vmap(rrp_leg.fk)(res.q)) - np.asarray(P), axis=1)

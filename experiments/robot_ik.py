@@ -14,7 +14,6 @@ re-measured here from :func:`rbx.robots.link_poses` (rotation angle
 from __future__ import annotations
 
 import dataclasses
-import time
 from typing import NamedTuple
 
 import jax
@@ -28,6 +27,7 @@ from rbx.run import ConfigError, option
 
 from ._plotting import plt
 from ._robots import end_effector, load_robot
+from ._timing import first_and_second_call
 
 
 @dataclasses.dataclass(frozen=True)
@@ -137,12 +137,8 @@ def _solve_case(cfg: Config, spec: str, link: str, rng, dtype, log) -> IKCase:
         )
     )
     T = jnp.asarray(target)
-    t0 = time.perf_counter()
-    jax.block_until_ready(solve(T))
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    res = jax.tree_util.tree_map(np.asarray, jax.block_until_ready(solve(T)))
-    steady = time.perf_counter() - t0
+    res, first, steady = first_and_second_call(lambda: solve(T))
+    res = jax.tree_util.tree_map(np.asarray, res)
     dp, dr = pose_errors(robot, params, li, res.q, target)
     if log:
         log(

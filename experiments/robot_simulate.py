@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import time
 from typing import NamedTuple
 
 import jax
@@ -33,6 +32,7 @@ from rbx.run import ConfigError, option, step_count
 
 from ._plotting import plt
 from ._robots import load_robot, per_joint
+from ._timing import first_and_second_call
 
 DYNAMICS = ("auto", "unrolled", "looped")
 
@@ -174,11 +174,7 @@ def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> RobotSimResult:
     kw = dict(dt=cfg.dt, steps=cfg.steps, method=cfg.method, save_every=cfg.save_every)
     if log:
         log(f"{robot.name}: {cfg.steps} {cfg.method} steps of dt = {cfg.dt} s ({cfg.dynamics})")
-    times = []
-    for _ in range(2):  # the first call compiles; the second is the steady-state cost
-        t0 = time.perf_counter()
-        tr = jax.block_until_ready(rbx.simulate(system, params, q0, qd0, **kw))
-        times.append(time.perf_counter() - t0)
+    tr, first, steady = first_and_second_call(lambda: rbx.simulate(system, params, q0, qd0, **kw))
     q, qd = np.asarray(tr.q[:, :n]), np.asarray(tr.qd[:, :n])
     if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
         raise ConfigError(
@@ -207,8 +203,8 @@ def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> RobotSimResult:
         dt=cfg.dt,
         steps=cfg.steps,
         dynamics=cfg.dynamics,
-        sim_time_s=times[0],
-        steady_time_s=times[1],
+        sim_time_s=first,
+        steady_time_s=steady,
         arrays=arrays,
         scale=float(np.max(T) + np.ptp(V)) or 1.0,
     )

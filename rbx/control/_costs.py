@@ -31,39 +31,32 @@ def _as_matrix(W, size: int) -> Array:
     return W
 
 
-def _quadratic_running(x_ref, u_ref, Q, R, x, u):
-    dx = x - x_ref
-    du = u - u_ref
-    return 0.5 * (dx @ Q @ dx) + 0.5 * (du @ R @ du)
-
-
-def _quadratic_terminal(x_ref, Q, x):
-    dx = x - x_ref
-    return 0.5 * (dx @ Q @ dx)
-
-
 @dataclasses.dataclass(frozen=True)
-class _RunningOn:
-    """The running quadratic cost on a state manifold: x ⊖ x_r for x − x_r (hashable, so
-    two costs on the same space share a compiled solver)."""
+class _QuadraticRunning:
+    """½ eᵀ Q e + ½ (u − u_r)ᵀ R (u − u_r) with e = x − x_r, or x ⊖ x_r on a state manifold
+    (``space``); hashable by value, so two costs on the same space share a compiled solver."""
 
-    space: object
+    space: object = None
 
     def __call__(self, x_ref, u_ref, Q, R, x, u):
-        dx = self.space.difference(x_ref, x)
+        dx = _state_error(self.space, x_ref, x)
         du = u - u_ref
         return 0.5 * (dx @ Q @ dx) + 0.5 * (du @ R @ du)
 
 
 @dataclasses.dataclass(frozen=True)
-class _TerminalOn:
-    """The terminal quadratic cost on a state manifold (see :class:`_RunningOn`)."""
+class _QuadraticTerminal:
+    """½ eᵀ Q e with e as in :class:`_QuadraticRunning`."""
 
-    space: object
+    space: object = None
 
     def __call__(self, x_ref, Q, x):
-        dx = self.space.difference(x_ref, x)
+        dx = _state_error(self.space, x_ref, x)
         return 0.5 * (dx @ Q @ dx)
+
+
+def _state_error(space, x_ref, x):
+    return x - x_ref if space is None else space.difference(x_ref, x)
 
 
 def _on_manifold(space) -> bool:
@@ -93,8 +86,8 @@ def quadratic_cost(*, Q, R, x_ref, u_ref=None, state_space=None) -> Partial:
     m = R.shape[0] if R.ndim else (1 if u_ref is None else jnp.asarray(u_ref).shape[0])
     R = _as_matrix(R, m)
     u_ref = jnp.zeros(m, R.dtype) if u_ref is None else jnp.asarray(u_ref)
-    running = _RunningOn(state_space) if _on_manifold(state_space) else _quadratic_running
-    return Partial(running, x_ref, u_ref, Q, R)
+    space = state_space if _on_manifold(state_space) else None
+    return Partial(_QuadraticRunning(space), x_ref, u_ref, Q, R)
 
 
 def effort_cost(*, R) -> Partial:
@@ -115,8 +108,8 @@ def terminal_quadratic_cost(*, Q, x_ref, state_space=None) -> Partial:
     (x ⊖ x_r with a ``state_space`` on a manifold, as in :func:`quadratic_cost`)."""
     x_ref = jnp.asarray(x_ref)
     Q = _as_matrix(Q, _error_size(state_space, x_ref))
-    terminal = _TerminalOn(state_space) if _on_manifold(state_space) else _quadratic_terminal
-    return Partial(terminal, x_ref, Q)
+    space = state_space if _on_manifold(state_space) else None
+    return Partial(_QuadraticTerminal(space), x_ref, Q)
 
 
 def _upright(weight_angle, weight_velocity, x):

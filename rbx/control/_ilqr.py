@@ -114,31 +114,32 @@ class _Derivs(NamedTuple):
     vxx: Array
 
 
+def _plus(space: StateSpace | None, x, dx):
+    """x ⊕ δx (x + δx on a flat space)."""
+    return x + dx if space is None else space.integrate(x, dx)
+
+
+def _minus(space: StateSpace | None, x0, x1):
+    """x₁ ⊖ x₀ (x₁ − x₀ on a flat space)."""
+    return x1 - x0 if space is None else space.difference(x0, x1)
+
+
 def _local_dynamics(dynamics, space: StateSpace | None):
     """(δ, u, x̄, x̄') ↦ F(x̄ ⊕ δ, u) ⊖ x̄': the step in the local coordinates of the nominal
-    states x̄ = x_k and x̄' = x_{k+1} = F(x̄, ū) (``None``: the flat F(x̄ + δ, u) − x̄')."""
-    if space is None:
-        return lambda d, u, xb, xn: dynamics(xb + d, u) - xn
-    return lambda d, u, xb, xn: space.difference(xn, dynamics(space.integrate(xb, d), u))
+    states x̄ = x_k and x̄' = x_{k+1} = F(x̄, ū)."""
+    return lambda d, u, xb, xn: _minus(space, xn, dynamics(_plus(space, xb, d), u))
 
 
 def _derivatives(dynamics, running_cost, terminal_cost, X, U, space=None):
     """F_x, F_u and the costs' derivatives along (X, U), in the local coordinates δx of
-    each nominal state (x̄ ⊕ δx; x̄ + δx on a flat space)."""
-    if space is None:
-        fx, fu = jax.vmap(jax.jacfwd(dynamics, argnums=(0, 1)))(X[:-1], U)
-        lx, lu = jax.vmap(jax.grad(running_cost, argnums=(0, 1)))(X[:-1], U)
-        (lxx, lxu), (_, luu) = jax.vmap(jax.hessian(running_cost, argnums=(0, 1)))(X[:-1], U)
-        vx = jax.grad(terminal_cost)(X[-1])
-        vxx = jax.hessian(terminal_cost)(X[-1])
-        return _Derivs(fx, fu, lx, lu, lxx, luu, jnp.swapaxes(lxu, -1, -2), vx, vxx)
-    D = jnp.zeros((X.shape[0], space.n_dx), X.dtype)
+    each nominal state (x̄ ⊕ δx; x̄ + δx on a flat space), at δx = 0."""
+    D = jnp.zeros((X.shape[0], X.shape[1] if space is None else space.n_dx), X.dtype)
     f = _local_dynamics(dynamics, space)
     fx, fu = jax.vmap(jax.jacfwd(f, argnums=(0, 1)))(D[:-1], U, X[:-1], X[1:])
-    cost = lambda d, u, xb: running_cost(space.integrate(xb, d), u)
+    cost = lambda d, u, xb: running_cost(_plus(space, xb, d), u)
     lx, lu = jax.vmap(jax.grad(cost, argnums=(0, 1)))(D[:-1], U, X[:-1])
     (lxx, lxu), (_, luu) = jax.vmap(jax.hessian(cost, argnums=(0, 1)))(D[:-1], U, X[:-1])
-    final = lambda d: terminal_cost(space.integrate(X[-1], d))
+    final = lambda d: terminal_cost(_plus(space, X[-1], d))
     vx, vxx = jax.grad(final)(D[-1]), jax.hessian(final)(D[-1])
     return _Derivs(fx, fu, lx, lu, lxx, luu, jnp.swapaxes(lxu, -1, -2), vx, vxx)
 
@@ -192,8 +193,7 @@ def _backward(dynamics, d, X, U, lo, hi, k_prev, mu, second_order, qp_iterations
 def _forward(dynamics, running_cost, terminal_cost, x0, X, U, k, K, lo, hi, alpha, space=None):
     def step(x, inp):
         xb, ub, kk, KK, l, h = inp
-        dx = x - xb if space is None else space.difference(xb, x)
-        u = jnp.clip(ub + alpha * kk + KK @ dx, l, h)
+        u = jnp.clip(ub + alpha * kk + KK @ _minus(space, xb, x), l, h)
         return dynamics(x, u), (x, u)
 
     xN, (Xs, Us) = jax.lax.scan(step, x0, (X[:-1], U, k, K, lo, hi))
