@@ -20,7 +20,9 @@ given a mass). For each:
   (timed on a sample) and the one-core C++ loop of benchmarks/pinocchio_loop.cpp (needs
   g++ and Eigen headers; skipped otherwise).
 
-Prints states/s and the ratio rbx / Pinocchio for each, like with like (the same model,
+First, the first and repeated eager call of each floating-base function (configuration
+group, random configurations, whole-body quantities) on Solo-12. Then, for each robot, it
+prints states/s and the ratio rbx / Pinocchio, like with like (the same model,
 the same random states, unit quaternions). Then iLQR on the group (rbx alone): a free
 box turned by body torques, first and repeated call, and a batch of goals in one vmap.
 """
@@ -29,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import itertools
 import os
 import sys
 import time
@@ -138,6 +141,45 @@ def bench(label, text, args, n_dev):
         print(f"  FD: {k:40s} {r:10.3g} states/s   rbx / this = {ref / r:6.2f}")
 
 
+def bench_first_calls():
+    """First and repeated eager call of each floating-base function on Solo-12, in this
+    process before any other rbx work (the first call includes trace + compile)."""
+    import rbx.kinematics as kin
+
+    robot = rr.load_urdf((ROOT / "data/robots/solo12/solo12.urdf").read_text(), floating_base=True)
+    P, sys_ = robot.params, robot.system
+    rng = np.random.default_rng(3)
+    keys = jax.random.split(jax.random.PRNGKey(3), 64)
+    pool = np.asarray(jax.vmap(lambda k: rr.random_configuration(robot, k))(keys))
+    draws = itertools.count()
+    q = lambda: pool[next(draws) % len(pool)]  # noqa: E731  (new values each call)
+    v = lambda: rng.uniform(-1, 1, robot.n_v)  # noqa: E731
+    cases = {
+        "rr.random_configuration": lambda: rr.random_configuration(robot, keys[next(draws) % 64]),
+        "rbx.integrate": lambda: rbx.integrate(sys_, q(), v(), 0.01),
+        "rbx.difference": lambda: rbx.difference(sys_, q(), q()),
+        "rbx.neutral_configuration": lambda: rbx.neutral_configuration(sys_),
+        "kinematics.free_flyer_integrate": lambda: kin.free_flyer_integrate(q()[:7], v()[:6]),
+        "kinematics.free_flyer_difference": lambda: kin.free_flyer_difference(q()[:7], q()[:7]),
+        "rr.total_mass": lambda: rr.total_mass(robot, P),
+        "rr.center_of_mass": lambda: rr.center_of_mass(robot, P, q()),
+        "rr.center_of_mass_jacobian": lambda: rr.center_of_mass_jacobian(robot, P, q()),
+        "rr.centroidal_momentum_matrix": lambda: rr.centroidal_momentum_matrix(robot, P, q()),
+        "rr.centroidal_momentum": lambda: rr.centroidal_momentum(robot, P, q(), v()),
+    }
+    print("\nFirst calls on Solo-12 (floating), eager, one process: first / median of 10 repeats")
+    for name, call in cases.items():
+        t0 = time.perf_counter()
+        jax.block_until_ready(call())
+        first = time.perf_counter() - t0
+        reps = []
+        for _ in range(10):
+            t0 = time.perf_counter()
+            jax.block_until_ready(call())
+            reps.append(time.perf_counter() - t0)
+        print(f"  {name:36s} {first:7.3f} s / {np.median(reps) * 1e3:7.3f} ms")
+
+
 BOX = """<robot name="box"><link name="box"><inertial><mass value="2.0"/>
 <inertia ixx="0.1" ixy="0" ixz="0" iyy="0.2" iyz="0" izz="0.3"/></inertial></link></robot>"""
 
@@ -212,6 +254,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     n_dev = len(jax.devices())
     print(f"jax {jax.__version__}, {n_dev} devices, load {os.getloadavg()}")
+    if args.first_calls:
+        bench_first_calls()
     for label, text in texts().items():
         bench(label, text, args, n_dev)
     if args.ilqr_batch:

@@ -27,6 +27,7 @@ from collections.abc import Callable
 
 import jax.numpy as jnp
 
+from ._compiled import eager_jit
 from ._types import Array
 
 
@@ -64,6 +65,7 @@ def require_flat(system, what: str) -> None:
         )
 
 
+@eager_jit
 def integrate(system, q: Array, v: Array, dt=1.0) -> Array:
     """q ⊕ (dt · v): the configuration reached from q moving with velocity v for dt.
 
@@ -86,6 +88,7 @@ def integrate(system, q: Array, v: Array, dt=1.0) -> Array:
     return space.integrate(q, dt * v.astype(q.dtype))
 
 
+@eager_jit
 def difference(system, q0: Array, q1: Array) -> Array:
     """q₁ ⊖ q₀: the tangent vector δ with q₀ ⊕ δ = q₁, shape ``(n_v,)``.
 

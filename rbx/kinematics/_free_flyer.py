@@ -30,7 +30,7 @@ import functools
 
 import jax.numpy as jnp
 
-from ..core import ConfigurationSpace
+from ..core import ConfigurationSpace, eager_jit
 from ._lie import (
     _g_inverse_coefficient,
     _mm,
@@ -55,6 +55,7 @@ def _quat_wxyz(q):
     return jnp.concatenate([q[6:7], q[3:6]])
 
 
+@eager_jit
 def free_flyer_rotation(q):
     """R (world ← body) of a free-flyer configuration q ``(7,)`` (quaternion normalised)."""
     x, y, z, w = q[3], q[4], q[5], q[6]
@@ -84,6 +85,7 @@ def _quat_product_xyzw(a, b):
     return jnp.concatenate([aw * bv + bw * av + jnp.cross(av, bv), (aw * bw - av @ bv)[None]])
 
 
+@eager_jit
 def free_flyer_integrate(q, v):
     """q ⊕ v = T(q) exp(v) (module docstring), ``(7,), (6,) -> (7,)``."""
     q, v = jnp.asarray(q), jnp.asarray(v)
@@ -98,6 +100,7 @@ def free_flyer_integrate(q, v):
     return jnp.concatenate([p, Q])
 
 
+@eager_jit
 def free_flyer_difference(q0, q1):
     """q₁ ⊖ q₀ = log(T(q₀)⁻¹ T(q₁)) in Pinocchio's order (ν, ω), ``(7,), (7,) -> (6,)``."""
     q0, q1 = jnp.asarray(q0), jnp.asarray(q1)
@@ -112,6 +115,7 @@ def free_flyer_difference(q0, q1):
     return jnp.concatenate([G_inv @ p, omega])
 
 
+@eager_jit
 def free_flyer_chart_rate(delta, v):
     """δ̇ = J_r(δ)⁻¹ v = J_l(−δ)⁻¹ v, both in Pinocchio's order (ν, ω), ``(6,)``: the rate of
     δ when q(t) = q₀ ⊕ δ(t) moves with body velocity v."""

@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..core import eager_jit
 from ._model import Robot
 
 
@@ -25,6 +26,11 @@ def random_configuration(robot: Robot, key, *, base_range: float = 1.0, dtype=No
     if not (np.isfinite(base_range) and base_range >= 0):
         raise ValueError(f"base_range must be a finite number ≥ 0, got {base_range!r}")
     dtype = jnp.result_type(float) if dtype is None else dtype
+    return _draw(robot, key, base_range, dtype)
+
+
+@eager_jit(static_argnames=("dtype",))
+def _draw(robot: Robot, key, base_range, dtype):
     prismatic = np.zeros(robot.n_joints, bool)
     for b in robot.bodies[1:]:
         prismatic[b.coordinate] |= b.kind == "prismatic"
