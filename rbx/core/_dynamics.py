@@ -230,10 +230,10 @@ def coriolis_matrix(system: System, params: PyTree, q: Array, qd: Array) -> Arra
     of :func:`bias_force`. On a manifold, shape ``(n_v, n_v)``, from the chart (module
     docstring), with the same two properties in the velocity coordinates.
     """
-    if system.configuration_space is None:
+    space = system.configuration_space
+    if space is None:
         dM = jax.jacfwd(mass_matrix, argnums=2)(system, params, q)  # dM[i, j, k] = ∂M_ij/∂q_k
     else:  # ∂M̃/∂δ in the chart at δ = 0, M̃(δ) = J_rᵀ M(q ⊕ δ) J_r
-        space = system.configuration_space
         _, _, _, jacobian = _chart(system, params, q)
 
         def chart_mass(d):
@@ -242,20 +242,17 @@ def coriolis_matrix(system: System, params: PyTree, q: Array, qd: Array) -> Arra
 
         zero = jnp.zeros(system.n_v, q.dtype)
         dM = jax.jacfwd(chart_mass)(zero)
-        # C̃ − M J̇_r (J̇_r = ∂J_r/∂δ[v]): the same C v (J̇_r v = −½ ad_v v = 0 on a group)
-        # with Ṁ − 2C skew for Ṁ = dM(q(t))/dt, the derivative in the velocity coordinates
-        J_dot = jax.jvp(jacobian, (zero,), (qd.astype(q.dtype),))[1]
-        Ct = 0.5 * (
-            jnp.einsum("ijk,k->ij", dM, qd)
-            + jnp.einsum("ikj,k->ij", dM, qd)
-            - jnp.einsum("jki,k->ij", dM, qd)
-        )
-        return Ct - mass_matrix(system, params, q) @ J_dot
-    return 0.5 * (
+    C = 0.5 * (
         jnp.einsum("ijk,k->ij", dM, qd)
         + jnp.einsum("ikj,k->ij", dM, qd)
         - jnp.einsum("jki,k->ij", dM, qd)
     )
+    if space is None:
+        return C
+    # C̃ − M J̇_r (J̇_r = ∂J_r/∂δ[v]): the same C v (J̇_r v = −½ ad_v v = 0 on a group)
+    # with Ṁ − 2C skew for Ṁ = dM(q(t))/dt, the derivative in the velocity coordinates
+    J_dot = jax.jvp(jacobian, (zero,), (qd.astype(q.dtype),))[1]
+    return C - mass_matrix(system, params, q) @ J_dot
 
 
 @eager_jit
