@@ -1,7 +1,7 @@
 """Floating-base forward dynamics: rbx against Pinocchio's free-flyer ``aba``.
 
     .venv/bin/python benchmarks/floating_base.py [--states 51200] [--reps 5] [--no-cpp]
-        [--ilqr-batch 64]
+        [--max-unrolled 12] [--ilqr-batch 64] [--no-first-calls]
 
 One run, float64. Robots: Solo-12 (data/robots, 12 joints on a free base) and a
 30-link random chain on a free base (the unseen-robot chain of the tests, its base link
@@ -250,6 +250,12 @@ def main(argv=None):
     )
     ap.add_argument(
         "--ilqr-batch", type=int, default=64, help="goals of the batched iLQR (0: skip)"
+    )
+    ap.add_argument(
+        "--no-first-calls",
+        dest="first_calls",
+        action="store_false",
+        help="skip the first and repeated eager calls of every floating-base function",
     )
     args = ap.parse_args(argv)
     n_dev = len(jax.devices())

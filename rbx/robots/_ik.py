@@ -69,11 +69,11 @@ from ..core import eager_jit
 from ..core.internal import ldl_solve_scalars
 from ..kinematics import IKStatus, inverse_transform, log_se3, reach_ball
 from ..kinematics.internal import check_rigid_targets, is_rigid_transform
+from . import _spatial as sp
 from ._kinematics import (
-    _jacobian_tuples,
+    _jacobian_matrix,
     _link_pose_tuples,
     _pose_matrix,
-    _stack_jacobian,
     body_frames,
     host_link_poses,
     screw_axes,
@@ -110,8 +110,8 @@ def _pose_and_jacobian(robot, q, link):
     R, p, axis = body_frames(robot, q)
     S = screw_axes(robot, p, axis, q)
     T = _pose_matrix(*_link_pose_tuples(robot, R, p, link), q.dtype)
-    J = _stack_jacobian(_jacobian_tuples(robot, R, p, S, link, "body"), q.dtype)
-    return T, J
+    J = _jacobian_matrix(robot, R, p, S, link, "space", q.dtype)
+    return T, sp.body_jacobian(J, T[:3, :3], T[:3, 3])
 
 
 @functools.lru_cache(maxsize=64)

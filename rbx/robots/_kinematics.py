@@ -28,6 +28,7 @@ import numpy as np
 from ..core import eager_jit, sincos
 from ..core.internal import fence, runtime_one
 from . import _scalar as s
+from . import _spatial as sp
 from ._lagrangian import split_configuration
 from ._looped import looped_link_jacobians, looped_link_poses, uses_loops
 from ._model import PRISMATIC, Robot, RobotParams
@@ -65,20 +66,21 @@ def joint_angles(robot: Robot, q):
     return out
 
 
-def body_frames(robot: Robot, q):
+def body_frames(robot: Robot, q, *, base_pose: bool = True):
     """World pose (R, p) of every body, and the world joint axis a_w, as folded tuples.
 
     Index 0 is the base: the world frame for a fixed base, the pose q[:7] of a floating
-    one. Each body's values are fenced (:func:`rbx.core._fence.fence`): XLA stores
-    them once instead of recomputing the chain of rotations in every entry
-    that reads them.
+    one (``base_pose=False``: a floating base at the world origin, R = 1 and p = 0 as
+    folded constants, for quantities that do not depend on where the base is). Each
+    body's values are fenced (:func:`rbx.core._fence.fence`): XLA stores them once
+    instead of recomputing the chain of rotations in every entry that reads them.
 
     Returns:
         R: list of 3×3 tuples, p: list of 3-tuples, axis: list of 3-tuples (None for the base).
     """
     one = runtime_one(q)
     base, q = split_configuration(robot, q)
-    if base is None:
+    if base is None or not base_pose:
         R = [s.const_mat(np.eye(3))]
         p = [(0.0, 0.0, 0.0)]
     else:
@@ -224,21 +226,17 @@ def _space_columns(robot, S, b, base=None):
     return cols
 
 
-def _jacobian_tuples(robot, R, p, S, link, frame):
+def _jacobian_matrix(robot, R, p, S, link, frame, dtype):
+    """The link's Jacobian ``(6, n_v)`` in ``frame``: the space columns, and for the body
+    frame J_b = Ad_{T⁻¹} J_s as one array expression."""
     if frame not in FRAMES:
         raise ValueError(f"frame must be one of {FRAMES}, got {frame!r}")
     cols = _space_columns(robot, S, robot.link_body[link], base_screw_axes(robot, R, p))
-    if frame == "body":
-        Rl, pl = _link_pose_tuples(robot, R, p, link)
-        out = []
-        for c in cols:
-            if c is None:
-                out.append(None)
-                continue
-            w, v = c[:3], c[3:]
-            out.append((*s.matTvec(Rl, w), *s.matTvec(Rl, s.vadd(v, s.cross(w, pl)))))
-        cols = out
-    return cols
+    J = _stack_jacobian(cols, dtype)
+    if frame == "space":
+        return J
+    T = _pose_matrix(*_link_pose_tuples(robot, R, p, link), dtype)
+    return sp.body_jacobian(J, T[:3, :3], T[:3, 3])
 
 
 def _stack_jacobian(cols, dtype):
@@ -268,7 +266,7 @@ def link_jacobian(robot: Robot, params: RobotParams, q, link, *, frame: str = "s
         return looped_link_jacobians(robot, params, q, frame=frame)[i]
     R, p, axis = body_frames(robot, q)
     S = screw_axes(robot, p, axis, q)
-    return _stack_jacobian(_jacobian_tuples(robot, R, p, S, i, frame), q.dtype)
+    return _jacobian_matrix(robot, R, p, S, i, frame, q.dtype)
 
 
 @eager_jit
@@ -281,9 +279,11 @@ def link_jacobians(robot: Robot, params: RobotParams, q, *, frame: str = "space"
     q = jnp.asarray(q)
     R, p, axis = body_frames(robot, q)
     S = screw_axes(robot, p, axis, q)
-    return jnp.stack(
-        [
-            _stack_jacobian(_jacobian_tuples(robot, R, p, S, i, frame), q.dtype)
-            for i in range(len(robot.link_names))
-        ]
-    )
+    if frame not in FRAMES:
+        raise ValueError(f"frame must be one of {FRAMES}, got {frame!r}")
+    links = range(len(robot.link_names))
+    J = jnp.stack([_jacobian_matrix(robot, R, p, S, i, "space", q.dtype) for i in links])
+    if frame == "space":
+        return J
+    T = jnp.stack([_pose_matrix(*_link_pose_tuples(robot, R, p, i), q.dtype) for i in links])
+    return sp.body_jacobian(J, T[:, :3, :3], T[:, :3, 3])

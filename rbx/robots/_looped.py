@@ -32,7 +32,10 @@ number of bodies.
 v_b = (ν, ω) is its velocity in the base frame (Pinocchio's order) and
 X = [[0, R], [R, [p]× R]] (:func:`rbx.robots._spatial.free_flyer_columns`); its six
 columns are the base's screw axes, carried by every body (Ẋ v_b = V_0 × V_0 = 0, so
-A_0 = X v̇_b + (0, −g)). The base's inertia 𝕀_0 joins the sums: Newton–Euler returns the
+A_0 = X v̇_b + (0, −g)). In the base's own velocity coordinates the equations of motion
+do not depend on where the base is but through gravity, so the dynamics place the base at
+the world origin (X = [[0, 1], [1, 0]]) and take gravity in its frame, g_b = Rᵀ g. The
+base's inertia 𝕀_0 joins the sums: Newton–Euler returns the
 base wrench Xᵀ F_0 with F_0 = 𝕀_0 A_0 + V_0 ×* 𝕀_0 V_0 + Σ_children F; the composite
 algorithm gives M_bb = Xᵀ 𝕀ᶜ_0 X and M_bj = Xᵀ 𝕀ᶜ_j S_j; the articulated-body algorithm
 starts its inward pass with 𝕀ᴬ_0 = 𝕀_0, pᴬ_0 = V_0 ×* 𝕀_0 V_0, solves the base's equation
@@ -53,6 +56,7 @@ import numpy as np
 
 from ..core import cholesky_solve, eager_entry, sincos
 from ..core.internal import lapack_cholesky_solve
+from ..kinematics import free_flyer_rotation
 from ..kinematics.internal import from_twist, to_twist
 from . import _spatial as sp
 from ._lagrangian import (
@@ -120,11 +124,12 @@ def _joint_values(robot: Robot, x):
     return x[t.coordinate] * jnp.asarray(t.multiplier, x.dtype)
 
 
-def _frame_pass(robot: Robot, q):
+def _frame_pass(robot: Robot, q, *, base_pose: bool = True):
     """The one walk down the tree: world rotation R_b, origin p_b and screw axis S_b of
     every body, in one scan (S stacked over the moving bodies, body b at index b − 1;
     R ``(B, 3, 3)`` and p ``(B, 3)`` over all bodies, the base at index 0; q the whole
-    configuration, a floating base's pose first)."""
+    configuration, a floating base's pose first; ``base_pose=False``: a floating base at
+    the world origin)."""
     dt = q.dtype
     base, qj = split_configuration(robot, q)
     tree = _static_tree(robot, dt)
@@ -135,7 +140,8 @@ def _frame_pass(robot: Robot, q):
     xs = (tree["parent"], tree["R0"], tree["p0"], tree["axis"], tree["revolute"])
     xs = xs + (theta, s, c, jnp.arange(1, nb))
     z = _zero_like(q)
-    R_base, p_base = (jnp.eye(3, dtype=dt), jnp.zeros(3, dt)) if base is None else base
+    at_origin = base is None or not base_pose
+    R_base, p_base = (jnp.eye(3, dtype=dt), jnp.zeros(3, dt)) if at_origin else base
     init = (
         (jnp.zeros((nb, 3, 3), dt) + z).at[0].set(R_base),
         (jnp.zeros((nb, 3), dt) + z).at[0].set(p_base),
@@ -151,14 +157,16 @@ def _frame_pass(robot: Robot, q):
     return tree, S, Rs, ps
 
 
-def _kinematic_pass(robot: Robot, params: RobotParams, q, qd):
+def _kinematic_pass(robot: Robot, params: RobotParams, q, qd, *, base_pose: bool = False):
     """World poses, screw axes S_b, twists V_b = Σ_{j on the path to b} S_j θ̇_j,
     velocity-product accelerations c_b = V_b × S_b θ̇_b and world inertias of every
     moving body (stacked over bodies, body b at index b − 1): the frames from
     :func:`_frame_pass`, the rest vectorised over the bodies (the ancestor sum as a
     product with the static ancestor mask). The last item is ``None`` for a fixed base,
-    else the floating base's (X, V_0, 𝕀_0) (module docstring)."""
-    tree, S, Rs, ps = _frame_pass(robot, q)
+    else the floating base's (X, V_0, 𝕀_0) (module docstring). A floating base is at the
+    world origin unless ``base_pose`` (the dynamics take gravity in its frame,
+    :func:`_gravity`)."""
+    tree, S, Rs, ps = _frame_pass(robot, q, base_pose=base_pose)
     mass, h, I = body_inertias(robot, params)
     vb, qdj = split_velocity(robot, qd)
     rate = _joint_values(robot, qdj)
@@ -173,6 +181,15 @@ def _kinematic_pass(robot: Robot, params: RobotParams, q, qd):
     cvel = jax.vmap(sp.motion_cross)(V, Sd)
     In = jax.vmap(sp.world_inertia)(mass[1:], h[1:], I[1:], Rs[1:], ps[1:])
     return tree, (S, V, cvel, In), (Rs, ps), base
+
+
+def _gravity(robot: Robot, params: RobotParams, q):
+    """Gravity [m/s²] ``(3,)`` in the frame of the dynamics passes: the world's for a fixed
+    base, the floating base's g_b = Rᵀ g (the passes place the base at the origin)."""
+    g = params.gravity.astype(q.dtype)
+    if robot.floating_base:
+        return free_flyer_rotation(q[:7]).T @ g
+    return g
 
 
 def _aba(robot: Robot, params: RobotParams, q, qd, tau_theta, tau_base=None):
@@ -206,7 +223,7 @@ def _aba(robot: Robot, params: RobotParams, q, qd, tau_theta, tau_base=None):
     bodies = jnp.arange(1, nb)
     xs = (bodies, parent, S, cvel, arm, tau_theta)
     (IA, pA), (U, D, u) = jax.lax.scan(inward, (IA, pA), xs, reverse=True)
-    g = params.gravity.astype(dt)
+    g = _gravity(robot, params, q)
     A0 = jnp.zeros((nb, 6), dt) + _zero_like(q)
     if base is None:
         A0 = A0.at[0, 3:].set(-g)
@@ -238,7 +255,7 @@ def _newton_euler_outward(robot: Robot, params: RobotParams, q, qd, qdd, *, grav
     nb = len(robot.bodies)
     ab, qddj = split_velocity(robot, qdd)
     acc = _joint_values(robot, qddj)
-    g = params.gravity.astype(dt) if gravity else jnp.zeros(3, dt)
+    g = _gravity(robot, params, q) if gravity else jnp.zeros(3, dt)
     A_root = jnp.concatenate([jnp.zeros(3, dt), -g])
     F0 = None
     if base is not None:
@@ -420,8 +437,4 @@ def looped_link_jacobians(robot: Robot, params: RobotParams, q, *, frame: str = 
         J = jnp.concatenate([jnp.broadcast_to(X, (J.shape[0], 6, 6)), J], axis=-1)
     if frame == "space":
         return J
-    R, p = _link_frames(robot, Rs, ps)
-    w, v = J[:, :3], J[:, 3:]
-    v = v + jnp.cross(w, p[:, :, None], axisa=1, axisb=1, axisc=1)
-    Rt = jnp.swapaxes(R, -1, -2)
-    return jnp.concatenate([Rt @ w, Rt @ v], axis=1)
+    return sp.body_jacobian(J, *_link_frames(robot, Rs, ps))

@@ -21,6 +21,11 @@ the origin),
   frame, X = [[0, R], [R, [p]× R]] its six screw axes, carried by every body):
   A_0 = X v̇_b + (0, −g), the base's inertia joins the sums, its rows of M are
   M_bb = Xᵀ 𝕀ᶜ_0 X and M_bk = Xᵀ 𝕀ᶜ_b S_b, and Newton–Euler returns its wrench Xᵀ F_0.
+  In the base's own velocity coordinates the equations of motion do not depend on
+  where the base is but through gravity (the kinetic energy of body twists is
+  invariant under moving the whole robot), so the recursions place the base at the
+  world origin, where X = [[0, 1], [1, 0]] folds away, and take gravity in the base
+  frame, g_b = Rᵀ g.
 
 Every quantity is a tuple of scalars (one batch array per scalar under
 ``vmap``), with the model's zeros and ones folded at trace time. Each body's
@@ -44,6 +49,7 @@ import jax.numpy as jnp
 
 from ..core import eager_jit
 from ..core.internal import fence, lapack_cholesky_solve, ldl_solve_scalars, runtime_one
+from ..kinematics import free_flyer_rotation
 from . import _scalar as s
 from ._kinematics import base_screw_axes, body_frames, screw_axes
 from ._lagrangian import joint_friction_force, joint_spring_torque, split_velocity
@@ -110,10 +116,16 @@ def _inertia_sum(a, b):
 
 def _geometry(robot: Robot, params: RobotParams, q):
     """World screw axes and spatial inertias of every body (index 0: None, or the floating
-    base's inertia), and the floating base's six screw axes (``None`` for a fixed base)."""
-    R, p, axis = body_frames(robot, q)
+    base's inertia), the floating base's six screw axes (``None`` for a fixed base), and
+    gravity [m/s²] as three scalars; a floating base is placed at the world origin, with
+    gravity in its frame, g_b = Rᵀ g (module docstring)."""
+    R, p, axis = body_frames(robot, q, base_pose=False)
     inertia = _world_inertias(robot, params, R, p, q)
-    return screw_axes(robot, p, axis, q), inertia, base_screw_axes(robot, R, p)
+    g = params.gravity
+    if robot.floating_base:
+        g = free_flyer_rotation(jnp.asarray(q)[:7]).T @ g
+    gravity = tuple(g[i] for i in range(3))
+    return screw_axes(robot, p, axis, q), inertia, base_screw_axes(robot, R, p), gravity
 
 
 def _pair(S, F):
@@ -124,7 +136,7 @@ def _pair(S, F):
 def _mass_entries(robot: Robot, params: RobotParams, q, geometry=None):
     """M as nested lists of scalars (CRBA, see module docstring); a floating base's six
     rows and columns first: M_bb = Xᵀ 𝕀ᶜ_0 X, M_bk = Xᵀ 𝕀ᶜ_b S_b (X its screw axes)."""
-    S, inertia, X = geometry or _geometry(robot, params, q)
+    S, inertia, X, _ = geometry or _geometry(robot, params, q)
     one = runtime_one(q)
     nb = len(robot.bodies)
     comp = list(inertia)
@@ -164,11 +176,10 @@ def _mass_entries(robot: Robot, params: RobotParams, q, geometry=None):
 def _rnea_entries(robot: Robot, params: RobotParams, q, qd, qdd, *, gravity=True, geometry=None):
     """τ = M q̈ + C q̇ + G as a list of scalars (RNEA, see module docstring); a floating
     base's wrench Xᵀ F_0 first, with V_0 = X v_b and A_0 = X v̇_b + (0, −g)."""
-    S, inertia, X = geometry or _geometry(robot, params, q)
+    S, inertia, X, g = geometry or _geometry(robot, params, q)
     one = runtime_one(q)
     nb = len(robot.bodies)
-    g = params.gravity
-    A0 = (_ZERO3, tuple(-g[i] for i in range(3)) if gravity else _ZERO3)
+    A0 = (_ZERO3, tuple(s.neg(x) for x in g) if gravity else _ZERO3)
     if X is None:
         V = [(_ZERO3, _ZERO3)]
         A = [A0]

@@ -136,6 +136,16 @@ def to_body(R, p, V):
     return jnp.concatenate([R.T @ w, R.T @ (v + jnp.cross(w, p))])
 
 
+def body_jacobian(J, R, p):
+    """J_b = Ad_{T⁻¹} J_s of a frame at T = (R, p): every column (ω, v) of the space
+    Jacobian becomes (Rᵀ ω, Rᵀ (v + ω × p)) (:func:`to_body` column by column);
+    ``J`` ``(..., 6, n)``, ``R`` ``(..., 3, 3)``, ``p`` ``(..., 3)`` [m]."""
+    w, v = J[..., :3, :], J[..., 3:, :]
+    v = v + jnp.cross(w, p[..., :, None], axisa=-2, axisb=-2, axisc=-2)
+    Rt = jnp.swapaxes(R, -1, -2)
+    return jnp.concatenate([Rt @ w, Rt @ v], axis=-2)
+
+
 def from_body(R, p, V):
     """A body twist (ω, ν) (ν the velocity of the body origin, body axes) of a body at
     (R, p) as a world twist at the world origin: (R ω, R ν + p × R ω), ``(6,)``; the inverse

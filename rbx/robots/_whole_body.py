@@ -56,7 +56,9 @@ def _momentum_matrix(robot: Robot, params: RobotParams, q):
     """A_O ``(6, n_v)`` (module docstring) and the centre of mass."""
     q = jnp.asarray(q)
     dt = q.dtype
-    tree, (S, _, _, In), _, base = _kinematic_pass(robot, params, q, jnp.zeros(robot.n_v, dt))
+    tree, (S, _, _, In), _, base = _kinematic_pass(
+        robot, params, q, jnp.zeros(robot.n_v, dt), base_pose=True
+    )
     A = jnp.asarray(robot.topology.ancestor_mask, dt)  # A[i, j]: body i + 1 rides on joint j + 1
     Ic = jnp.einsum("ij,ikl->jkl", A, In)  # the composite inertia each joint carries
     cols = jnp.einsum("jkl,jl->kj", Ic, S) @ _mimic_matrix(robot, dt)  # (6, n_joints)

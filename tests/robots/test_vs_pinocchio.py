@@ -119,12 +119,16 @@ def _recursive(robot, method, *, kinematics):
 
     def one(q, qd, qdd):
         z = jnp.zeros_like(qd)
+        # h = RNEA(q, q̇, 0), G = RNEA(q, 0, 0), ID = RNEA(q, q̇, q̈): one RNEA in the
+        # program, mapped over the three (q̇, q̈) pairs (a third of its compile time)
+        rnea = jax.vmap(lambda v, a: rr.rnea(robot, P, q, v, a, method=method))
+        h, G, tau = rnea(jnp.stack([qd, z, qd]), jnp.stack([z, z, qdd]))
         out = {
             "M": rr.crba(robot, P, q, method=method),
-            "h": rr.rnea(robot, P, q, qd, z, method=method),
-            "G": rr.rnea(robot, P, q, z, z, method=method),
+            "h": h,
+            "G": G,
             "fd": rr.recursive_forward_dynamics(robot, P, q, qd, qdd, method=method),
-            "id": rr.rnea(robot, P, q, qd, qdd, method=method),
+            "id": tau,
         }
         if kinematics:
             out["poses"] = rr.link_poses(robot, P, q, method=method)

@@ -37,8 +37,10 @@ def _quantities(system, p, q, qd, tau, qdd):
     G = rbx.gravity_vector(system, p, q)
     h = rbx.bias_force(system, p, q, qd)
     id_tau = rbx.inverse_dynamics(system, p, q, qd, qdd)
-    fd_id = rbx.forward_dynamics(system, p, q, qd, id_tau)
-    acc = rbx.forward_dynamics(system, p, q, qd, tau)
+    # FD(ID(q̈)) and FD(τ): one forward dynamics in the program, mapped over the two torques
+    fd_id, acc = jax.vmap(lambda t: rbx.forward_dynamics(system, p, q, qd, t))(
+        jnp.stack([id_tau, jnp.broadcast_to(tau, id_tau.shape)])
+    )
     E = lambda q_, v_: rbx.total_energy(system, p, q_, v_)
     dE = jax.jvp(lambda s: E(_moved(system, q, qd, s), qd + s * acc), (0.0,), (1.0,))[1]
     Q = rbx.generalized_force(system, p, q, qd)
