@@ -2,6 +2,8 @@
 differences at the initial gains, training lowers the closed-loop cost, and the per-horizon
 diagnostic against the one-horizon computations it summarises."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -13,35 +15,43 @@ from rbx.systems import pendulum
 
 # 3 s at h = 0.01 s from two starts: the pumping phase, where the gains act.
 CFG = sg.Config(horizon=3.0, starts=((0.0, 0.0), (0.2, 0.0)), train_steps=25, horizons=(1.0, 3.0))
-SETUP = sg.setup(CFG)
-COST = sg.controller_cost(CFG, SETUP)
-LOSS = jax.jit(lambda g: COST(SETUP.make_controller(g)))
+
+
+@functools.cache
+def _problem():
+    """(setup, closed-loop cost of the gains, jitted cost), built once per process when a
+    test first asks (not while the module is collected)."""
+    setup = sg.setup(CFG)
+    cost = sg.controller_cost(CFG, setup)
+    return setup, cost, jax.jit(lambda g: cost(setup.make_controller(g)))
 
 
 def test_gradient_matches_central_differences_at_initial_gains():
-    g0 = SETUP.gains0
-    grad = jax.jit(jax.grad(lambda g: COST(SETUP.make_controller(g))))(g0)
+    setup, cost, loss = _problem()
+    g0 = setup.gains0
+    grad = jax.jit(jax.grad(lambda g: cost(setup.make_controller(g))))(g0)
     for name in g0:
         eps = 1e-6 * float(g0[name])  # relative step: FD error ~ eps² L''' + 1e-16 L / eps
         up = {**g0, name: g0[name] + eps}
         dn = {**g0, name: g0[name] - eps}
-        fd = (float(LOSS(up)) - float(LOSS(dn))) / (2 * eps)
+        fd = (float(loss(up)) - float(loss(dn))) / (2 * eps)
         # measured 4e-11 (gain) and 6e-9 (kick velocity) relative
         assert abs(float(grad[name]) - fd) <= 1e-7 * abs(fd), (name, grad[name], fd)
 
 
 def test_training_lowers_the_rollout_cost():
+    setup, cost, loss = _problem()
     out = jax.jit(
         lambda g: control.train_gains(
-            COST,
-            SETUP.make_controller,
+            cost,
+            setup.make_controller,
             g,
             steps=CFG.train_steps,
             learning_rate=0.05,
             clip_norm=CFG.clip_norm,
         )
-    )(SETUP.gains0)
-    L0, L1 = float(LOSS(SETUP.gains0)), float(LOSS(out.theta))
+    )(setup.gains0)
+    L0, L1 = float(loss(setup.gains0)), float(loss(out.theta))
     assert L1 < 0.9 * L0, (L0, L1)  # measured 11.48 -> 8.89 (-23 %)
     assert all(float(v) > 0 for v in jax.tree.leaves(out.theta))
     assert np.all(np.isfinite(out.gradient_norm))
@@ -53,43 +63,45 @@ def test_training_lowers_the_rollout_cost():
 
 @pytest.mark.slow
 def test_horizon_diagnostic_matches_its_pieces():
+    setup, cost, loss = _problem()
     ks = (100, 300)
     d = jax.jit(
         lambda g: control.horizon_diagnostic(
             pendulum.system,
-            SETUP.params,
-            SETUP.make_controller,
+            setup.params,
+            setup.make_controller,
             g,
-            SETUP.x0,
+            setup.x0,
             dt=CFG.dt,
             horizon_steps=ks,
-            running_cost=SETUP.rate,
+            running_cost=setup.rate,
         )
-    )(SETUP.gains0)
-    # the last horizon is the training horizon: its loss and gradient are LOSS's
-    g = jax.grad(lambda g: COST(SETUP.make_controller(g)))(SETUP.gains0)
-    np.testing.assert_allclose(d.loss[-1], LOSS(SETUP.gains0), rtol=1e-12)
+    )(setup.gains0)
+    # the last horizon is the training horizon: its loss and gradient are those of `loss`
+    g = jax.grad(lambda g: cost(setup.make_controller(g)))(setup.gains0)
+    np.testing.assert_allclose(d.loss[-1], loss(setup.gains0), rtol=1e-12)
     gnorm = np.sqrt(sum(float(v) ** 2 for v in jax.tree.leaves(g)))
     np.testing.assert_allclose(d.gradient_norm[-1], gnorm, rtol=1e-9)
-    ctrl = SETUP.make_controller(SETUP.gains0)
+    ctrl = setup.make_controller(setup.gains0)
     sig = jax.jit(
         jax.vmap(
             lambda x: (
                 control.gradient_growth(
-                    pendulum.system, SETUP.params, ctrl, x, dt=CFG.dt, steps=300
+                    pendulum.system, setup.params, ctrl, x, dt=CFG.dt, steps=300
                 ).sigma
             )
         )
-    )(SETUP.x0)
+    )(setup.x0)
     np.testing.assert_allclose(d.sigma, np.max(sig[:, [99, 299]], axis=0), rtol=1e-12)
     np.testing.assert_allclose(d.ftle, np.log(d.sigma) / np.array([1.0, 3.0]), rtol=1e-12)
 
 
 def test_bad_inputs_name_the_argument():
+    setup, cost, loss = _problem()
     with pytest.raises(ValueError, match="gains0"):
         control.train_gains(
-            COST,
-            SETUP.make_controller,
+            cost,
+            setup.make_controller,
             {"gain": 0.0, "kick_velocity": 0.1},
             steps=1,
             learning_rate=0.1,
@@ -98,21 +110,21 @@ def test_bad_inputs_name_the_argument():
     with pytest.raises(ValueError, match="horizon_steps"):
         control.horizon_diagnostic(
             pendulum.system,
-            SETUP.params,
-            SETUP.make_controller,
-            SETUP.gains0,
-            SETUP.x0,
+            setup.params,
+            setup.make_controller,
+            setup.gains0,
+            setup.x0,
             dt=CFG.dt,
             horizon_steps=(300, 100),
-            running_cost=SETUP.rate,
+            running_cost=setup.rate,
         )
     with pytest.raises(ValueError, match="x0"):
         control.rollout_cost(
             pendulum.system,
-            SETUP.params,
+            setup.params,
             None,
             jnp.zeros(3),
             dt=0.01,
             steps=10,
-            running_cost=SETUP.rate,
+            running_cost=setup.rate,
         )

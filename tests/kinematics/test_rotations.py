@@ -1,5 +1,7 @@
 """rbx.rotations against SciPy's Rotation (scalar-last quaternions there) and the closed forms."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -40,21 +42,26 @@ def _all(rpy):
     )
 
 
-OUT = {k: np.asarray(v) if not isinstance(v, tuple) else v for k, v in _all(RPY).items()}
+@functools.cache
+def _out():
+    """Every conversion of the N draws, computed once per process when a test first asks."""
+    return {k: np.asarray(v) if not isinstance(v, tuple) else v for k, v in _all(RPY).items()}
 
 
 def test_matrix_and_quaternion_match_scipy():
-    np.testing.assert_allclose(OUT["R"], REF.as_matrix(), atol=1e-15)
+    out = _out()
+    np.testing.assert_allclose(out["R"], REF.as_matrix(), atol=1e-15)
     q_ref = _to_wxyz(REF.as_quat())
-    for q in (OUT["q"], OUT["q_from_R"]):
+    for q in (out["q"], out["q_from_R"]):
         assert np.all(q[:, 0] >= 0)  # canonical representative
         assert np.all(jax.vmap(lambda a, b: rot.quat_allclose(a, b, atol=1e-14))(q, q_ref))
-    np.testing.assert_allclose(OUT["R_from_q"], REF.as_matrix(), atol=1e-15)
+    np.testing.assert_allclose(out["R_from_q"], REF.as_matrix(), atol=1e-15)
 
 
 def test_rpy_round_trip_including_gimbal_lock():
+    out = _out()
     for key in ("rpy_from_R", "rpy_from_q"):
-        rpy = OUT[key]
+        rpy = out[key]
         assert np.all(np.isfinite(rpy))
         np.testing.assert_allclose(jax.vmap(rot.rpy_to_matrix)(rpy), REF.as_matrix(), atol=2e-15)
         regular = np.abs(np.cos(RPY[:, 1])) > 1e-6
@@ -80,7 +87,8 @@ def test_gimbal_lock_conventions():
 
 
 def test_axis_angle():
-    axis, angle = OUT["aa"]
+    out = _out()
+    axis, angle = out["aa"]
     rv = REF.as_rotvec()
     np.testing.assert_allclose(np.asarray(angle), np.linalg.norm(rv, axis=1), atol=1e-13)
     big = np.linalg.norm(rv, axis=1) > 1e-6
@@ -90,15 +98,16 @@ def test_axis_angle():
     R = jax.vmap(rot.axis_angle_to_matrix)(axis, angle)
     np.testing.assert_allclose(R, REF.as_matrix(), atol=1e-14)
     q = jax.vmap(rot.axis_angle_to_quat)(axis, angle)
-    assert np.all(jax.vmap(rot.quat_allclose)(q, OUT["q"]))
+    assert np.all(jax.vmap(rot.quat_allclose)(q, out["q"]))
     a, th = rot.quat_to_axis_angle(np.array([1.0, 0, 0, 0]))
     np.testing.assert_allclose(a, [1, 0, 0])
     assert float(th) == 0.0
 
 
 def test_quaternion_sign_ambiguity_and_distance():
-    q = OUT["q"][:8]
-    q2 = OUT["q"][8:16]
+    out = _out()
+    q = out["q"][:8]
+    q2 = out["q"][8:16]
     d = np.asarray(jax.vmap(rot.quat_distance)(q, q2))
     d_neg = np.asarray(jax.vmap(rot.quat_distance)(q, -q2))
     np.testing.assert_allclose(d, d_neg, atol=0)
@@ -109,21 +118,23 @@ def test_quaternion_sign_ambiguity_and_distance():
     # precise for nearby rotations (2 arccos|a·b| would lose half the digits)
     small = Rotation.from_rotvec([1e-9, 0, 0])
     a = _to_wxyz((REF[0] * small).as_quat())
-    np.testing.assert_allclose(rot.quat_distance(OUT["q"][0], a), 1e-9, rtol=1e-6)
+    np.testing.assert_allclose(rot.quat_distance(out["q"][0], a), 1e-9, rtol=1e-6)
     np.testing.assert_allclose(rot.quat_canonical(-q[0]), q[0])
 
 
 def test_quaternion_product_composes_rotations():
-    a, b = OUT["q"][0], OUT["q"][1]
+    out = _out()
+    a, b = out["q"][0], out["q"][1]
     ab = rot.quat_multiply(a, b)
-    np.testing.assert_allclose(rot.quat_to_matrix(ab), OUT["R"][0] @ OUT["R"][1], atol=1e-15)
-    np.testing.assert_allclose(rot.quat_to_matrix(rot.quat_conjugate(a)), OUT["R"][0].T, atol=1e-15)
+    np.testing.assert_allclose(rot.quat_to_matrix(ab), out["R"][0] @ out["R"][1], atol=1e-15)
+    np.testing.assert_allclose(rot.quat_to_matrix(rot.quat_conjugate(a)), out["R"][0].T, atol=1e-15)
 
 
 def test_vmap_matches_single_and_float32():
+    out = _out()
     i = 5
-    np.testing.assert_allclose(rot.matrix_to_rpy(OUT["R"][i]), OUT["rpy_from_R"][i], atol=1e-15)
-    np.testing.assert_allclose(rot.matrix_to_quat(OUT["R"][i]), OUT["q_from_R"][i], atol=1e-15)
+    np.testing.assert_allclose(rot.matrix_to_rpy(out["R"][i]), out["rpy_from_R"][i], atol=1e-15)
+    np.testing.assert_allclose(rot.matrix_to_quat(out["R"][i]), out["q_from_R"][i], atol=1e-15)
     r32 = jnp.asarray(RPY[i], jnp.float32)
     for f in (rot.rpy_to_matrix, rot.rpy_to_quat):
         assert f(r32).dtype == jnp.float32

@@ -51,14 +51,40 @@ def V(fn, xs, **kw):
     return Case(jax.vmap(fn), np.stack([np.asarray(x, float) for x in xs]), **kw)
 
 
+# The singular points are built on the host in NumPy (no compile while the module is
+# collected, once per test process): Rodrigues' formula, R = Rz(yaw) Ry(pitch) Rx(roll),
+# and the body screws B_i = Ad(M⁻¹) S_i.
+
+
+def _hat(w):
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
 def _rot(axis, angle):
-    return np.asarray(K.axis_angle_to_matrix(np.asarray(axis, float), angle))
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    W = _hat(a)
+    return np.eye(3) + np.sin(angle) * W + (1.0 - np.cos(angle)) * (W @ W)
+
+
+def _rpy(roll, pitch, yaw):
+    return _rot([0, 0, 1], yaw) @ _rot([0, 1, 0], pitch) @ _rot([1, 0, 0], roll)
+
+
+def _transform(R, p):
+    return np.block([[R, np.asarray(p, float)[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]])
+
+
+def _body_screws(S, M):
+    """B_i = Ad(M⁻¹) S_i for twists (ω, v): (Rᵀ ω, Rᵀ (v + ω × p)), M = (R, p)."""
+    R, p = M[:3, :3], M[:3, 3]
+    S = np.asarray(S, float)
+    return np.concatenate([S[:, :3] @ R, (S[:, 3:] + np.cross(S[:, :3], p)) @ R], axis=1)
 
 
 R_PI_X = _rot([1, 0, 0], PI)
 R_PI_GEN = _rot([1, 2, -2], PI)
 R_NEAR_PI = _rot([0.3, -1, 0.2], PI - 1e-9)
-LOCK = np.asarray(K.rpy_to_matrix(np.array([0.7, PI / 2, 0.2])))
+LOCK = _rpy(0.7, PI / 2, 0.2)
 LOCK_EXACT = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # pitch = π/2
 Q_ID = np.array([1.0, 0.0, 0.0, 0.0])
 Q_PI = np.array([0.0, 1.0, 0.0, 0.0])
@@ -70,7 +96,7 @@ TWISTS = [
     np.r_[0, 0, 1e-5, 0, 1, 0],
 ]
 OMEGAS = [np.zeros(3), np.array([PI, 0, 0]), np.array([1e-9, 0, 0]), np.array([0, 0.1, 0])]
-T_PI = np.asarray(K.make_transform(R_PI_GEN, np.array([0.1, -0.2, 0.3])))
+T_PI = _transform(R_PI_GEN, [0.1, -0.2, 0.3])
 Q_UR5 = [np.zeros(6), np.array([0, 0, PI, 0, 0, 0])]  # q = 0 is a singular UR5 posture
 Q_LEG = [np.zeros(3), np.array([0, PI / 2, 0.5]), np.array([PI, 0, 0.0])]
 P_LEG = [np.array([0.0, 0.5, 0.0]), np.zeros(3), np.array([0.0, 0.0, 1.0])]  # y axis, origin, rim
@@ -99,7 +125,7 @@ def _cases():
     c["prismatic_screw"] = [Case(K.prismatic_screw, np.array([0, 0, 1.0]))]
     c["body_screws"] = [Case(lambda M: K.body_screws(UR5_SCREWS, M), np.eye(4))]
     c["fk_space"] = [V(lambda q: K.fk_space(UR5_SCREWS, UR5_HOME, q), Q_UR5)]
-    B = np.asarray(K.body_screws(UR5_SCREWS, UR5_HOME))
+    B = _body_screws(UR5_SCREWS, np.asarray(UR5_HOME))
     c["fk_body"] = [V(lambda q: K.fk_body(B, UR5_HOME, q), Q_UR5)]
     c["jacobian_space"] = [V(lambda q: K.jacobian_space(UR5_SCREWS, q), Q_UR5)]
     c["jacobian_body"] = [V(lambda q: K.jacobian_body(B, q), Q_UR5)]
@@ -156,7 +182,7 @@ def _cases():
     c["pose_to_inches_rpy_degrees"] = [
         V(
             lambda q: K.pose_to_inches_rpy_degrees(np.zeros(3), q),
-            (Q_ID, np.asarray(K.matrix_to_quat(LOCK_EXACT))),
+            (Q_ID, np.array([np.sqrt(0.5), 0.0, np.sqrt(0.5), 0.0])),  # LOCK_EXACT
         )
     ]
     c["pose_from_inches_rpy_degrees"] = [

@@ -1,5 +1,7 @@
 """The slider-crank: closed forms vs the generic closed-chain helper (autodiff + Newton) and FD."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -37,14 +39,18 @@ def _closed_chain_quantities(q1):
     )
 
 
-OUT = {k: np.asarray(v) for k, v in jax.vmap(_closed_chain_quantities)(Q1).items()}
+@functools.cache
+def _out():
+    """The closed-chain quantities at every Q1, computed once per process when a test asks."""
+    return {k: np.asarray(v) for k, v in jax.vmap(_closed_chain_quantities)(Q1).items()}
 
 
 def test_constraint_and_position_maps():
-    np.testing.assert_allclose(OUT["phi"], 0.0, atol=1e-14)
-    np.testing.assert_allclose(OUT["q3"] ** 2, 1.0 + 0.36 - 1.2 * np.cos(Q1), atol=1e-14)
-    q1_pos, ok = jax.vmap(lambda q3: sc.forward_position(P, q3))(OUT["q3"])
-    q1_neg, _ = jax.vmap(lambda q3: sc.forward_position(P, q3, branch=-1))(OUT["q3"])
+    out = _out()
+    np.testing.assert_allclose(out["phi"], 0.0, atol=1e-14)
+    np.testing.assert_allclose(out["q3"] ** 2, 1.0 + 0.36 - 1.2 * np.cos(Q1), atol=1e-14)
+    q1_pos, ok = jax.vmap(lambda q3: sc.forward_position(P, q3))(out["q3"])
+    q1_neg, _ = jax.vmap(lambda q3: sc.forward_position(P, q3, branch=-1))(out["q3"])
     assert np.all(ok)
     # the two branches are ±q1: B above or below the line AC
     np.testing.assert_allclose(np.where(Q1 > 0, q1_pos, q1_neg), Q1, atol=1e-9)
@@ -61,32 +67,35 @@ def test_constraint_and_position_maps():
 
 
 def test_newton_projection_recovers_closed_forms():
-    assert OUT["proj_ok"].all() and OUT["proj_ok1"].all()
-    np.testing.assert_allclose(OUT["proj_q3"], OUT["q3"], atol=1e-12)
-    np.testing.assert_allclose(OUT["proj_q1"], Q1, atol=1e-10)
+    out = _out()
+    assert out["proj_ok"].all() and out["proj_ok1"].all()
+    np.testing.assert_allclose(out["proj_q3"], out["q3"], atol=1e-12)
+    np.testing.assert_allclose(out["proj_q1"], Q1, atol=1e-10)
 
 
 def test_velocity_ratio_and_torque_closed_form_vs_autodiff_vs_fd():
-    closed = 1.0 * 0.6 * np.sin(Q1) / OUT["q3"]
-    np.testing.assert_allclose(OUT["ratio"], closed, atol=1e-14)
-    np.testing.assert_allclose(OUT["ratio_ad"], closed, atol=1e-13)
-    np.testing.assert_allclose(OUT["dq3_dq1"], closed, atol=1e-13)
+    out = _out()
+    closed = 1.0 * 0.6 * np.sin(Q1) / out["q3"]
+    np.testing.assert_allclose(out["ratio"], closed, atol=1e-14)
+    np.testing.assert_allclose(out["ratio_ad"], closed, atol=1e-13)
+    np.testing.assert_allclose(out["dq3_dq1"], closed, atol=1e-13)
     eps = 1e-6
     fd = (
         np.asarray(sc.inverse_position(P, Q1 + eps)) - np.asarray(sc.inverse_position(P, Q1 - eps))
     ) / (2 * eps)
-    np.testing.assert_allclose(OUT["ratio"], fd, atol=1e-8)
+    np.testing.assert_allclose(out["ratio"], fd, atol=1e-8)
     # virtual work: τ1 = f dq3/dq1
-    np.testing.assert_allclose(OUT["torque"], 10.0 * closed, atol=1e-13)
-    np.testing.assert_allclose(OUT["torque_ad"], 10.0 * closed, atol=1e-12)
+    np.testing.assert_allclose(out["torque"], 10.0 * closed, atol=1e-13)
+    np.testing.assert_allclose(out["torque_ad"], 10.0 * closed, atol=1e-12)
     # the constraint Jacobian ∂φ/∂q3 = 2 q3 is regular away from q3 = 0
-    np.testing.assert_allclose(OUT["det"], 2 * OUT["q3"], atol=1e-13)
+    np.testing.assert_allclose(out["det"], 2 * out["q3"], atol=1e-13)
 
 
 def test_speed_limit_and_singularities():
+    out = _out()
     v = 0.25
     speed = np.asarray(jax.vmap(lambda q: sc.max_crank_speed(P, q, v))(Q1))
-    np.testing.assert_allclose(speed, v * OUT["q3"] / (0.6 * np.abs(np.sin(Q1))), rtol=1e-14)
+    np.testing.assert_allclose(speed, v * out["q3"] / (0.6 * np.abs(np.sin(Q1))), rtol=1e-14)
     np.testing.assert_allclose(sc.crank_speed(P, 1.0, -v), -float(sc.max_crank_speed(P, 1.0, v)))
     q_sing = np.array([0.0, np.pi, -np.pi, 1e-4, 2.0])
     sing = np.asarray(sc.is_singular(P, q_sing, margin=1e-3))
