@@ -41,21 +41,24 @@ _OWNED_VAR = "RBX_TEST_COMPILE_CACHE_OWNED"
 # order, by number of tests, put the 3-test, 4-minute trajectory file last). A stale or
 # missing entry only changes the order.
 _SECONDS = {
-    "robots/test_vs_pinocchio.py": 150,
-    "robots/test_floating_base.py": 130,
-    "systems/test_structure.py": 110,
-    "kinematics/test_singular_points.py": 100,
-    "experiments/test_identify_experiment.py": 80,
-    "kinematics/test_ik.py": 80,
+    "robots/test_vs_pinocchio.py": 156,
+    "systems/test_structure.py": 109,
+    "robots/test_floating_base.py": 88,
+    "kinematics/test_singular_points.py": 88,
     "experiments/test_trajopt_robot.py": 70,
-    "control/test_ilqr.py": 56,
-    "robots/test_robot_identification.py": 56,
-    "identification/test_output_error.py": 53,
-    "control/test_ilqr_manifold.py": 50,
-    "run/test_faults.py": 47,
-    "robots/test_robot_ik.py": 41,
-    "run/test_multiprocess.py": 30,
-    "control/test_collocation.py": 25,
+    "kinematics/test_ik.py": 69,
+    "experiments/test_identify_experiment.py": 57,
+    "control/test_ilqr.py": 49,
+    "identification/test_output_error.py": 45,
+    "robots/test_robot_identification.py": 41,
+    "control/test_ilqr_manifold.py": 40,
+    "experiments/test_control_experiments.py": 35,
+    "control/test_control.py": 32,
+    "control/test_collocation.py": 32,
+    "test_docs.py": 30,
+    "run/test_faults.py": 29,
+    "robots/test_robot_ik.py": 28,
+    "run/test_multiprocess.py": 24,
 }
 
 

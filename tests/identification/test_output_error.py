@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy_reference as ref
+from _optimized import DEFAULT_CODE_GENERATION
 from scipy.stats import binom, norm
 
 import rbx
@@ -224,7 +225,9 @@ def test_intervals_are_calibrated_neither_too_narrow_nor_too_wide(clean, param):
         est = solve(wn, jnp.asarray(truth))
         return est.theta, est.std_error, est.n_residuals
 
-    th, se, n_res = (np.asarray(x) for x in jax.jit(jax.vmap(one))(keys))
+    # 500 fits in one program, bound by run time: XLA's default code generation
+    batch = jax.jit(jax.vmap(one)).lower(keys).compile(DEFAULT_CODE_GENERATION)
+    th, se, n_res = (np.asarray(x) for x in batch(keys))
     assert np.all(np.isfinite(th)) and np.all(se > 0)
     # every recorded sample the windows cover is one residual, none twice (295 here)
     assert np.all(n_res == np.unique(np.asarray(w.t)).size)
