@@ -300,15 +300,24 @@ def test_auto_forward_dynamics_has_the_unrolled_value_and_the_looped_derivative(
             robot, P, q, qd, tau, method=method
         )
 
-    assert jnp.array_equal(jax.jit(fd("auto"))(q, qd, tau), jax.jit(fd("unrolled"))(q, qd, tau))
+    # the routes that compute the same thing share one program each (XLA compiles the
+    # common part once)
+    auto, unrolled = jax.jit(lambda *x: (fd("auto")(*x), fd("unrolled")(*x)))(q, qd, tau)
+    assert jnp.array_equal(auto, unrolled)
     # both derivatives are exact, so agreement alone cannot tell them apart: the value
     # has no loop in its program, the derivative has the loops' scans
     assert "scan" not in str(jax.make_jaxpr(fd("auto"))(q, qd, tau))
     assert "scan" in str(jax.make_jaxpr(jax.jacfwd(fd("auto")))(q, qd, tau))
     assert "scan" in str(jax.make_jaxpr(jax.grad(lambda q: fd("auto")(q, qd, tau)[0]))(q))
-    J_auto = jax.jit(jax.jacfwd(fd("auto"), argnums=(0, 1, 2)))(q, qd, tau)
-    J_loop = jax.jit(jax.jacfwd(fd("looped"), argnums=(0, 1, 2)))(q, qd, tau)
-    J_rev = jax.jit(jax.jacrev(fd("auto"), argnums=(0, 1, 2)))(q, qd, tau)
+
+    def jacobians(*x):
+        return (
+            jax.jacfwd(fd("auto"), argnums=(0, 1, 2))(*x),
+            jax.jacfwd(fd("looped"), argnums=(0, 1, 2))(*x),
+            jax.jacrev(fd("auto"), argnums=(0, 1, 2))(*x),
+        )
+
+    J_auto, J_loop, J_rev = jax.jit(jacobians)(q, qd, tau)
     eps = 1e-6
     value = jax.jit(fd("unrolled"))
     for k, (a, lo, r) in enumerate(zip(J_auto, J_loop, J_rev, strict=True)):
@@ -326,7 +335,7 @@ def test_auto_forward_dynamics_has_the_unrolled_value_and_the_looped_derivative(
 
     # inertial parameters: reverse mode through the custom derivative
     def loss(method):
-        return jax.jit(jax.grad(lambda m: jnp.sum(fd(method)(q, qd, tau, P.replace(mass=m)) ** 2)))
+        return jax.grad(lambda m: jnp.sum(fd(method)(q, qd, tau, P.replace(mass=m)) ** 2))
 
-    g, g_loop = loss("auto")(P.mass), loss("looped")(P.mass)
+    g, g_loop = jax.jit(lambda m: (loss("auto")(m), loss("looped")(m)))(P.mass)
     np.testing.assert_allclose(np.asarray(g), np.asarray(g_loop), rtol=1e-9, atol=1e-12)
