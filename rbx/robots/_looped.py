@@ -301,7 +301,8 @@ def _rnea_theta(robot: Robot, params: RobotParams, q, qd, qdd, *, gravity=True, 
 
 
 def newton_euler_motion(robot: Robot, params: RobotParams, q, qd, qdd):
-    """What the Newton–Euler wrenches act on, for the regressor: the world pose (R_b, p_b),
+    """What the Newton–Euler wrenches act on, for the regressor (fixed bases; a floating
+    base would sit at the origin, as in every dynamics pass): the world pose (R_b, p_b),
     screw axis S_b, twist V_b and spatial acceleration A_b (gravity included) of every
     moving body, stacked ``(n_m, …)``; F_b = 𝕀_b A_b + V_b ×* 𝕀_b V_b is linear in 𝕀_b."""
     passed, A, _, _ = _newton_euler_outward(robot, params, q, qd, qdd, gravity=True, passed=None)

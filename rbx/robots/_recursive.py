@@ -49,11 +49,11 @@ import jax.numpy as jnp
 
 from ..core import eager_jit
 from ..core.internal import fence, lapack_cholesky_solve, ldl_solve_scalars, runtime_one
-from ..kinematics import free_flyer_rotation
 from . import _scalar as s
 from ._kinematics import base_screw_axes, body_frames, screw_axes
 from ._lagrangian import joint_friction_force, joint_spring_torque, split_velocity
 from ._looped import (
+    _gravity,
     looped_forward_dynamics,
     looped_inverse_dynamics,
     looped_mass_matrix,
@@ -121,9 +121,7 @@ def _geometry(robot: Robot, params: RobotParams, q):
     gravity in its frame, g_b = Rᵀ g (module docstring)."""
     R, p, axis = body_frames(robot, q, base_pose=False)
     inertia = _world_inertias(robot, params, R, p, q)
-    g = params.gravity
-    if robot.floating_base:
-        g = free_flyer_rotation(jnp.asarray(q)[:7]).T @ g
+    g = _gravity(robot, params, jnp.asarray(q))
     gravity = tuple(g[i] for i in range(3))
     return screw_axes(robot, p, axis, q), inertia, base_screw_axes(robot, R, p), gravity
 
