@@ -45,18 +45,28 @@ def robot_path(spec: str, *, key: str = "robot") -> Path:
 
 
 @functools.lru_cache(maxsize=16)
-def _load(path: str, x64: bool) -> rr.Robot:
+def _load(path: str, x64: bool, floating_base: bool) -> rr.Robot:
     del x64  # part of the key: params are built in JAX's default float at load time
-    return rr.load_urdf(path)
+    return rr.load_urdf(path, floating_base=floating_base)
 
 
-def load_robot(spec: str, *, key: str = "robot") -> rr.Robot:
-    """The :class:`rbx.robots.Robot` of ``spec``; a bad file is a ConfigError naming ``key``."""
+def load_robot(spec: str, *, key: str = "robot", floating_base: bool = False) -> rr.Robot:
+    """The :class:`rbx.robots.Robot` of ``spec`` (on a floating base if asked); a bad file
+    is a ConfigError naming ``key``."""
     path = robot_path(spec, key=key)
     try:
-        return _load(str(path), bool(jax.config.jax_enable_x64))
+        return _load(str(path), bool(jax.config.jax_enable_x64), floating_base)
     except (rr.ModelError, OSError) as e:
         raise ConfigError(f"{key} = {spec!r}: {e}") from None
+
+
+def check_joint_values(robot: rr.Robot, key: str, values) -> None:
+    """ConfigError naming ``key`` unless ``values`` (or None) has one entry per joint."""
+    if values is not None and len(values) != robot.n_joints:
+        raise ConfigError(
+            f"{key} = {list(values)}: {robot.name} has {robot.n_joints} joint coordinate(s) "
+            f"{list(robot.joint_names)}, got {len(values)} values"
+        )
 
 
 def end_effector(spec: str, robot: rr.Robot) -> str:

@@ -16,7 +16,6 @@ floating-base dynamics together (RK4 on SE(3) × ℝⁿ).
 from __future__ import annotations
 
 import dataclasses
-import functools
 from typing import NamedTuple
 
 import jax
@@ -28,7 +27,7 @@ import rbx.robots as rr
 from rbx.run import ConfigError, option, step_count
 
 from ._plotting import plt
-from ._robots import robot_path
+from ._robots import check_joint_values, load_robot
 from ._timing import first_and_second_call
 
 
@@ -52,27 +51,13 @@ class Config:
 
     def __post_init__(self):
         step_count(self.duration, self.dt, save_every=self.save_every)
-        robot = _load(str(robot_path(self.robot)), bool(jax.config.jax_enable_x64))
+        robot = load_robot(self.robot, floating_base=True)
         for key in ("q0", "qd0"):
-            v = getattr(self, key)
-            if v is not None and len(v) != robot.n_joints:
-                raise ConfigError(
-                    f"{key} = {list(v)}: {robot.name} has {robot.n_joints} joint coordinate(s) "
-                    f"{list(robot.joint_names)}, got {len(v)} values"
-                )
+            check_joint_values(robot, key, getattr(self, key))
 
     @property
     def steps(self) -> int:
         return step_count(self.duration, self.dt, save_every=self.save_every)
-
-
-@functools.lru_cache(maxsize=8)
-def _load(path: str, x64: bool) -> rr.Robot:
-    del x64  # params take JAX's default float at load time
-    try:
-        return rr.load_urdf(path, floating_base=True)
-    except (rr.ModelError, OSError) as e:
-        raise ConfigError(f"robot = {path!r}: {e}") from None
 
 
 class FallResult(NamedTuple):
@@ -101,7 +86,7 @@ def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> FallResult:
     """Roll the robot out under gravity with the PD hold; momentum and centre of mass."""
     ctx = rbx.run.Context() if ctx is None else ctx
     dtype = ctx.dtype
-    robot = _load(str(robot_path(cfg.robot)), bool(jax.config.jax_enable_x64))
+    robot = load_robot(cfg.robot, floating_base=True)
     params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), robot.params)
     n = robot.n_joints
     joints0 = np.zeros(n) if cfg.q0 is None else np.asarray(cfg.q0, float)

@@ -14,6 +14,7 @@ one topic namespace each:
     rbx.identification  recordings, filters, parameter fits, excitation design
     rbx.systems         the shipped systems (pendulum, planar_2r, rrp_leg, slider_crank)
     rbx.robots          robots from URDF/MJCF: link kinematics, recursive dynamics, pose IK
+    rbx.contact         compliant contact: spheres against a plane and each other
     rbx.run             configs, run directories, the ``rbx`` command
 
 ``core`` and ``sim`` load with ``import rbx``; the other namespaces on first use.
@@ -55,6 +56,7 @@ _LAZY_NAMESPACES = (
     "identification",
     "systems",
     "robots",
+    "contact",
     "run",
 )
 

@@ -9,20 +9,25 @@ read back after. The cache is a fresh temporary folder per run, so the suite's
 time is that of a fresh clone; set ``RBX_TEST_COMPILE_CACHE=DIR`` to keep one
 between runs.
 
-Test processes compile with XLA:CPU's loop emitters and LLVM optimisation level 0
-(``XLA_FLAGS``, set here before JAX's backend starts, appended to any the caller
-set): the suite is bound by compile time, and these flags cut its CPU time by about
-40 % (docs/results.md, "The test suite"). They change how XLA generates machine code,
-not what it computes: results move by rounding only, and the tests' tolerances are
-meant to hold on any CPU and code generator. ``RBX_TEST_XLA_DEFAULTS=1`` runs the
-suite with XLA's default code generation instead (it passed that way too).
+Test processes compile with XLA:CPU's loop emitters, LLVM optimisation level 0 and one
+code-generation unit per module (``XLA_FLAGS``, set here before JAX's backend starts,
+appended to any the caller set): the suite is bound by compile time, and these flags
+cut its CPU time by about 45 % (docs/results.md, "The test suite"). They change how XLA
+generates machine code, not what it computes: results move by rounding only, and the
+tests' tolerances are meant to hold on any CPU and code generator.
+``RBX_TEST_XLA_DEFAULTS=1`` runs the suite with XLA's default code generation instead
+(it passed that way too).
 """
 
 import os
 import shutil
 import tempfile
 
-_TEST_XLA_FLAGS = ("--xla_cpu_use_fusion_emitters=false", "--xla_backend_optimization_level=0")
+_TEST_XLA_FLAGS = (
+    "--xla_cpu_use_fusion_emitters=false",
+    "--xla_backend_optimization_level=0",
+    "--xla_cpu_parallel_codegen_split_count=1",
+)
 if os.environ.get("RBX_TEST_XLA_DEFAULTS", "") not in ("1", "true"):
     _flags = os.environ.get("XLA_FLAGS", "")
     _missing = [f for f in _TEST_XLA_FLAGS if f.split("=")[0] not in _flags]
@@ -59,6 +64,8 @@ _SECONDS = {
     "run/test_faults.py": 29,
     "robots/test_robot_ik.py": 28,
     "run/test_multiprocess.py": 24,
+    "experiments/test_contact_experiments.py": 35,
+    "contact/test_contact.py": 32,
 }
 
 

@@ -20,7 +20,8 @@ LAYERS = {
     "identification": 3,
     "systems": 4,
     "robots": 4,
-    "run": 5,
+    "contact": 5,
+    "run": 6,
 }
 
 

@@ -138,12 +138,14 @@ def _swing_up(h=0.02, N=150, umax=1.5, coulomb=0.0):
 @pytest.mark.slow
 def test_ddp_from_cold_start_reaches_the_ilqr_optimum_with_friction():
     # the identified pendulum's design problem: smooth Coulomb friction 0.164 tanh(θ̇/0.05),
-    # 5 s, |u| <= 1.125 N·m; from u = 0 the exact DDP Hessian is strongly indefinite
+    # 5 s, |u| <= 1.125 N·m; from u = 0 the exact DDP Hessian is strongly indefinite, and
+    # its path to the optimum depends on rounding (342 iterations under one XLA code
+    # generation, 442 under another: the cap leaves room for either)
     F, l, lf, N, umax = _swing_up(N=250, umax=1.125, coulomb=0.164)
     x0 = jnp.zeros(2)
     sols = {}
     for name, solver in (("ilqr", ilqr), ("ddp", ddp)):
-        s = solver(F, l, lf, x0, jnp.zeros((N, 1)), lower=-umax, upper=umax, max_iterations=400)
+        s = solver(F, l, lf, x0, jnp.zeros((N, 1)), lower=-umax, upper=umax, max_iterations=1000)
         assert bool(s.converged), name
         assert abs(float(s.X[-1, 0]) - np.pi) < 0.02 and abs(float(s.X[-1, 1])) < 0.1
         assert float(jnp.max(jnp.abs(s.U))) == pytest.approx(umax)  # the limit binds
