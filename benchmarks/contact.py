@@ -1,6 +1,7 @@
 """Contact: Solo-12 with four foot spheres, rbx against MuJoCo's C ``rollout``.
 
     .venv/bin/python benchmarks/contact.py [--batch 4096] [--steps 20] [--threads 2]
+        [--stable-steps]
 
 One run, float64, both at RK4 with h = 0.2 ms, the joints holding a crouch by a PD law
 (rbx: τ = −k_p (q − q₀) − k_d q̇; MuJoCo: the same as joint springs and dampers), the
@@ -13,6 +14,13 @@ robot standing on the ground (the state after 1 s of ``configs/solo12_stand.toml
   ``mujoco.rollout.rollout`` over the same number of robots and steps with ``--threads``
   ``MjData`` (its thread pool), on the URDF (meshes removed, a free joint on the base, a
   sphere geom of the same radius on each foot, a ground plane).
+
+With ``--stable-steps`` it first measures the largest stable step of the two shipped
+contact configs instead: ``configs/solo12_stand.toml`` for 1 s and the solved throw of
+``configs/contact_throw.toml`` (1 s, one bounce) at a range of steps h. A step counts as
+stable when the state stays finite, the passive energy (T + V + U_contact minus the PD
+torques' work, on the stand) never grows by more than 1e-3 of its start between
+samples, and the end state is within 1 mm of the finest step's.
 
 The two contact models differ (Hunt–Crossley with regularised Coulomb friction against
 MuJoCo's soft constraints with its pyramidal cone): the ratio is a throughput at equal
@@ -94,13 +102,83 @@ def mujoco_scene(robot_text: str, threads: int):
     return model, [mujoco.MjData(model) for _ in range(threads)]
 
 
+def stable_steps():
+    """The largest stable step of the shipped stand and throw configs (module docstring)."""
+    import tomllib
+
+    from experiments import contact_stand, contact_throw
+    from rbx.run import from_dict
+
+    def config(module, name, **changes):
+        raw = tomllib.loads((ROOT / "configs" / name).read_text())
+        for key in ("experiment", "seed", "precision"):
+            raw.pop(key, None)
+        return from_dict(module.Config, {**raw, **changes})
+
+    print("stand (configs/solo12_stand.toml, 1 s):")
+    ref = None
+    for h in (1e-4, 2e-4, 5e-4, 1e-3, 2e-3):
+        r = contact_stand.compute(
+            config(contact_stand, "solo12_stand.toml", dt=h, duration=1.0, save_every=1)
+        )
+        a = r.arrays
+        finite = bool(np.all(np.isfinite(a["v"])))
+        passive = a["energy"] - a["pd_work"]
+        growth = float(np.max(np.diff(passive)) / passive[0]) if finite else float("nan")
+        end = a["q"][-1, :3]
+        ref = end if ref is None else ref
+        gap = float(np.max(np.abs(end - ref))) if finite else float("nan")
+        ok = finite and growth <= 1e-3 and gap <= 1e-3
+        print(
+            f"  h = {h:g} s: finite {finite}, passive-energy growth {growth:.1e} E0, "
+            f"end base position vs h = 1e-4: {gap:.1e} m -> {'stable' if ok else 'NOT stable'}"
+        )
+
+    cfg = config(contact_throw, "contact_throw.toml")
+    throw = jnp.array([1.8063333427364106, 1.1775270168369343])  # the shipped solution
+    robot = rr.load_urdf(contact_throw._ball_urdf(cfg.mass, cfg.radius), floating_base=True)
+    contacts = rc.robot_contacts(robot, [rc.Sphere("ball", cfg.radius)])
+    system = rc.with_contact(robot.system, contacts)
+    cp = rc.contact_params(
+        contacts,
+        stiffness=cfg.stiffness,
+        damping=cfg.damping,
+        friction=cfg.friction,
+        slip_speed=cfg.slip_speed,
+    )
+    params = rc.WithContact(robot.params, cp)
+    q0 = jnp.array([0.0, 0.0, cfg.height, 0.0, 0.0, 0.0, 1.0])
+    v0 = jnp.array([throw[0], 0.0, throw[1], 0.0, cfg.spin, 0.0])
+    print("throw (configs/contact_throw.toml's solution, 1 s):")
+    ref = None
+    for h in (5e-5, 1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3):
+        n = int(round(cfg.duration / h))
+        tr = rbx.simulate(system, params, q0, v0, dt=h, steps=n)
+        z = np.asarray(tr.q[:, 2])
+        finite = bool(np.all(np.isfinite(np.asarray(tr.qd))))
+        touching = z < cfg.radius
+        bounces = int(np.sum(touching[1:] & ~touching[:-1]))
+        end = np.asarray(tr.q[-1, :3])
+        ref = end if ref is None else ref
+        gap = float(np.max(np.abs(end - ref))) if finite else float("nan")
+        ok = finite and bounces == 1 and gap <= 1e-3
+        print(
+            f"  h = {h:g} s: finite {finite}, {bounces} bounce(s), end vs h = 5e-5: "
+            f"{gap:.1e} m -> {'stable' if ok else 'NOT stable'}"
+        )
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--batch", type=int, default=4096)
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--stable-steps", action="store_true", help="the step-size sweep only")
     args = ap.parse_args()
     print(f"jax {jax.__version__}, rbx {rbx.__version__}, float64, h = {DT} s, RK4")
+    if args.stable_steps:
+        stable_steps()
+        return
 
     robot, system, params, pd = rbx_scene()
     q0 = np.r_[0.0, 0.0, 0.25, 0.0, 0.0, 0.0, 1.0, CROUCH]

@@ -2,7 +2,8 @@
 
 The force law (Hunt–Crossley normal force, regularised Coulomb friction) is in
 :func:`normal_force` and :func:`friction_force`; a scene's structure is a
-:class:`Contacts` (:func:`robot_contacts` on a robot's links, :func:`frame_contacts` on
+:class:`Contacts` (:func:`robot_contacts` on a robot's links, with the spheres declared
+or read from a URDF's collision elements by :func:`urdf_spheres`; :func:`frame_contacts` on
 any system's frames) and its numbers a :class:`ContactParams`
 (:func:`contact_params`). :func:`with_contact` adds the forces, Q = Σ Jᵢᵀ fᵢ, to a
 system's equations of motion, so ``rbx.simulate``, sweeps, the trajectory optimisers and
@@ -22,4 +23,5 @@ from ._scene import contact_forces as contact_forces
 from ._scene import contact_params as contact_params
 from ._scene import frame_contacts as frame_contacts
 from ._scene import robot_contacts as robot_contacts
+from ._scene import urdf_spheres as urdf_spheres
 from ._scene import with_contact as with_contact

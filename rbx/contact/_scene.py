@@ -32,7 +32,7 @@ import numpy as np
 
 from ..core import Array, PyTree, base_params, on_base
 from ..core.internal import System, integrate, params_dataclass
-from ..robots import link_poses
+from ..robots import link_poses, urdf_collision_spheres
 from ._forces import elastic_energy, friction_force, normal_force
 
 
@@ -364,6 +364,22 @@ class _LinkFrames:
 
     def __call__(self, params, q):
         return link_poses(self.robot, params, q)[np.asarray(self.links)]
+
+
+def urdf_spheres(source) -> tuple[Sphere, ...]:
+    """The :class:`Sphere` of every ``<collision><geometry><sphere>`` of a URDF (a path or
+    the text), on its link at its ``<origin xyz>``; other collision geometry is not read.
+
+    Raises:
+        ValueError: the file has no collision sphere (declare them with :class:`Sphere`).
+    """
+    spheres = tuple(Sphere(link, r, c) for link, r, c in urdf_collision_spheres(source))
+    if not spheres:
+        raise ValueError(
+            "urdf_spheres: the URDF has no <collision> sphere; declare the contact spheres "
+            "with rbx.contact.Sphere(link, radius, centre)"
+        )
+    return spheres
 
 
 def robot_contacts(

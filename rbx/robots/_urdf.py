@@ -166,6 +166,34 @@ def _read_root(source) -> tuple[ET.Element, str]:
     return root, origin
 
 
+def urdf_collision_spheres(source) -> tuple[tuple[str, float, tuple[float, float, float]], ...]:
+    """The ``<collision>`` spheres of a URDF: (link, radius [m], centre in the link frame
+    [m]) for each, in file order; other collision geometry (boxes, cylinders, meshes) is
+    not returned.
+
+    Args:
+        source: a path to a ``.urdf`` file, or the XML text itself.
+
+    Raises:
+        ModelError: malformed XML, or a sphere whose radius is missing or not > 0.
+    """
+    root, origin = _read_root(source)
+    out = []
+    for link in root.findall("link"):
+        name = link.get("name")
+        for col in link.findall("collision"):
+            sphere = col.find("geometry/sphere")
+            if sphere is None:
+                continue
+            where = f"{origin}: link {name!r} collision sphere"
+            radius = _float(sphere, "radius", 0.0, where)
+            if not radius > 0:
+                raise ModelError(f"{where}: radius = {sphere.get('radius')!r} must be > 0")
+            xyz = _floats(col.find("origin"), "xyz", 3, (0.0, 0.0, 0.0), where)
+            out.append((name, radius, tuple(float(x) for x in xyz)))
+    return tuple(out)
+
+
 def load_urdf(source, *, floating_base: bool = False, mimic: bool = True, dtype=None) -> Robot:
     """Load a robot from URDF, its root link fixed to the world or free.
 

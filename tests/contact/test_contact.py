@@ -344,3 +344,38 @@ def test_bad_spheres_are_refused_with_the_links_there_are():
         rc.robot_contacts(robot, [rc.Sphere("body", 0.0)])
     with pytest.raises(ValueError, match="must be two different spheres"):
         rc.robot_contacts(robot, [rc.Sphere("body", 0.1)], pairs=[(0, 0)])
+
+
+def test_collision_spheres_are_read_from_the_urdf():
+    # a two-link arm whose URDF declares two collision spheres, a box and a mesh
+    urdf = (
+        '<robot name="arm"><link name="base"/>'
+        '<link name="upper"><inertial><mass value="1"/><inertia ixx="1e-3" ixy="0" ixz="0" '
+        'iyy="1e-3" iyz="0" izz="1e-3"/></inertial>'
+        '<collision><origin xyz="0 0 -0.25"/><geometry><sphere radius="0.05"/></geometry>'
+        "</collision>"
+        '<collision><geometry><box size="0.1 0.1 0.5"/></geometry></collision></link>'
+        '<link name="tip"><collision><geometry><mesh filename="tip.stl"/></geometry>'
+        '</collision><collision><origin xyz="0.01 0 0"/><geometry><sphere radius="0.02"/>'
+        "</geometry></collision></link>"
+        '<joint name="j1" type="revolute"><parent link="base"/><child link="upper"/>'
+        '<axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>'
+        '<joint name="j2" type="fixed"><parent link="upper"/><child link="tip"/>'
+        '<origin xyz="0 0 -0.5"/></joint></robot>'
+    )
+    spheres = rc.urdf_spheres(urdf)
+    assert spheres == (
+        rc.Sphere("upper", 0.05, (0.0, 0.0, -0.25)),
+        rc.Sphere("tip", 0.02, (0.01, 0.0, 0.0)),
+    )
+    robot = rr.load_urdf(urdf)
+    contacts = rc.robot_contacts(robot, spheres)
+    cp = rc.contact_params(contacts, stiffness=K, offset=-0.52)  # the plane z = −0.52
+    p = rc.WithContact(robot.params, cp)
+    f = rc.contact_forces(contacts, robot.system, p, jnp.zeros(1), jnp.zeros(1))
+    # hanging straight down: the tip sphere's bottom at z = −0.52 touches, the upper one not
+    np.testing.assert_allclose(f.depth, [-0.52 + 0.3, 0.0], atol=1e-15)
+    with pytest.raises(ValueError, match="has no <collision> sphere"):
+        rc.urdf_spheres(_body("box", 1.0, [1.0, 1.0, 1.0]))
+    with pytest.raises(rr.ModelError, match="radius = '-1' must be > 0"):
+        rc.urdf_spheres(urdf.replace('radius="0.05"', 'radius="-1"'))
