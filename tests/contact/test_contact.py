@@ -379,3 +379,22 @@ def test_collision_spheres_are_read_from_the_urdf():
         rc.urdf_spheres(_body("box", 1.0, [1.0, 1.0, 1.0]))
     with pytest.raises(rr.ModelError, match="radius = '-1' must be > 0"):
         rc.urdf_spheres(urdf.replace('radius="0.05"', 'radius="-1"'))
+
+
+def test_float32_in_float32_out():
+    f32 = jnp.float32
+    robot = rr.load_urdf(_body("ball", M, [0.4 * M * R * R] * 3), floating_base=True, dtype=f32)
+    contacts = rc.robot_contacts(robot, [rc.Sphere("body", R)])
+    system = rc.with_contact(robot.system, contacts)
+    cp = rc.contact_params(contacts, stiffness=K, damping=20.0, friction=0.5, dtype=f32)
+    p = rc.WithContact(robot.params, cp)
+    q0 = jnp.array([0.0, 0.0, R + 0.002, 0.0, 0.0, 0.0, 1.0], f32)
+    v0 = jnp.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0], f32)
+    tr = rbx.simulate(system, p, q0, v0, dt=1e-4, steps=5000, save_every=5000)
+    f = rc.contact_forces(contacts, robot.system, p, tr.q[-1], tr.qd[-1])
+    for x in (tr.q, tr.qd, *f):
+        assert x.dtype == f32
+    # at rest (rolling at most): the float64 closed form to float32's accuracy
+    depth = R - float(tr.q[-1, 2])
+    assert depth == pytest.approx((M * G / K) ** (1 / P), rel=1e-3)  # measured 3e-4
+    assert float(f.normal_force[0]) == pytest.approx(M * G, rel=1e-4)

@@ -273,3 +273,34 @@ def floating_states(robot, *, speed: float = 2.0, torque: float = 3.0):
 
 
 _register_robots()
+
+
+def _register_contact():
+    """A ball (1 kg, r = 0.1 m) on a floating base with its compliant contact against the
+    plane z = 0 (rbx.contact), its centre within 5 mm of touching: half the states press
+    in, and the identities hold with the contact force in Q_nc."""
+    import rbx.contact as rc
+    import rbx.robots
+
+    m, r = 1.0, 0.1
+    i = 0.4 * m * r * r
+    urdf = (
+        f'<robot name="ball"><link name="ball"><inertial><mass value="{m}"/><inertia ixx="{i}" '
+        f'ixy="0" ixz="0" iyy="{i}" iyz="0" izz="{i}"/></inertial></link></robot>'
+    )
+    robot = rbx.robots.load_urdf(urdf, floating_base=True)
+    contacts = rc.robot_contacts(robot, [rc.Sphere("ball", r)])
+    material = dict(stiffness=1e5, damping=0.4, friction=0.5, slip_speed=0.05)
+    params = rc.WithContact(robot.params, rc.contact_params(contacts, **material))
+
+    def sample(key, n_q, count):
+        q, qd, tau = floating_states(robot)(key, n_q, count)
+        z = r + 0.005 * jax.random.uniform(jax.random.fold_in(key, 1), (count,), minval=-1.0)
+        return q.at[:, 2].set(z), qd, tau
+
+    register(
+        "ball_contact_floating", rc.with_contact(robot.system, contacts), params, sample=sample
+    )
+
+
+_register_contact()
