@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from ..core import Array, FrictionLaw, PyTree, base_params, on_base
+from ..core import Array, FrictionLaw, PyTree, with_generalized_force
 from ..core.internal import System, params_dataclass
 
 SMOOTHINGS = ("tanh", "atan")
@@ -165,15 +165,10 @@ class WithFriction(NamedTuple):
 
 @dataclasses.dataclass(frozen=True)
 class _FrictionForce:
-    base: object
     law: object
 
     def __call__(self, params, q, qd):
-        base = base_params(params)
-        tau_f = jnp.asarray(self.law(params.friction, qd), qd.dtype).reshape(qd.shape)
-        if self.base is None:
-            return -tau_f
-        return jnp.asarray(self.base(base, q, qd), qd.dtype).reshape(qd.shape) - tau_f
+        return -jnp.asarray(self.law(params.friction, qd), qd.dtype).reshape(qd.shape)
 
 
 def with_friction(system: System, friction: FrictionLaw = joint_friction) -> System:
@@ -189,13 +184,8 @@ def with_friction(system: System, friction: FrictionLaw = joint_friction) -> Sys
     ``WithFriction(base=planar_2r.Params(), friction=FrictionParams(coulomb=0.1))``;
     T and V are unchanged. Per-joint laws
     compose by broadcasting coefficients of shape ``(n,)``, or by a
-    ``friction`` that stacks different laws.
+    ``friction`` that stacks different laws. A system's own forward and inverse dynamics
+    (a robot's recursive route) take the friction torque as an applied one, and a
+    configuration manifold is kept (:func:`rbx.core.with_generalized_force`).
     """
-    return System(
-        kinetic_energy=on_base(system.kinetic_energy),
-        potential_energy=on_base(system.potential_energy),
-        n_q=system.n_q,
-        coordinate_names=system.coordinate_names,
-        generalized_force=_FrictionForce(system.generalized_force, friction),
-        name=f"{system.name}+friction",
-    )
+    return with_generalized_force(system, _FrictionForce(friction), name=f"{system.name}+friction")

@@ -413,6 +413,11 @@ def with_rotor_inertia(system: System) -> System:
     Calling it twice on the same system gives equal (hash-equal) systems,
     so jitted rollouts are not recompiled.
     """
+    if system.configuration_space is not None:
+        raise ValueError(
+            f"with_rotor_inertia: {system.name!r} has a configuration manifold (a floating "
+            "base); the rotor term ½ Σ I_m (N q̇)² is written for joint coordinates only"
+        )
     gf = None if system.generalized_force is None else on_base(system.generalized_force)
     return System(
         kinetic_energy=_RotorKineticEnergy(system.kinetic_energy),

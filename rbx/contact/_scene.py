@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core import Array, PyTree, base_params, on_base
+from ..core import Array, PyTree, base_params, with_generalized_force
 from ..core.internal import System, integrate, params_dataclass
 from ..robots import link_poses, urdf_collision_spheres
 from ._forces import elastic_energy, friction_force, normal_force
@@ -302,29 +302,7 @@ class _ContactForce:
     system: System
 
     def __call__(self, params, q, qd):
-        Q = contact_forces(self.contacts, self.system, params, q, qd).generalized
-        gf = self.system.generalized_force
-        return Q if gf is None else gf(base_params(params), q, qd) + Q
-
-
-@dataclasses.dataclass(frozen=True)
-class _ForwardDynamics:
-    contacts: Contacts
-    system: System
-
-    def __call__(self, params, q, qd, tau):
-        Q = contact_forces(self.contacts, self.system, params, q, qd).generalized
-        return self.system.forward_dynamics(base_params(params), q, qd, tau + Q)
-
-
-@dataclasses.dataclass(frozen=True)
-class _InverseDynamics:
-    contacts: Contacts
-    system: System
-
-    def __call__(self, params, q, qd, qdd):
-        Q = contact_forces(self.contacts, self.system, params, q, qd).generalized
-        return self.system.inverse_dynamics(base_params(params), q, qd, qdd) - Q
+        return contact_forces(self.contacts, self.system, params, q, qd).generalized
 
 
 def with_contact(system: System, contacts: Contacts) -> System:
@@ -335,25 +313,10 @@ def with_contact(system: System, contacts: Contacts) -> System:
     Its params are a :class:`WithContact` ``(base, contact)``. T, V, M and the bias are
     the base system's; its own forward and inverse dynamics (a robot's recursive route),
     when it has them, take the contact force as an applied one, and a configuration
-    manifold (a floating base) is kept.
+    manifold (a floating base) is kept (:func:`rbx.core.with_generalized_force`).
     """
-    lift = lambda f: None if f is None else on_base(f)  # noqa: E731
-    return System(
-        kinetic_energy=on_base(system.kinetic_energy),
-        potential_energy=on_base(system.potential_energy),
-        n_q=system.n_q,
-        coordinate_names=system.coordinate_names,
-        generalized_force=_ContactForce(contacts, system),
-        name=f"{system.name}+contact",
-        forward_dynamics=(
-            None if system.forward_dynamics is None else _ForwardDynamics(contacts, system)
-        ),
-        inverse_dynamics=(
-            None if system.inverse_dynamics is None else _InverseDynamics(contacts, system)
-        ),
-        mass_matrix=lift(system.mass_matrix),
-        bias_force=lift(system.bias_force),
-        configuration_space=system.configuration_space,
+    return with_generalized_force(
+        system, _ContactForce(contacts, system), name=f"{system.name}+contact"
     )
 
 

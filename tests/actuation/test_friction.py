@@ -169,3 +169,32 @@ def test_friction_dissipates_energy_and_matches_closed_form_fd():
     E = jax.vmap(lambda a, b: rbx.total_energy(sys_f, params, a, b))(tr.q, tr.qd)
     assert np.all(np.diff(np.asarray(E)) <= 1e-12)
     assert float(E[-1]) < 0.5 * float(E[0])
+
+
+def test_with_friction_keeps_a_robots_route_and_its_manifold():
+    # the friction torque enters the robot's recursive forward and inverse dynamics as an
+    # applied torque: the same q̈ as the Lagrangian path of the same energies and forces
+    import pathlib
+
+    import rbx.robots as rr
+
+    data = pathlib.Path(__file__).resolve().parents[2] / "data" / "robots"
+    robot = rr.load_urdf(data / "double_pendulum" / "double_pendulum_simple.urdf")
+    fp = rbx.actuation.FrictionParams(viscous=jnp.array([0.3, 0.2]), coulomb=0.1)
+    sys_f = rbx.actuation.with_friction(robot.system)
+    p = rbx.actuation.WithFriction(base=robot.params, friction=fp)
+    assert sys_f.forward_dynamics is not None and sys_f.inverse_dynamics is not None
+    q, qd, tau = jnp.array([0.3, -0.8]), jnp.array([1.2, -0.4]), jnp.array([0.5, -0.2])
+    a = rbx.forward_dynamics(sys_f, p, q, qd, tau)
+    b = rbx.forward_dynamics(sys_f.without_shortcuts(), p, q, qd, tau)
+    np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(rbx.inverse_dynamics(sys_f, p, q, qd, a), tau, atol=1e-12)
+    ball = rr.load_urdf(
+        '<robot name="b"><link name="b"><inertial><mass value="1"/><inertia ixx="1" ixy="0" '
+        'ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link></robot>',
+        floating_base=True,
+    )
+    floating = rbx.actuation.with_friction(ball.system)
+    assert floating.configuration_space == ball.system.configuration_space
+    with pytest.raises(ValueError, match="has a configuration manifold"):
+        rbx.actuation.with_rotor_inertia(ball.system)
