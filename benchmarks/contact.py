@@ -213,11 +213,11 @@ def main():
         jax.vmap(lambda q, v: rbx.sim.simulate_final(system, params, q, v, steps=N, **kw).q)
     )
     _, first = _timed(lambda: batched(Q, V))
-    _, second = _timed(lambda: batched(Q, V))
+    second = min(_timed(lambda: batched(Q, V))[1] for _ in range(3))
     rbx_rate = B * N / second
     print(
-        f"rbx batch {B} x {N} steps: first call {first:.1f} s, repeated {second:.2f} s, "
-        f"{rbx_rate:,.0f} steps/s"
+        f"rbx batch {B} x {N} steps: first call {first:.1f} s, repeated {second:.2f} s "
+        f"(best of 3), {rbx_rate:,.0f} steps/s"
     )
 
     import mujoco
@@ -241,13 +241,15 @@ def main():
     print(f"MuJoCo model: nq {model.nq}, nv {model.nv}, {d.ncon} contacts at the start")
     control = np.zeros((B, N, model.nu))
     rollout.rollout(model, datas, state, control, nstep=N)  # warm-up (thread pool)
-    t = time.perf_counter()
-    rollout.rollout(model, datas, state, control, nstep=N)
-    mj_s = time.perf_counter() - t
+    mj_s = float("inf")
+    for _ in range(3):
+        t = time.perf_counter()
+        rollout.rollout(model, datas, state, control, nstep=N)
+        mj_s = min(mj_s, time.perf_counter() - t)
     mj_rate = B * N / mj_s
     print(
         f"MuJoCo {mujoco.__version__} rollout, {args.threads} threads, batch {B} x {N}: "
-        f"{mj_s:.2f} s, {mj_rate:,.0f} steps/s"
+        f"{mj_s:.2f} s (best of 3), {mj_rate:,.0f} steps/s"
     )
     print(f"ratio rbx / MuJoCo C (steps/s): {rbx_rate / mj_rate:.2f}")
 

@@ -16,7 +16,7 @@ and for a pair (i, j) with u = (cⱼ − cᵢ)/‖cⱼ − cᵢ‖: δ = rᵢ + 
 cᵢ + rᵢ u (on i) and cⱼ − rⱼ u (on j), the force on j along u and its opposite on i.
 A point's velocity is that of the body's material point at it, ẇ = J(q) v, with
 J v = d/ds w(q ⊕ s v) at s = 0 (so a rolling sphere does not slip); the generalized
-force is Q = Σ Jᵢᵀ fᵢ (one reverse pass), in the system's velocity coordinates (a
+force is Q = Σ Jᵢᵀ fᵢ (the transpose of one linearisation), in the system's velocity coordinates (a
 floating base's twist included).
 """
 
@@ -260,9 +260,11 @@ def contact_forces(contacts: Contacts, system: System, params: WithContact, q, v
         R, p = T[frame, :3, :3], T[frame, :3, 3]
         return p + jnp.einsum("kij,kj->ki", R, body)
 
+    # J v by one linearisation at δv = 0, and Jᵀ f as its transpose (no second primal pass)
     zero = jnp.zeros_like(v)
-    _, pull = jax.vjp(points, zero)
-    _, velocity = jax.jvp(points, (zero,), (v,))
+    _, J = jax.linearize(points, zero)
+    velocity = J(v)
+    pull = jax.linear_transpose(J, zero)
     rows = depth.shape[0]
     pairs = len(contacts.pairs)
     # relative velocity of each row's body point: for a pair, point on j minus point on i
