@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -83,9 +84,10 @@ def mujoco_scene(robot_text: str, threads: int):
     ext = ET.SubElement(root, "mujoco")
     ET.SubElement(ext, "compiler", discardvisual="true", fusestatic="false", balanceinertia="false")
     model = mujoco.MjModel.from_xml_string(ET.tostring(root, encoding="unicode"))
-    path = Path("/tmp") / "rbx_contact_bench_solo.xml"
-    mujoco.mj_saveLastXML(str(path), model)
-    mj = ET.fromstring(path.read_text())
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "solo.xml"
+        mujoco.mj_saveLastXML(str(path), model)
+        mj = ET.fromstring(path.read_text())
     ET.SubElement(mj, "option", integrator="RK4", timestep=str(DT))
     world = mj.find("worldbody")
     ET.SubElement(world, "geom", type="plane", size="5 5 0.1")
