@@ -139,9 +139,7 @@ def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> StandResult:
     @jax.vmap
     def report(q, v):
         f = rc.contact_forces(contacts, robot.system, params, q, v)
-        energy = rbx.total_energy(system, params, q, v) + rc.contact_energy(
-            contacts, robot.system, params, q
-        )
+        energy = rbx.total_energy(system, params, q, v) + rc.contact_energy(contacts, params, q)
         power = jnp.dot(pd(params, rbx.State(q, v), 0.0), v)
         return f.force, f.depth, energy, power
 

@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core import Array, PyTree, base_params, with_generalized_force
+from ..core import Array, PyTree, base_params, eager_jit, with_generalized_force
 from ..core.internal import System, integrate, params_dataclass
 from ..robots import link_poses, urdf_collision_spheres
 from ._forces import elastic_energy, friction_force, normal_force
@@ -132,8 +132,7 @@ class ContactForces(NamedTuple):
     generalized: Array
 
 
-_POSITIVE = ("radii", "stiffness", "slip_speed")
-_NONNEGATIVE = ("damping", "friction")
+_POSITIVE = ("radii", "stiffness", "slip_speed")  # the others (damping, friction): ≥ 0
 
 
 def contact_params(
@@ -205,23 +204,24 @@ def contact_params(
 
 
 def _unit(x):
-    """x/‖x‖ with a finite derivative at x = 0 (where it returns 0)."""
+    """(x/‖x‖, ‖x‖) with finite derivatives at x = 0 (where both are 0)."""
     n2 = jnp.dot(x, x)
     safe = jnp.where(n2 > 0, n2, jnp.ones_like(n2))
     return jnp.where(n2 > 0, x / jnp.sqrt(safe), jnp.zeros_like(x)), jnp.sqrt(safe) * (n2 > 0)
 
 
-def _geometry(contacts: Contacts, base: PyTree, cp: ContactParams, q):
-    """Depths, normals, and the material points (frame index, frame coordinates) of every
-    contact row: the k plane contacts, then for each pair its point on j (row) and on i."""
-    T = contacts.frames(base, q)
+def _geometry(contacts: Contacts, cp: ContactParams, T):
+    """Depths, normals, and the material points (frame index, frame coordinates, world) of
+    every contact row at the frame poses T ``(F, 4, 4)``: the k plane contacts, then for
+    each pair its point on j (the row) and, after all rows, its point on i."""
+    dtype = T.dtype
     idx = np.asarray(contacts.sphere_frame)
     R, p = T[idx, :3, :3], T[idx, :3, 3]
-    c = p + jnp.einsum("kij,kj->ki", R, cp.centres.astype(q.dtype))
-    r = cp.radii.astype(q.dtype)
+    c = p + jnp.einsum("kij,kj->ki", R, cp.centres.astype(dtype))
+    r = cp.radii.astype(dtype)
     depth, normals, frame, world = [], [], [], []
     if contacts.ground:
-        n = cp.normal.astype(q.dtype)
+        n = cp.normal.astype(dtype)
         depth.append(r - (c @ n - cp.offset))
         normals.append(jnp.broadcast_to(n, c.shape))
         frame.append(idx)
@@ -243,6 +243,7 @@ def _geometry(contacts: Contacts, base: PyTree, cp: ContactParams, q):
     return jnp.concatenate(depth), jnp.concatenate(normals), frame, body, world
 
 
+@eager_jit
 def contact_forces(contacts: Contacts, system: System, params: WithContact, q, v) -> ContactForces:
     """Every contact's depth and force, and their generalized force Q = Σ Jᵢᵀ fᵢ.
 
@@ -253,18 +254,18 @@ def contact_forces(contacts: Contacts, system: System, params: WithContact, q, v
     """
     base, cp = base_params(params), params.contact
     q, v = jnp.asarray(q), jnp.asarray(v)
-    depth, normals, frame, body, world = _geometry(contacts, base, cp, q)
-
-    def points(dv):
-        T = contacts.frames(base, integrate(system, q, dv))
-        R, p = T[frame, :3, :3], T[frame, :3, 3]
-        return p + jnp.einsum("kij,kj->ki", R, body)
-
-    # J v by one linearisation at δv = 0, and Jᵀ f as its transpose (no second primal pass)
+    # the frames' poses at q ⊕ δv, linearised once at δv = 0: the poses give the geometry,
+    # the linear map dT(δv) the material points' velocities J v and, transposed, Jᵀ f
     zero = jnp.zeros_like(v)
-    _, J = jax.linearize(points, zero)
-    velocity = J(v)
-    pull = jax.linear_transpose(J, zero)
+    T, dT = jax.linearize(lambda dv: contacts.frames(base, integrate(system, q, dv)), zero)
+    depth, normals, frame, body, world = _geometry(contacts, cp, T)
+
+    def point_velocity(dv):
+        D = dT(dv)
+        return D[frame, :3, 3] + jnp.einsum("kij,kj->ki", D[frame, :3, :3], body)
+
+    velocity = point_velocity(v)
+    pull = jax.linear_transpose(point_velocity, zero)
     rows = depth.shape[0]
     pairs = len(contacts.pairs)
     # relative velocity of each row's body point: for a pair, point on j minus point on i
@@ -287,12 +288,12 @@ def contact_forces(contacts: Contacts, system: System, params: WithContact, q, v
     return ContactForces(depth, lam, force, world[:rows], slip, Q.astype(v.dtype))
 
 
-def contact_energy(contacts: Contacts, system: System, params: WithContact, q) -> Array:
+@eager_jit
+def contact_energy(contacts: Contacts, params: WithContact, q) -> Array:
     """Σ k δ₊^(p+1)/(p+1) [J]: the elastic energy stored in the contacts at q (so that
     T + V + this is non-increasing along a motion: the damping and friction dissipate)."""
-    del system
-    base, cp = base_params(params), params.contact
-    depth = _geometry(contacts, base, cp, jnp.asarray(q))[0]
+    cp = params.contact
+    depth = _geometry(contacts, cp, contacts.frames(base_params(params), jnp.asarray(q)))[0]
     return jnp.sum(
         jnp.broadcast_to(elastic_energy(depth, cp.stiffness, contacts.exponent), depth.shape)
     )

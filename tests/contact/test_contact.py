@@ -214,9 +214,7 @@ def test_mechanical_plus_elastic_energy_never_grows():
     v0 = jnp.array([0.5, 0.0, -1.0, 0.0, 20.0, 0.0])
     tr = _rollout(_ball, 1e-5, 6000, 100)(p, q0, v0)
     E = jax.vmap(
-        lambda q, v: (
-            rbx.total_energy(system, p, q, v) + rc.contact_energy(contacts, robot.system, p, q)
-        )
+        lambda q, v: rbx.total_energy(system, p, q, v) + rc.contact_energy(contacts, p, q)
     )(tr.q, tr.qd)
     E = np.asarray(E)
     assert np.all(np.diff(E) <= 1e-9 * E[0]), np.diff(E).max()
@@ -398,3 +396,27 @@ def test_float32_in_float32_out():
     depth = R - float(tr.q[-1, 2])
     assert depth == pytest.approx((M * G / K) ** (1 / P), rel=1e-3)  # measured 3e-4
     assert float(f.normal_force[0]) == pytest.approx(M * G, rel=1e-4)
+
+
+def test_frame_contacts_on_any_system_equal_the_robot_ones():
+    # the ball's sphere declared on a frames function of the floating base's own pose
+    # (q = (p, quaternion)): the same forces as on the robot's link
+    robot, contacts, _ = _ball()
+
+    def pose(params, q):
+        R = rbx.kinematics.quat_to_matrix(jnp.r_[q[6], q[3:6]])
+        return jnp.eye(4, dtype=q.dtype).at[:3, :3].set(R).at[:3, 3].set(q[:3])[None]
+
+    on_frames = rc.frame_contacts(pose, [rc.Sphere(0, R)])
+    material = dict(stiffness=K, damping=C, friction=0.5)
+    q = jnp.array([0.1, -0.2, R - 0.003, 0.1, 0.2, 0.3, 0.9])
+    q = q.at[3:].divide(jnp.linalg.norm(q[3:]))
+    v = jnp.array([0.3, -0.2, -0.5, 1.0, -2.0, 0.5])
+    a = rc.contact_forces(contacts, robot.system, _params(_ball, **material), q, v)
+    pf = rc.WithContact(robot.params, rc.contact_params(on_frames, **material))
+    b = rc.contact_forces(on_frames, robot.system, pf, q, v)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12)
+    assert float(a.normal_force[0]) > 0 and float(np.linalg.norm(a.slip)) > 0.1  # slipping
+    with pytest.raises(ValueError, match="must be an index >= 0"):
+        rc.frame_contacts(pose, [rc.Sphere("body", R)])
