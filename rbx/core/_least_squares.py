@@ -1,14 +1,35 @@
-"""Minimisers of ½ mean(r(z)²) (jit/vmap-safe).
+"""Levenberg–Marquardt, the one damped least-squares step of rbx, and minimisers of ½ mean(r(z)²).
 
-``gauss_newton``: Levenberg–Marquardt with Marquardt's diagonal scaling,
+The step and its damping schedule, shared by every Levenberg–Marquardt loop in rbx
+(the minimiser below, :func:`rbx.kinematics.ik_dls`, :func:`rbx.robots.solve_ik`):
 
-    (JᵀJ + λ diag(JᵀJ)) δz = −Jᵀr,   accept if the cost falls (λ ← λ/3), else λ ← 4λ,
+    (J_Fᵀ J_F + λ D) δz = J_Fᵀ r                                   (:func:`damped_step`)
 
-until a step accepted at λ ≤ 10⁻³ (close to Gauss–Newton's) lowers the cost by
-less than ``ftol`` of it (or the cost is 0, or λ reaches 10¹⁰ on a rejected step),
-for at most ``steps`` iterations;
-``lbfgs`` and ``adam``: a fixed number of optax steps through :func:`descend`,
-keeping the best finite iterate.
+on the free coordinates F (those at a bound that the step would push outward are
+held, :func:`held_at_bounds`), with one of two damping laws for a factor μ:
+
+- ``"residual"``: λ = μ‖r‖² + 10⁻¹², D = 𝟙 (Yamashita–Fukushima: λ vanishes with the
+  residual, so the step becomes Gauss–Newton's at a zero-residual solution, with
+  quadratic convergence also where J is singular). For problems solved exactly,
+  in coordinates of one kind: inverse kinematics.
+- ``"marquardt"``: λ = μ, D = diag(J_FᵀJ_F) + 10⁻¹² 𝟙 (each coordinate scaled by its
+  own curvature: invariant to the units of the parameters). For fits with a
+  residual left at the minimum, in mixed units: identification.
+
+A trial is accepted only if the cost falls; μ follows one schedule
+(:func:`lm_damping`): μ ← max(μ/3, 10⁻¹²) after an accepted trial, μ ← min(4μ, 10¹⁰)
+after a rejected one, from μ₀ = 10⁻² (residual law) or 10⁻³ (Marquardt law).
+Chosen by benchmark (pose IK, 2,000 targets T(q*) with q* uniform within the limits,
+iterations per target on average, UR5 / Panda arm): the residual law 13.6 / 19.6
+(μ₀ = 10⁻³: 15.4 / 22.0; μ/4 and 8μ: 13.3 / 19.3); λ = μ with D = 𝟙: 14.7 / 20.1;
+Marquardt's D: 15.7 / 20.8. The fits keep μ₀ = 10⁻³: from 10⁻² (or with μ/4 and 8μ)
+a fit of a pendulum's five parameters in 25 steps ended in another local minimum.
+
+``gauss_newton``: that loop on ½ mean(r(z)²) with the Marquardt law, until a step
+accepted at μ ≤ 10⁻³ (close to Gauss–Newton's) lowers the cost by less than
+``ftol`` of it (or the cost is 0, or μ reaches 10¹⁰ on a rejected step), for at
+most ``steps`` iterations; ``lbfgs`` and ``adam``: a fixed number of optax steps
+through :func:`descend`, keeping the best finite iterate.
 """
 
 from __future__ import annotations
@@ -17,8 +38,74 @@ import jax
 import jax.numpy as jnp
 
 from ._descent import descend
+from ._linalg import cholesky_solve, ldl_solve_scalars
 
 LEAST_SQUARES_METHODS = ("lbfgs", "adam", "gauss_newton")
+
+LM_DAMPING_INITIAL = {"residual": 1e-2, "marquardt": 1e-3}
+"""μ₀ of each damping law (:func:`damped_step`)."""
+LM_DAMPING_MIN, LM_DAMPING_MAX = 1e-12, 1e10
+
+
+def lm_damping(mu, accepted, *, law, fresh=False):
+    """The damping factor after a trial: μ₀ of ``law`` (:data:`LM_DAMPING_INITIAL`) for a
+    fresh start, max(μ/3, 10⁻¹²) after an accepted trial, min(4μ, 10¹⁰) after a rejected
+    one (scalars or arrays; dtype of ``mu``)."""
+    mu = jnp.asarray(mu)
+    new = jnp.where(
+        accepted, jnp.maximum(mu / 3.0, LM_DAMPING_MIN), jnp.minimum(mu * 4.0, LM_DAMPING_MAX)
+    )
+    return jnp.where(fresh, LM_DAMPING_INITIAL[law], new).astype(mu.dtype)
+
+
+def held_at_bounds(z, g, lower, upper):
+    """Coordinates held for a step: at a bound that the step direction g = J_Fᵀ r (of
+    the step δz ∝ g) pushes outward: (z ≤ lower and g < 0) or (z ≥ upper and g > 0).
+    ``lower``/``upper`` ``(p,)`` or None (no bound); returns a bool mask ``(p,)``."""
+    held = jnp.zeros(jnp.shape(z), bool)
+    if lower is not None:
+        held = held | ((z <= lower) & (g < 0))
+    if upper is not None:
+        held = held | ((z >= upper) & (g > 0))
+    return held
+
+
+DAMPING_LAWS = ("residual", "marquardt")
+
+
+def damped_step(J, r, mu, *, law, held=None, unroll=False):
+    """The Levenberg–Marquardt step δz = (J_Fᵀ J_F + λ D)⁻¹ J_Fᵀ r (module docstring).
+
+    Args:
+        J: ``(m, p)``, the Jacobian of the model whose misfit is r (so δz reduces r;
+            for a residual r(z), J = −∂r/∂z).
+        r: ``(m,)``.
+        mu: the damping factor μ ≥ 0, scalar (:func:`lm_damping`).
+        law: ``"residual"`` (λ = μ‖r‖² + 10⁻¹², D = 𝟙) or ``"marquardt"``
+            (λ = μ, D = diag(J_FᵀJ_F) + 10⁻¹² 𝟙).
+        held: bool ``(p,)``, coordinates held (their columns dropped, δz = 0 there);
+            default none.
+        unroll: solve by the unrolled L D Lᵀ (:func:`rbx.core.internal.ldl_solve_scalars`,
+            fastest under ``vmap`` for small p), else :func:`cholesky_solve`.
+
+    Returns:
+        δz ``(p,)``; NaN if J_FᵀJ_F + λD is not positive definite.
+    """
+    p = J.shape[1]
+    Jf = J if held is None else J * ~held[None, :]
+    A = Jf.T @ Jf
+    eye = jnp.eye(p, dtype=A.dtype)
+    if law == "residual":
+        A = A + (mu * (r @ r) + 1e-12) * eye
+    elif law == "marquardt":
+        A = A + mu * (jnp.diag(jnp.diag(A)) + 1e-12 * eye)
+    else:
+        raise ValueError(f"unknown damping law {law!r}; allowed: {', '.join(DAMPING_LAWS)}")
+    b = Jf.T @ r
+    if unroll:
+        rows = [[A[i, j] for j in range(p)] for i in range(p)]
+        return jnp.stack(ldl_solve_scalars(rows, list(b)))
+    return cholesky_solve(A, b)
 
 
 def value_and_jacfwd(f, x):
@@ -50,7 +137,7 @@ def least_squares(
             the optax methods.
         learning_rate: Adam's step size; L-BFGS's fixed step when > 0 (its line search
             when ≤ 0); unused by Gauss–Newton.
-        ftol: Gauss–Newton stops after a step accepted at λ ≤ 10⁻³ with
+        ftol: Gauss–Newton stops after a step accepted at μ ≤ 10⁻³ with
             f − f_new ≤ ftol · f. Near the minimum Gauss–Newton's decrease per step
             falls by a constant factor or faster, so the cost left is of the order
             ftol · f: at 10⁻¹⁰ the parameters are within 1 % of their standard errors
@@ -69,7 +156,6 @@ def least_squares(
     if method == "gauss_newton":
         steps = int(steps)
         dtype = jnp.result_type(z0)
-        eye = jnp.eye(z0.shape[0], dtype=dtype)
 
         # One evaluation of (r, J) per iteration, at the trial point; the first trial is
         # z0 itself, accepted against f = ∞ (so the model is traced once, not for the
@@ -85,18 +171,16 @@ def least_squares(
             z, r, J, f = (
                 jnp.where(ok, a, b) for a, b in ((trial, z), (r_t, r), (J_t, J), (f_t, f))
             )
-            lam = jnp.where(first, lam, jnp.where(ok, lam / 3.0, lam * 4.0))
-            lam = jnp.clip(lam, 1e-10, 1e10)
-            H = J.T @ J
-            D = jnp.diag(jnp.diag(H)) + 1e-12 * eye
-            trial = z - jnp.linalg.solve(H + lam * D, J.T @ r)
+            lam = jnp.where(first, lam, lm_damping(lam, ok, law="marquardt"))
+            trial = z + damped_step(-J, r, lam, law="marquardt")
             hist = jnp.where(first, hist, hist.at[k - 1].set(f))
             return z, r, J, f, lam, trial, k + 1, done & ~first, hist
 
         r0 = jax.eval_shape(residual, z0)
         r0 = jnp.zeros(r0.shape, r0.dtype)
         J0 = jnp.zeros((r0.shape[0], z0.shape[0]), r0.dtype)
-        inf, lam0 = jnp.asarray(jnp.inf, dtype), jnp.asarray(1e-3, dtype)
+        inf = jnp.asarray(jnp.inf, dtype)
+        lam0 = jnp.asarray(LM_DAMPING_INITIAL["marquardt"], dtype)
         carry = (z0, r0, J0, inf, lam0, z0, jnp.asarray(0), jnp.asarray(False))
         carry = (*carry, jnp.full((steps,), jnp.nan, dtype))
         if steps > 0:

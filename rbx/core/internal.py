@@ -21,6 +21,7 @@ from ._dynamics import total_energy as total_energy
 from ._fence import fence as fence
 from ._fence import runtime_one as runtime_one
 from ._files import write_atomic as write_atomic
+from ._least_squares import LM_DAMPING_INITIAL as LM_DAMPING_INITIAL
 from ._linalg import lapack_cholesky_solve as lapack_cholesky_solve
 from ._linalg import ldl_solve_scalars as ldl_solve_scalars
 from ._system import System as System

@@ -28,7 +28,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core import cholesky_solve, eager_jit
+from ..core import cholesky_solve, damped_step, eager_jit, held_at_bounds, lm_damping
+from ..core.internal import LM_DAMPING_INITIAL
 from ._lie import (
     _mm,
     body_screws,
@@ -163,12 +164,7 @@ def _clip(q, lower, upper):
 
 def _free_mask(q, g, lower, upper):
     """1 for joints free to move along the descent direction g, 0 for those pinned at a limit."""
-    free = jnp.ones_like(q)
-    if lower is not None:
-        free = jnp.where((q <= lower) & (g < 0), 0.0, free)
-    if upper is not None:
-        free = jnp.where((q >= upper) & (g > 0), 0.0, free)
-    return free
+    return (~held_at_bounds(q, g, lower, upper)).astype(q.dtype)
 
 
 def _as_float(x, dtype=None):
@@ -211,24 +207,23 @@ def ik_dls(
     max_iters=30,
     restarts=4,
     key=None,
-    mu0=1e-2,
-    damping_floor=1e-12,
     stationary_tol=None,
     newton_switch=1e-2,
 ):
     """Levenberg–Marquardt (damped least squares) IK of one target, with joint limits.
 
-    Each iteration solves, on the joints not pinned at a limit (active set A),
+    Each iteration takes rbx's one Levenberg–Marquardt step
+    (:func:`rbx.core.damped_step`) on the joints not pinned at a limit (active set F),
 
-        (J_Fᵀ J_F + λ I) Δq = J_Fᵀ r,   λ = μ ‖r‖² + λ_floor,   q ← clip(q + Δq)
+        (J_Fᵀ J_F + λ 𝟙) Δq = J_Fᵀ r,   λ = μ‖r‖² + 10⁻¹²,   q ← clip(q + Δq)
 
     with J = −∂r/∂q exact (for pose targets by autodiff of r = log(T(q)⁻¹T*), so
-    Jᵀr is the gradient of ½‖r‖² on SE(3)); λ ∝ ‖r‖² gives quadratic
-    convergence to zero-residual solutions even at singular J
-    (Yamashita–Fukushima). A step is accepted only if ‖r‖ decreases (then
-    μ ← μ/4), otherwise μ ← 8μ. When an accepted step reduces ‖r‖ by less than
-    ``newton_switch``·‖r‖ (Gauss–Newton's linear rate at a non-zero residual),
-    the target continues with damped Newton steps (∇²f + λI)Δq = −∇f on
+    Jᵀr is the gradient of ½‖r‖² on SE(3)); λ ∝ ‖r‖² gives quadratic convergence
+    to zero-residual solutions even at singular J (Yamashita–Fukushima). A step is
+    accepted only if ‖r‖ decreases; μ follows :func:`rbx.core.lm_damping` (μ₀ = 10⁻²,
+    μ/3 after an accepted step, 4μ after a rejected one). When an accepted step
+    reduces ‖r‖ by less than ``newton_switch``·‖r‖ (Gauss–Newton's linear rate at a
+    non-zero residual), the target continues with damped Newton steps (∇²f + λI)Δq = −∇f on
     f = ½‖r‖² (∇²f by forward-mode autodiff of the analytic ∇f = −Jᵀr). A start
     stops when ‖r‖ ≤ tol, when the projected gradient g = P(Jᵀr) is negligible,
     ‖g‖ ≤ stationary_tol · ‖J‖_F ‖r‖
@@ -269,7 +264,6 @@ def ik_dls(
             one included); ``tol`` and ``max_iters`` may be traced values.
         restarts: further starts after a start that did not converge (static int ≥ 0).
         key: ``jax.random`` key of the restart seeds; default ``PRNGKey(0)``.
-        mu0: initial LM factor μ; damping_floor: λ_floor.
         stationary_tol: relative projected-gradient threshold of a stationary
             point; default 10 √ε (1.5e-7 in float64).
         newton_switch: relative error decrease below which an accepted LM step
@@ -309,7 +303,7 @@ def ik_dls(
     if stationary_tol is None:
         stationary_tol = 10 * float(jnp.finfo(dtype).eps) ** 0.5
     key = jax.random.PRNGKey(0) if key is None else key
-    options = (tol, max_iters, mu0, damping_floor, stationary_tol, newton_switch)
+    options = (tol, max_iters, stationary_tol, newton_switch)
     diff = (screws, M_home, target, point)
     return _ik_dls(diff, (q0, lower, upper, key, options), pose=pose, restarts=restarts)
 
@@ -398,7 +392,7 @@ def _solve_dls(residuals, diff, rest, pose, restarts):
     """The multi-start solve of :func:`ik_dls`: (IKResult, whether q is a stationary point)."""
     screws, M_home, target, point = diff
     q0, lower, upper, key, options = rest
-    tol, max_iters, mu0, damping_floor, stationary_tol, newton_switch = options
+    tol, max_iters, stationary_tol, newton_switch = options
     dtype = q0.dtype
     residual = residuals(diff)[0]
     target_point = target[:3, 3] if pose else target
@@ -417,8 +411,6 @@ def _solve_dls(residuals, diff, rest, pose, restarts):
         upper,
         tol,
         max_iters,
-        mu0,
-        damping_floor,
         stationary_tol,
         newton_switch,
     )
@@ -431,7 +423,7 @@ def _solve_dls(residuals, diff, rest, pose, restarts):
         jnp.zeros(r_shape.shape, dtype),
         jnp.zeros(J_shape.shape, dtype),
         jnp.asarray(jnp.inf, dtype),
-        jnp.asarray(mu0, dtype),
+        jnp.asarray(LM_DAMPING_INITIAL["residual"], dtype),
         jnp.asarray(0, jnp.int32),
         jnp.asarray(_IDLE, jnp.int32),
     )
@@ -471,12 +463,12 @@ def _attempt(
     upper,
     tol,
     max_iters,
-    mu0,
-    damping_floor,
     stationary_tol,
     newton_switch,
 ):
-    """``solve(q_start, active) -> _State``: one LM start (then Newton), idle where not active."""
+    """``solve(q_start, active) -> _State``: one LM start (then Newton), idle where not active.
+
+    ``_State.mu`` is the LM damping λ, then Newton's factor μ of λ = μ‖∇f‖ + 10⁻¹²."""
     eye = jnp.eye(n, dtype=dtype)
 
     def status_of(q, r, J, err, it):
@@ -492,12 +484,12 @@ def _attempt(
             ),
         ).astype(jnp.int32)
 
-    def accept_step(s, q_try, mu_up):
+    def accept_step(s, q_try, damping):
         r_try, J_try = residual(q_try)
         err_try = jnp.linalg.norm(r_try)
         accept = err_try < s.err
         pick = lambda a, b: jnp.where(accept, a, b)  # noqa: E731
-        mu = pick(jnp.maximum(s.mu / 4, 1e-8), mu_up)
+        mu = damping(accept)
         s_new = _State(
             pick(q_try, s.q),
             pick(r_try, s.r),
@@ -510,18 +502,16 @@ def _attempt(
         return s_new, accept, err_try
 
     def body_lm(s):
-        g = _mm(s.J.T, s.r)
-        free = _free_mask(s.q, g, lower, upper)
-        Jf = s.J * free[None, :]
-        lam = s.mu * s.err**2 + damping_floor
-        dq = cholesky_solve(_mm(Jf.T, Jf) + lam * eye, g * free)
+        held = held_at_bounds(s.q, _mm(s.J.T, s.r), lower, upper)
+        dq = damped_step(s.J, s.r, s.mu, law="residual", held=held)
         s_new, accept, err_try = accept_step(
-            s, _clip(s.q + dq, lower, upper), jnp.minimum(s.mu * 8, 1e12)
+            s, _clip(s.q + dq, lower, upper), lambda ok: lm_damping(s.mu, ok, law="residual")
         )
         status = status_of(s_new.q, s_new.r, s_new.J, s_new.err, s_new.it)
         # Gauss–Newton is only linearly convergent at a non-zero residual: an accepted
         # near-Gauss–Newton step that gains < newton_switch · ‖r‖ hands over to Newton.
-        gauss_newton = lam <= 1e-6 * jnp.sum(Jf * Jf)
+        lam = s.mu * s.err**2 + 1e-12  # the step's λ
+        gauss_newton = lam <= 1e-6 * jnp.sum(s.J * s.J * ~held[None, :])
         slow = accept & gauss_newton & (s.err - err_try < newton_switch * s.err)
         return s_new._replace(status=jnp.where((status == _RUNNING) & slow, _NEWTON, status))
 
@@ -535,11 +525,12 @@ def _attempt(
         g = _mm(s.J.T, s.r)  # −∇f
         free = _free_mask(s.q, g, lower, upper)
         H = hessian(s.q) * free[:, None] * free[None, :] + jnp.diag(1.0 - free)
-        lam = s.mu * jnp.linalg.norm(g * free) + damping_floor
+        lam = s.mu * jnp.linalg.norm(g * free) + 1e-12
         dq = cholesky_solve(H + lam * eye, g * free)
         ok = jnp.all(jnp.isfinite(dq))
         mu_up = jnp.minimum(jnp.maximum(s.mu, 1e-3) * 8, 1e12)
-        s_new, _, _ = accept_step(s, _clip(s.q + jnp.where(ok, dq, 0.0), lower, upper), mu_up)
+        damping = lambda accept: jnp.where(accept, jnp.maximum(s.mu / 4, 1e-8), mu_up)  # noqa: E731
+        s_new, _, _ = accept_step(s, _clip(s.q + jnp.where(ok, dq, 0.0), lower, upper), damping)
         status = status_of(s_new.q, s_new.r, s_new.J, s_new.err, s_new.it)
         return s_new._replace(status=jnp.where(status == _RUNNING, _NEWTON, status))
 
@@ -548,7 +539,7 @@ def _attempt(
         err = jnp.linalg.norm(r)
         it = jnp.asarray(1, jnp.int32)
         status = jnp.where(active, status_of(q, r, J, err, it), _IDLE).astype(jnp.int32)
-        s = _State(q, r, J, err, jnp.asarray(mu0, dtype), it, status)
+        s = _State(q, r, J, err, jnp.asarray(LM_DAMPING_INITIAL["residual"], dtype), it, status)
         s = jax.lax.while_loop(lambda s: s.status == _RUNNING, body_lm, s)
         s = s._replace(mu=jnp.asarray(1e-8, dtype))
         return jax.lax.while_loop(lambda s: s.status == _NEWTON, body_newton, s)

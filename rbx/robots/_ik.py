@@ -29,10 +29,16 @@ d = ‖p − p*‖² + ℓ² ‖R − R*‖²_F, then the shared ``starts`` (by 
 of the limits, then uniform within them).
 
 A batch of targets runs in one ``lax.while_loop`` over a fixed number of slots
-(``slots``): a slot whose target is done takes the next target from the queue, so
-the cost is the sum of the iterations the targets need, not the batch size times
-the slowest one. The result of a target does not depend on the batch it was
-solved in, nor on ``slots`` (alone, up to rounding: scalar code).
+(``slots``), each iterating one start of one target: a slot whose start ended goes
+on with its target's next start, or takes the next target from the queue, so the
+cost is the sum of the iterations the targets need, not the batch size times the
+slowest one; once the queue is empty, idle slots try the later starts of the
+targets still being solved side by side, so a target that needs many starts does
+not leave the batch waiting on one slot. A target's result is the lowest start
+that converged (after every lower start has ended), else its start with the
+smallest error: the result of trying its starts one after the other. So it does
+not depend on the batch it was solved in, nor on ``slots`` (alone, up to
+rounding: scalar code).
 
 ``status`` says honestly how it ended (``IKStatus``): if no start converged, the
 start with the smallest error is returned, as a LOCAL_MINIMUM if it stalled (the
@@ -65,8 +71,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core import eager_jit
-from ..core.internal import ldl_solve_scalars
+from ..core import damped_step, eager_jit, held_at_bounds, lm_damping
 from ..kinematics import IKStatus, inverse_transform, log_se3, reach_ball
 from ..kinematics.internal import check_rigid_targets, is_rigid_transform
 from . import _spatial as sp
@@ -93,7 +98,9 @@ class RobotIKResult(NamedTuple):
             that is not a rigid transform).
         position_error: ‖p(q) − p*‖ [m].
         rotation_error: rotation angle of R(q)ᵀ R* [rad].
-        iterations: iterations used over all starts tried.
+        iterations: iterations of the starts up to the returned one (all starts when
+            none converged), as if tried one after the other; a later start tried side
+            by side in an idle slot is not counted.
         start: index of the returned start in the order tried (the nearest table
             configurations first, then ``starts``).
     """
@@ -225,25 +232,21 @@ def _nearest_starts(robot, link, targets, count, size, seed):
     return jnp.asarray(q, dtype)[rows]
 
 
-# LM damping: first value, floor, and the value past which a start has stalled
-_LAMBDA0, _LAMBDA_MIN, _LAMBDA_MAX = 1e-3, 1e-12, 1e8
+# the LM damping factor μ past which a start has stalled
+_MU_STALL = 1e8
 # every _CHECK iterations a start must have cut ‖W r‖² by the factor _PROGRESS, or it has stalled
 _CHECK, _PROGRESS = 6, 0.5
-
-
-def _spd_solve(A, b):
-    """A x = b for the small SPD normal matrix of a step (unrolled L D Lᵀ)."""
-    n = b.shape[0]
-    return jnp.stack(ldl_solve_scalars([[A[i, j] for j in range(n)] for i in range(n)], list(b)))
+# up to this many joints the step's normal equations are solved by the unrolled L D Lᵀ
+_UNROLL_MAX = 12
 
 
 class _Slot(NamedTuple):
-    """One target being solved: its index, the start in use and the accepted iterate."""
+    """One start of one target being iterated: the live entry it works for, the start and
+    the accepted iterate."""
 
-    index: jax.Array  # target index (B: an empty slot)
+    live: jax.Array  # index of the live entry (C: an empty slot)
     start: jax.Array  # index of the start in use
     k: jax.Array  # iterations of this start
-    iterations: jax.Array  # iterations over all starts
     q: jax.Array  # accepted iterate (n,)
     r: jax.Array  # its residual (6,)
     J: jax.Array  # its body Jacobian (6, n)
@@ -252,13 +255,18 @@ class _Slot(NamedTuple):
     checkpoint: jax.Array  # ‖r‖² at the last progress check
     candidate: jax.Array  # q to evaluate next (n,)
     fresh: jax.Array  # the candidate is a new start: accept it unconditionally
-    best_q: jax.Array
-    best_dp: jax.Array
-    best_dr: jax.Array
-    best_start: jax.Array
-    best_stalled: jax.Array
-    converged: jax.Array
-    done: jax.Array
+
+
+class _Live(NamedTuple):
+    """The targets being solved (one entry each, as many entries as slots)."""
+
+    target: jax.Array  # target index (B: a free entry)
+    next_start: jax.Array  # the next start to hand out
+    converged: jax.Array  # the lowest start that converged (S: none yet)
+    best_err: jax.Array  # the smallest dp + dr of a start that did not converge
+    best_start: jax.Array  # its start (S: none)
+    row: jax.Array  # (q, dp, dr, stalled) of the start to return
+    iterations: jax.Array  # (S,) iterations of each start that ended
 
 
 class _Problem(NamedTuple):
@@ -280,26 +288,22 @@ def _residual(pb, q, target):
     return r * W, J * W[:, None], jnp.linalg.norm(T[:3, 3] - target[:3, 3])
 
 
-def _empty_slot(n, dtype):
+def _fresh_slot(live, start, q0):
+    """A slot set up to evaluate the start ``q0`` (start ``start`` of live entry ``live``)."""
+    n, dtype = q0.shape[0], q0.dtype
     z = lambda *s: jnp.zeros(s, dtype)
     i0 = jnp.int32(0)
     return _Slot(
-        i0, i0, i0, i0, z(n), z(6), z(6, n), z(), z(), z(), z(n), jnp.bool_(True), z(n),
-        jnp.asarray(jnp.inf, dtype), jnp.asarray(jnp.inf, dtype), i0, jnp.bool_(False),
-        jnp.bool_(False), jnp.bool_(True),
+        live, start, i0, z(n), z(6), z(6, n), z(), z(), z(), q0, jnp.bool_(True)
     )  # fmt: skip
 
 
-def _load(index, first_start):
-    """The slot set up for target ``index`` at its first start."""
-    e = _empty_slot(first_start.shape[0], first_start.dtype)
-    return e._replace(index=index, candidate=first_start, done=jnp.bool_(False))
+def _step(pb, slot, target):
+    """One LM iteration of one slot (evaluate the candidate, accept or not, next candidate).
 
-
-def _step(pb, slot, target, start_of):
-    """One LM iteration of one slot (evaluate the candidate, accept or not, next candidate)."""
+    Returns the slot and whether its start ended, converged or stalled, and the rotation
+    error of the accepted iterate."""
     n = slot.q.shape[0]
-    dtype = slot.q.dtype
     rc, Jc, dpc = _residual(pb, slot.candidate, target)
     accept = slot.fresh | (rc @ rc < slot.r @ slot.r)
     q, r, J, dp = jax.tree_util.tree_map(
@@ -307,18 +311,11 @@ def _step(pb, slot, target, start_of):
         (slot.candidate, rc, Jc, dpc),
         (slot.q, slot.r, slot.J, slot.dp),
     )
-    lam = jnp.where(
-        slot.fresh,
-        _LAMBDA0,
-        jnp.where(accept, jnp.maximum(slot.lam / 3.0, _LAMBDA_MIN), slot.lam * 4.0),
-    ).astype(dtype)
+    lam = lm_damping(slot.lam, accept, law="residual", fresh=slot.fresh)
     dr = jnp.linalg.norm(r[:3]) / pb.length  # the rotation angle of R(q)ᵀR*
     converged = (dp <= pb.position_tol) & (dr <= pb.rotation_tol)
-    g = J.T @ r
-    held = ((q <= pb.lo) & (g < 0)) | ((q >= pb.hi) & (g > 0))
-    Jf = J * ~held[None, :]
-    dq = _spd_solve(Jf.T @ Jf + lam * jnp.eye(n, dtype=dtype), Jf.T @ r)
-    q_new = q + dq
+    held = held_at_bounds(q, J.T @ r, pb.lo, pb.hi)
+    q_new = q + damped_step(J, r, lam, law="residual", held=held, unroll=n <= _UNROLL_MAX)
     q_new = jnp.where(
         pb.wrap & (q_new > pb.hi),
         q_new - 2 * jnp.pi,
@@ -329,23 +326,13 @@ def _step(pb, slot, target, start_of):
     e2 = r @ r
     check = k % _CHECK == 0
     slow = check & (k > 0) & (e2 > _PROGRESS * slot.checkpoint)
-    stalled = (lam > _LAMBDA_MAX) | ~(jnp.max(jnp.abs(q_new - q)) >= 1e-15) | slow
+    stalled = (lam > _MU_STALL) | ~(jnp.max(jnp.abs(q_new - q)) >= 1e-15) | slow
     end = converged | stalled | (k >= pb.max_iters)
-    err = dp + dr
-    better = end & (converged | (err < slot.best_dp + slot.best_dr))
-    best = jax.tree_util.tree_map(
-        lambda a, b: jnp.where(better, a, b),
-        (q, dp, dr, slot.start, stalled & ~converged),
-        (slot.best_q, slot.best_dp, slot.best_dr, slot.best_start, slot.best_stalled),
-    )
-    restart = end & ~converged
-    start = slot.start + restart.astype(jnp.int32)
-    nxt, exhausted = start_of(slot.index, start)
-    return _Slot(
-        slot.index, start, k, slot.iterations + 1, q, r, J, dp, lam,
-        jnp.where(check, e2, slot.checkpoint), jnp.where(restart, nxt, q_new), restart,
-        *best, converged, converged | (restart & exhausted),
+    new = _Slot(
+        slot.live, slot.start, k, q, r, J, dp, lam,
+        jnp.where(check, e2, slot.checkpoint), q_new, jnp.bool_(False),
     )  # fmt: skip
+    return new, end, converged, stalled & ~converged, dr
 
 
 def _select(mask, a, b):
@@ -354,51 +341,139 @@ def _select(mask, a, b):
     )
 
 
-def _run_slots(pb, targets, start_of, slots):
-    """Solve every target through ``slots`` slots fed from a queue (see the module docstring).
+def _first(mask, size):
+    """Indices of the first ``size`` True entries of ``mask`` (padded with len(mask)), and
+    how many there are (at most ``size``)."""
+    idx = jnp.nonzero(mask, size=size, fill_value=mask.shape[0])[0].astype(jnp.int32)
+    return idx, jnp.minimum(jnp.sum(mask), size).astype(jnp.int32)
+
+
+def _run_slots(pb, targets, start_of, n_starts, slots):
+    """Solve every target through ``slots`` slots (see the module docstring).
+
+    Each slot iterates one start of one target. A target's starts are handed out in
+    order; the target ends when a start has converged and every lower start has ended
+    (it returns the lowest start that converged), or when every start has ended (it
+    returns the one with the smallest error, the lowest start on a tie). So its result
+    is that of trying its starts one after the other, whatever the scheduling: a slot
+    whose start ended continues its target with the next start; free slots take new
+    targets from the queue and, once it is empty, the next starts of targets still
+    being solved (side by side; a start above one that converged is dropped). The
+    iterations reported are those of the starts up to the returned one (all starts
+    when none converged), as if tried one after the other.
 
     Returns the per-target best q, dp, dr, start, stalled flag, converged flag and
     iteration count."""
-    B, n = targets.shape[0], pb.lo.shape[0]
+    B, n, S = targets.shape[0], pb.lo.shape[0], n_starts
+    C = min(slots, B)
     dtype = targets.dtype
-    # one row per target, (q, dp, dr, start, stalled, converged, iterations): a single
-    # scatter per iteration
+    i32 = lambda x: jnp.asarray(x, jnp.int32)
+    ar = jnp.arange(C, dtype=jnp.int32)
+    vstep = jax.vmap(lambda s, T: _step(pb, s, T))
+    vfresh = jax.vmap(lambda live, t, s: _fresh_slot(live, s, start_of(t, s)))
+    # one row per target, (q, dp, dr, start, stalled, converged, iterations)
     out = jnp.zeros((B, n + 6), dtype)
-    vstep = jax.vmap(lambda s, T: _step(pb, s, T, start_of))
-    vload = jax.vmap(lambda i: _load(i, start_of(i, jnp.int32(0))[0]))
+
+    def assign(sl, lv, nxt):
+        """Free slots take: (A) the next start of a live target with no slot running,
+        (B) new targets from the queue, (C) once it is empty, further starts of live
+        targets, side by side."""
+        free = sl.live >= C
+        rank = i32(jnp.cumsum(free) - 1)
+        limit = jnp.minimum(lv.converged, S)
+        running = jnp.zeros(C, jnp.int32).at[jnp.where(free, C, sl.live)].add(1, mode="drop")
+        # (A)
+        want, m1 = _first((lv.target < B) & (lv.next_start < limit) & (running == 0), C)
+        a = free & (rank < m1)
+        a_live = want[jnp.clip(rank, 0, C - 1)]
+        # (B)
+        empty, m_empty = _first(lv.target >= B, C)
+        r2 = rank - m1
+        b = free & (r2 >= 0) & (r2 < m_empty) & (nxt + r2 < B)
+        b_live = empty[jnp.clip(r2, 0, C - 1)]
+        count_b = i32(jnp.sum(b))
+        new_target = jnp.where(b, nxt + r2, B)
+        lv = lv._replace(
+            target=lv.target.at[jnp.where(b, b_live, C)].set(new_target, mode="drop"),
+            next_start=lv.next_start.at[jnp.where(b, b_live, C)].set(0, mode="drop"),
+        )
+        nxt = nxt + count_b
+        live = jnp.where(a, a_live, jnp.where(b, b_live, C))
+        start = jnp.where(a | b, lv.next_start[jnp.clip(live, 0, C - 1)], 0)
+        lv = lv._replace(next_start=lv.next_start.at[live].add(1, mode="drop"))
+        # (C)
+        limit = jnp.minimum(lv.converged, S)
+        spec, m3 = _first((lv.target < B) & (lv.next_start < limit), C)
+        r3 = r2 - count_b
+        c_live = spec[jnp.clip(r3 % jnp.maximum(m3, 1), 0, C - 1)]
+        c_start = lv.next_start[jnp.clip(c_live, 0, C - 1)] + r3 // jnp.maximum(m3, 1)
+        c = free & ~a & ~b & (r3 >= 0) & (m3 > 0) & (nxt >= B)
+        c = c & (c_start < limit[jnp.clip(c_live, 0, C - 1)])
+        lv = lv._replace(
+            next_start=lv.next_start.at[jnp.where(c, c_live, C)].max(c_start + 1, mode="drop")
+        )
+        live = jnp.where(c, c_live, live)
+        start = jnp.where(c, c_start, start)
+        took = a | b | c
+        t = lv.target[jnp.clip(live, 0, C - 1)]
+        loaded = vfresh(i32(jnp.where(took, live, C)), jnp.minimum(t, B - 1), start)
+        return _select(took, loaded, sl), lv, nxt
 
     def advance(carry):
-        sl, nxt, out = carry
-        active = sl.index < B
-        new = vstep(sl, targets[jnp.minimum(sl.index, B - 1)])
+        sl, lv, nxt, out = carry
+        active = sl.live < C
+        li = jnp.clip(sl.live, 0, C - 1)
+        new, end, conv, stalled, dr = vstep(sl, targets[jnp.minimum(lv.target[li], B - 1)])
         sl = _select(active, new, sl)
-        finished = active & sl.done
-        w = jnp.where(finished, sl.index, B)
-        extra = (
-            sl.best_dp,
-            sl.best_dr,
-            sl.best_start,
-            sl.best_stalled,
-            sl.converged,
-            sl.iterations,
+        end, conv = active & end, active & end & conv
+        ended = jnp.where(end, sl.live, C)
+        iters = lv.iterations.at[ended, sl.start].set(sl.k + 1, mode="drop")
+        # a converged start: the lowest one wins
+        conv_new = lv.converged.at[jnp.where(conv, sl.live, C)].min(sl.start, mode="drop")
+        win_c = conv & (sl.start == conv_new[li]) & (sl.start < lv.converged[li])
+        # a start that did not converge: the smallest error wins, then the lowest start
+        err = sl.dp + dr
+        nc = end & ~conv
+        be, bs = lv.best_err[li], lv.best_start[li]
+        beats = nc & ((err < be) | ((err == be) & (sl.start < bs)))
+        be_new = lv.best_err.at[jnp.where(beats, sl.live, C)].min(err, mode="drop")
+        tie = beats & (err == be_new[li])
+        bs_base = jnp.where(be_new < lv.best_err, S, lv.best_start)
+        bs_new = bs_base.at[jnp.where(tie, sl.live, C)].min(sl.start, mode="drop")
+        win_n = tie & (sl.start == bs_new[li]) & (conv_new[li] >= S)
+        row = jnp.concatenate([sl.q, jnp.stack([sl.dp, dr, stalled.astype(dtype)], 1)], 1)
+        rows = lv.row.at[jnp.where(win_c | win_n, sl.live, C)].set(row, mode="drop")
+        # slots whose start ended, or that run a start above one that converged, are freed
+        running = active & ~end & (sl.start < conv_new[li])
+        sl = sl._replace(live=jnp.where(running, sl.live, C).astype(jnp.int32))
+        rl = jnp.where(running, sl.live, C)
+        low = jnp.full(C, S, jnp.int32).at[rl].min(sl.start, mode="drop")
+        count = jnp.zeros(C, jnp.int32).at[rl].add(1, mode="drop")
+        finished = (lv.target < B) & (
+            ((conv_new < S) & (low > conv_new)) | ((lv.next_start >= S) & (count == 0))
         )
-        row = jnp.concatenate([sl.best_q, jnp.stack([x.astype(dtype) for x in extra], 1)], 1)
-        out = out.at[w].set(row, mode="drop")
-        # finished slots take the next targets of the queue, in order
-        rank = jnp.cumsum(finished).astype(jnp.int32) - 1
-        take = finished & (nxt + rank < B)
-        loaded = vload(jnp.where(take, nxt + rank, 0).astype(jnp.int32))
-        sl = _select(take, loaded, sl)
-        sl = sl._replace(index=jnp.where(finished & ~take, B, sl.index).astype(jnp.int32))
-        return sl, (nxt + jnp.sum(finished)).astype(jnp.int32), out
+        converged = conv_new < S
+        start = jnp.where(converged, conv_new, jnp.where(bs_new < S, bs_new, 0))
+        used = jnp.sum(
+            jnp.where(~converged[:, None] | (jnp.arange(S) <= start[:, None]), iters, 0), 1
+        )
+        extra = jnp.stack([start, converged, used], 1).astype(dtype)
+        res = jnp.concatenate([rows[:, : n + 2], extra[:, :1], rows[:, n + 2 :], extra[:, 1:]], 1)
+        out = out.at[jnp.where(finished, lv.target, B)].set(res, mode="drop")
+        lv = _select(
+            finished, blank, _Live(lv.target, lv.next_start, conv_new, be_new, bs_new, rows, iters)
+        )
+        sl, lv, nxt = assign(sl, lv, nxt)
+        return sl, lv, nxt, out
 
-    C = min(slots, B)
-
-    def busy(carry):
-        return jnp.any(carry[0].index < B)
-
-    carry = (vload(jnp.arange(C, dtype=jnp.int32)), jnp.int32(C), out)
-    out = jax.lax.while_loop(busy, advance, carry)[2]
+    blank = _Live(
+        jnp.full(C, B, jnp.int32), jnp.zeros(C, jnp.int32), jnp.full(C, S, jnp.int32),
+        jnp.full(C, jnp.inf, dtype), jnp.full(C, S, jnp.int32), jnp.zeros((C, n + 3), dtype),
+        jnp.zeros((C, S), jnp.int32),
+    )  # fmt: skip
+    empty = jax.vmap(lambda i: _fresh_slot(C, jnp.int32(0), jnp.zeros(n, dtype)))(ar)
+    sl, lv, nxt = assign(empty, blank, jnp.int32(0))
+    out = jax.lax.while_loop(lambda c: jnp.any(c[0].live < C), advance, (sl, lv, nxt, out))[3]
     q, (dp, dr, start, stalled, converged, iterations) = out[:, :n], out[:, n:].T
     as_int = lambda x: jnp.round(x).astype(jnp.int32)
     return q, dp, dr, as_int(start), stalled > 0.5, converged > 0.5, as_int(iterations)
@@ -420,9 +495,11 @@ def _solve_batch(pb, targets, nearest_q, shared, slots):
             q = jnp.where(
                 s < K, nearest_q[i, jnp.clip(s, 0, K - 1)], shared[jnp.clip(s - K, 0, S - 1)]
             )
-        return q, s >= K + S
+        return q
 
-    q, dp, dr, start, stalled, converged, iterations = _run_slots(pb, targets, start_of, slots)
+    q, dp, dr, start, stalled, converged, iterations = _run_slots(
+        pb, targets, start_of, K + S, slots
+    )
     centre, radius = link_reach_ball(pb.robot, pb.link)
     gap = jnp.linalg.norm(targets[:, :3, 3] - jnp.asarray(centre, targets.dtype), axis=1)
     out_of_reach = gap > radius + pb.position_tol
@@ -453,7 +530,7 @@ def solve_ik(
     max_iters: int = 30,
     position_tol: float = 1e-10,
     rotation_tol: float = 1e-10,
-    slots: int = 64,
+    slots: int = 128,
     seed: int = 0,
 ) -> RobotIKResult:
     """Joint coordinates that put ``link`` at the pose ``target`` (see module docstring).

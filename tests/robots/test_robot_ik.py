@@ -102,12 +102,17 @@ def rr_hat(twist):
 
 
 def test_result_does_not_depend_on_the_batch_or_the_slots(ur5):
+    """One slot tries each target's starts one after the other; with more slots than
+    targets, idle slots try later starts side by side: the same results."""
     _, T = _targets(ur5, "tool0", 12, seed=5)
-    wide = rr.solve_ik(ur5, T, "tool0", slots=12)
-    narrow = rr.solve_ik(ur5, T, "tool0", slots=3)
-    alone = [rr.solve_ik(ur5, T[i], "tool0") for i in (0, 7)]
-    for field in ("q", "status", "iterations", "start"):
+    T = jnp.concatenate([T, jnp.eye(4)[None].at[:, :3, 3].set(2.0)])  # out of reach: every start
+    wide = rr.solve_ik(ur5, T, "tool0", slots=40, n_starts=7)
+    narrow = rr.solve_ik(ur5, T, "tool0", slots=1, n_starts=7)
+    assert np.any(np.asarray(narrow.start[:12]) > 0)  # some target needed a later start
+    assert int(narrow.status[12]) == IKStatus.UNREACHABLE
+    for field in ("q", "status", "iterations", "start", "position_error"):
         np.testing.assert_array_equal(getattr(wide, field), getattr(narrow, field))
+    alone = [rr.solve_ik(ur5, T[i], "tool0", n_starts=7) for i in (0, 7)]
     for k, i in enumerate((0, 7)):
         # alone, the same iterations compile to scalar code: equal up to rounding
         np.testing.assert_allclose(wide.q[i], alone[k].q, rtol=0, atol=1e-12)
