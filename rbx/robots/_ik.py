@@ -4,29 +4,37 @@ For a target pose T* of a link, each start runs Levenberg–Marquardt on the
 weighted body-frame pose error
 
     r(q) = W log(T(q)⁻¹ T*) ∈ ℝ⁶  (rows (ω, v)),  W = diag(ℓ, ℓ, ℓ, 1, 1, 1),
-    step  Δq = (J̃ᵀ J̃ + λ 𝟙)⁻¹ J̃ᵀ r,  J̃ = W J_b
+    step  Δq = (J̃ᵀ J̃ + λ 𝟙)⁻¹ J̃ᵀ r,  J̃ = W J_b,  λ = μ‖r‖² + 10⁻¹²
 
-(J_b the link's body Jacobian; ℓ [m] the link's workspace length,
-:func:`workspace_length`, so a radian of rotation error weighs as much as ℓ metres
-of position error). A step is accepted only if ‖r‖ decreases; λ shrinks
-threefold after a success and grows fourfold after a failure. After a step, a
+(J_b the link's body Jacobian, which differs from the exact −∂r/∂q = J_l(r)⁻¹ J_b
+by O(‖r‖) and so keeps the quadratic convergence; ℓ [m] the link's workspace
+length, :func:`workspace_length`, so a radian of rotation error weighs as much as
+ℓ metres of position error): rbx's one Levenberg–Marquardt step,
+:func:`rbx.core.damped_step` with the residual law. A step is accepted only if
+‖r‖ decreases; μ follows :func:`rbx.core.lm_damping`. After a step, a
 coordinate whose limits span at least 2π and that turns revolute joints only (by
 whole multiples) wraps by ∓2π when it leaves them (the same pose); every other one
 is clipped to its limits. Joints at a limit that the gradient J̃ᵀr pushes outward
-are held for that step (their columns dropped, an active set), so clipping them
-does not spoil the step of the others. The damping λ makes every step the
-regularised least-squares one, so redundant arms (n > 6) need no special case.
-Convergence is judged on the pose itself: ‖p(q) − p*‖ ≤ ``position_tol`` [m]
-and the rotation angle of R(q)ᵀR* ≤ ``rotation_tol`` [rad].
+are held for that step (their columns dropped, an active set,
+:func:`rbx.core.held_at_bounds`), so clipping them does not spoil the step of the
+others. The damping makes every step the regularised least-squares one, so
+redundant arms (n > 6) need no special case. Convergence is judged on the pose
+itself: ‖p(q) − p*‖ ≤ ``position_tol`` [m] and the rotation angle of R(q)ᵀR* ≤
+``rotation_tol`` [rad].
+
+Several links are solved together by stacking their rows, each link's scaled by its
+weight w_l; a link's target may ask for its pose (the six rows above), its position
+only (r = p* − p(q), J = R J_b,v, exact) or its orientation only (r = ℓ log(R(q)ᵀR*),
+J = ℓ J_b,ω), and converges on what it asks.
 
 Starts are tried in turn until one converges. A start ends after ``max_iters``
-iterations or when it stalls: λ beyond 1e8, a step that no longer moves q, or less
+iterations or when it stalls: μ beyond 1e8, a step that no longer moves q, or less
 than a halving of ‖r‖² over 6 iterations (the mark of a start stuck at a joint
 limit, where most failed starts end). The order: first the ``nearest``
 configurations of a table of random ones within the limits (``table_size``, drawn
-once per robot and link) whose link poses are nearest the target in
-d = ‖p − p*‖² + ℓ² ‖R − R*‖²_F, then the shared ``starts`` (by default the middle
-of the limits, then uniform within them).
+once per robot) whose link poses are nearest the target in
+d = Σ_l w_l² (‖p − p*‖² + ℓ² ‖R − R*‖²_F) (the terms each link asks for), then the
+shared ``starts`` (by default the middle of the limits, then uniform within them).
 
 A batch of targets runs in one ``lax.while_loop`` over a fixed number of slots
 (``slots``), each iterating one start of one target: a slot whose start ended goes
@@ -43,7 +51,7 @@ rounding: scalar code).
 ``status`` says honestly how it ended (``IKStatus``): if no start converged, the
 start with the smallest error is returned, as a LOCAL_MINIMUM if it stalled (the
 target may still be reachable) or MAX_ITERS if it ran out of iterations; UNREACHABLE
-is reported only when the target position lies outside a ball that contains the
+is reported only when a target position lies outside a ball that contains its
 link's position for every configuration within the limits
 (:func:`rbx.kinematics.reach_ball` of the link's chain), so it is proven out of
 reach; a target or start that is not finite is INVALID_INPUT, and so is a target
@@ -52,8 +60,9 @@ max(1e-6, 1000 ε), det R > 0): a concrete one raises ``ValueError`` naming its
 batch index and what is wrong, a traced one (under ``jit``/``vmap``) gets the status.
 
 The solution's derivative with respect to the target is defined by the
-implicit-function theorem at T(q*) = T*: J_b(q*) dq = vee(T*⁻¹ dT*), solved in the
-least-squares, minimum-norm sense over the joints that are not at a limit. That
+implicit-function theorem at T(q*) = T*: J_b(q*) dq = vee(T*⁻¹ dT*) (for several
+links, the stacked rows of what each asks, weighted), solved in the least-squares,
+minimum-norm sense over the joints that are not at a limit. That
 equation holds only where the solve converged: for a target with any other status
 the derivative of ``q`` is NaN, in forward and in reverse mode (whatever a loss does
 with that target's ``q``), so that a gradient through a failed solve cannot pass
@@ -72,7 +81,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core import damped_step, eager_jit, held_at_bounds, lm_damping
-from ..kinematics import IKStatus, inverse_transform, log_se3, reach_ball
+from ..kinematics import IKStatus, inverse_transform, log_se3, log_so3, reach_ball
 from ..kinematics.internal import check_rigid_targets, is_rigid_transform
 from . import _spatial as sp
 from ._kinematics import (
@@ -93,11 +102,12 @@ class RobotIKResult(NamedTuple):
         q: joint coordinates, shape ``(n,)``.
         status: :class:`rbx.kinematics.IKStatus` (int32): CONVERGED, MAX_ITERS,
             LOCAL_MINIMUM (stalled at a stationary point above tolerance),
-            UNREACHABLE (outside the link's reach ball, proven out of reach) or
+            UNREACHABLE (outside a link's reach ball, proven out of reach) or
             INVALID_INPUT (a non-finite target or start, or, under ``jit``, a target
             that is not a rigid transform).
-        position_error: ‖p(q) − p*‖ [m].
-        rotation_error: rotation angle of R(q)ᵀ R* [rad].
+        position_error: ‖p(q) − p*‖ [m] (with several links: one per link, ``(L,)``,
+            whatever each target asks).
+        rotation_error: rotation angle of R(q)ᵀ R* [rad] (likewise).
         iterations: iterations of the starts up to the returned one (all starts when
             none converged), as if tried one after the other; a later start tried side
             by side in an idle slot is not counted.
@@ -111,14 +121,6 @@ class RobotIKResult(NamedTuple):
     rotation_error: jax.Array
     iterations: jax.Array
     start: jax.Array
-
-
-def _pose_and_jacobian(robot, q, link):
-    R, p, axis = body_frames(robot, q)
-    S = screw_axes(robot, p, axis, q)
-    T = _pose_matrix(*_link_pose_tuples(robot, R, p, link), q.dtype)
-    J = _jacobian_matrix(robot, R, p, S, link, "space", q.dtype)
-    return T, sp.body_jacobian(J, T[:3, :3], T[:3, 3])
 
 
 @functools.lru_cache(maxsize=64)
@@ -206,17 +208,31 @@ def workspace_length(robot: Robot, link) -> float:
     return 0.5 * spread if spread > 1e-9 else 1.0
 
 
-def _nearest_starts(robot, link, targets, count, size, seed):
-    """The ``count`` table configurations whose link poses are nearest each target,
-    d = ‖p − p*‖² + ℓ² ‖R − R*‖²_F, shape ``(B, count, n)``."""
-    q, T = _seed_table(robot, link, size, seed)
-    w = workspace_length(robot, link) ** 2
-    dtype = targets.dtype
-    feat = np.concatenate([T[:, :3, 3], np.sqrt(w) * T[:, :3, :3].reshape(-1, 9)], 1)
+def _pose_features(T, kind, ell, w):
+    """The entries of a link pose ``(…, 4, 4)`` compared by the start table:
+    w (p, ℓR) for a pose, w p for a position, w ℓR for an orientation ``(…, 12 | 3 | 9)``."""
+    p, R = T[..., :3, 3], ell * T[..., :3, :3].reshape(T.shape[:-2] + (9,))
+    parts = {"pose": [p, R], "position": [p], "orientation": [R]}[kind]
+    return w * (
+        np.concatenate(parts, -1) if isinstance(T, np.ndarray) else jnp.concatenate(parts, -1)
+    )
+
+
+def _nearest_starts(pb, targets, count, size, seed):
+    """The ``count`` table configurations whose link poses are nearest each target
+    ``(B, L, 4, 4)``, d = Σ_l w_l² (‖p_l − p_l*‖² + ℓ_l² ‖R_l − R_l*‖²_F) over what each
+    link's target asks, shape ``(B, count, n)``."""
+    robot, dtype = pb.robot, targets.dtype
+    q = _seed_table(robot, pb.links[0], size, seed)[0]  # the same q for every link
+    parts = zip(pb.links, pb.kinds, pb.lengths, pb.weights, strict=True)
+    feat = np.concatenate(
+        [_pose_features(_seed_table(robot, x, size, seed)[1], *rest) for x, *rest in parts], 1
+    )
     norms, feat = jnp.asarray(np.sum(feat**2, 1), dtype), jnp.asarray(feat.T, dtype)
 
-    def picks(chunk):  # (c, 4, 4) → (c, count) table rows; chunks keep d in cache
-        tf = jnp.concatenate([chunk[:, :3, 3], np.sqrt(w) * chunk[:, :3, :3].reshape(-1, 9)], 1)
+    def picks(chunk):  # (c, L, 4, 4) → (c, count) table rows; chunks keep d in cache
+        parts = zip(pb.kinds, pb.lengths, pb.weights, strict=True)
+        tf = jnp.concatenate([_pose_features(chunk[:, l], *r) for l, r in enumerate(parts)], 1)
         d = norms[None, :] - 2.0 * tf @ feat
         d = jnp.where(jnp.isnan(d), jnp.inf, d)
         cols, out = jnp.arange(d.shape[1]), []
@@ -227,8 +243,9 @@ def _nearest_starts(robot, link, targets, count, size, seed):
 
     B, c = targets.shape[0], min(256, targets.shape[0])
     pad = -B % c
-    padded = jnp.concatenate([targets, jnp.broadcast_to(targets[-1:], (pad, 4, 4))])
-    rows = jax.lax.map(picks, padded.reshape(-1, c, 4, 4)).reshape(-1, count)[:B]
+    padded = jnp.concatenate([targets, jnp.broadcast_to(targets[-1:], (pad,) + targets.shape[1:])])
+    chunks = padded.reshape((-1, c) + targets.shape[1:])
+    rows = jax.lax.map(picks, chunks).reshape(-1, count)[:B]
     return jnp.asarray(q, dtype)[rows]
 
 
@@ -248,9 +265,10 @@ class _Slot(NamedTuple):
     start: jax.Array  # index of the start in use
     k: jax.Array  # iterations of this start
     q: jax.Array  # accepted iterate (n,)
-    r: jax.Array  # its residual (6,)
-    J: jax.Array  # its body Jacobian (6, n)
-    dp: jax.Array
+    r: jax.Array  # its residual (m,)
+    J: jax.Array  # its Jacobian (m, n)
+    dp: jax.Array  # its position errors (L,)
+    dr: jax.Array  # its rotation errors (L,)
     lam: jax.Array
     checkpoint: jax.Array  # ‖r‖² at the last progress check
     candidate: jax.Array  # q to evaluate next (n,)
@@ -265,55 +283,91 @@ class _Live(NamedTuple):
     converged: jax.Array  # the lowest start that converged (S: none yet)
     best_err: jax.Array  # the smallest dp + dr of a start that did not converge
     best_start: jax.Array  # its start (S: none)
-    row: jax.Array  # (q, dp, dr, stalled) of the start to return
+    row: jax.Array  # (q, dp (L,), dr (L,), stalled) of the start to return
     iterations: jax.Array  # (S,) iterations of each start that ended
 
 
 class _Problem(NamedTuple):
     robot: Robot
-    link: int
+    links: tuple  # link indices (L,)
+    kinds: tuple  # "pose", "position" or "orientation" per link
+    weights: tuple  # residual weight per link
     lo: jax.Array
     hi: jax.Array
     wrap: jax.Array
-    length: float  # ℓ [m]: the rotation rows of r and J_b are scaled by it
+    lengths: tuple  # ℓ [m] per link: its rotation rows are scaled by it
     max_iters: int
     position_tol: float
     rotation_tol: float
 
 
-def _residual(pb, q, target):
-    T, J = _pose_and_jacobian(pb.robot, q, pb.link)
-    r = log_se3(inverse_transform(T) @ target)
-    W = jnp.concatenate([jnp.full(3, pb.length, r.dtype), jnp.ones(3, r.dtype)])
-    return r * W, J * W[:, None], jnp.linalg.norm(T[:3, 3] - target[:3, 3])
+_ROWS = {"pose": 6, "position": 3, "orientation": 3}
 
 
-def _fresh_slot(live, start, q0):
+def _residual(pb, q, targets):
+    """(r ``(m,)``, J ``(m, n)`` with J ≈ −∂r/∂q, position errors ``(L,)`` [m], rotation
+    errors ``(L,)`` [rad]) of the stacked link residuals (module docstring) at q for the
+    targets ``(L, 4, 4)``."""
+    robot, dtype = pb.robot, q.dtype
+    R, p, axis = body_frames(robot, q)
+    S = screw_axes(robot, p, axis, q)
+    rs, Js, dps, drs = [], [], [], []
+    for l, (link, kind) in enumerate(zip(pb.links, pb.kinds, strict=True)):
+        T = _pose_matrix(*_link_pose_tuples(robot, R, p, link), dtype)
+        Jb = sp.body_jacobian(
+            _jacobian_matrix(robot, R, p, S, link, "space", dtype), T[:3, :3], T[:3, 3]
+        )
+        Tt, ell, w = targets[l], pb.lengths[l], pb.weights[l]
+        dps.append(jnp.linalg.norm(T[:3, 3] - Tt[:3, 3]))
+        if kind == "pose":
+            r = log_se3(inverse_transform(T) @ Tt)
+            W = jnp.concatenate([jnp.full(3, ell, dtype), jnp.ones(3, dtype)])
+            rs.append(w * W * r), Js.append((w * W)[:, None] * Jb)
+            drs.append(jnp.linalg.norm(r[:3]))
+        elif kind == "position":  # r = p* − p, ṗ = R v_b: J = R J_b,v exactly
+            rs.append(w * (Tt[:3, 3] - T[:3, 3])), Js.append(w * (T[:3, :3] @ Jb[3:]))
+            drs.append(jnp.linalg.norm(log_so3(T[:3, :3].T @ Tt[:3, :3])))
+        else:  # orientation: r = ℓ log(Rᵀ R*)
+            omega = log_so3(T[:3, :3].T @ Tt[:3, :3])
+            rs.append(w * ell * omega), Js.append(w * ell * Jb[:3])
+            drs.append(jnp.linalg.norm(omega))
+    return jnp.concatenate(rs), jnp.concatenate(Js), jnp.stack(dps), jnp.stack(drs)
+
+
+def _fresh_slot(live, start, q0, m, L):
     """A slot set up to evaluate the start ``q0`` (start ``start`` of live entry ``live``)."""
     n, dtype = q0.shape[0], q0.dtype
     z = lambda *s: jnp.zeros(s, dtype)
     i0 = jnp.int32(0)
     return _Slot(
-        live, start, i0, z(n), z(6), z(6, n), z(), z(), z(), q0, jnp.bool_(True)
+        live, start, i0, z(n), z(m), z(m, n), z(L), z(L), z(), z(), q0, jnp.bool_(True)
     )  # fmt: skip
+
+
+def _converged(pb, dp, dr):
+    """Whether every link is within the tolerances of what its target asks."""
+    ok = [
+        ((dp[l] <= pb.position_tol) | (kind == "orientation"))
+        & ((dr[l] <= pb.rotation_tol) | (kind == "position"))
+        for l, kind in enumerate(pb.kinds)
+    ]
+    return jnp.all(jnp.stack(ok))
 
 
 def _step(pb, slot, target):
     """One LM iteration of one slot (evaluate the candidate, accept or not, next candidate).
 
-    Returns the slot and whether its start ended, converged or stalled, and the rotation
-    error of the accepted iterate."""
+    Returns the slot and whether its start ended, converged or stalled."""
     n = slot.q.shape[0]
-    rc, Jc, dpc = _residual(pb, slot.candidate, target)
+    rc, Jc, dpc, drc = _residual(pb, slot.candidate, target)
     accept = slot.fresh | (rc @ rc < slot.r @ slot.r)
-    q, r, J, dp = jax.tree_util.tree_map(
+    q, r, J, dp, dr = jax.tree_util.tree_map(
         lambda a, b: jnp.where(accept, a, b),
-        (slot.candidate, rc, Jc, dpc),
-        (slot.q, slot.r, slot.J, slot.dp),
+        (slot.candidate, rc, Jc, dpc, drc),
+        (slot.q, slot.r, slot.J, slot.dp, slot.dr),
     )
     lam = lm_damping(slot.lam, accept, law="residual", fresh=slot.fresh)
-    dr = jnp.linalg.norm(r[:3]) / pb.length  # the rotation angle of R(q)ᵀR*
-    converged = (dp <= pb.position_tol) & (dr <= pb.rotation_tol)
+    converged = _converged(pb, dp, dr)
     held = held_at_bounds(q, J.T @ r, pb.lo, pb.hi)
     q_new = q + damped_step(J, r, lam, law="residual", held=held, unroll=n <= _UNROLL_MAX)
     q_new = jnp.where(
@@ -329,10 +383,10 @@ def _step(pb, slot, target):
     stalled = (lam > _MU_STALL) | ~(jnp.max(jnp.abs(q_new - q)) >= 1e-15) | slow
     end = converged | stalled | (k >= pb.max_iters)
     new = _Slot(
-        slot.live, slot.start, k, q, r, J, dp, lam,
+        slot.live, slot.start, k, q, r, J, dp, dr, lam,
         jnp.where(check, e2, slot.checkpoint), q_new, jnp.bool_(False),
     )  # fmt: skip
-    return new, end, converged, stalled & ~converged, dr
+    return new, end, converged, stalled & ~converged
 
 
 def _select(mask, a, b):
@@ -365,14 +419,16 @@ def _run_slots(pb, targets, start_of, n_starts, slots):
     Returns the per-target best q, dp, dr, start, stalled flag, converged flag and
     iteration count."""
     B, n, S = targets.shape[0], pb.lo.shape[0], n_starts
+    L = len(pb.links)
+    m = sum(_ROWS[k] for k in pb.kinds)
     C = min(slots, B)
     dtype = targets.dtype
     i32 = lambda x: jnp.asarray(x, jnp.int32)
     ar = jnp.arange(C, dtype=jnp.int32)
     vstep = jax.vmap(lambda s, T: _step(pb, s, T))
-    vfresh = jax.vmap(lambda live, t, s: _fresh_slot(live, s, start_of(t, s)))
-    # one row per target, (q, dp, dr, start, stalled, converged, iterations)
-    out = jnp.zeros((B, n + 6), dtype)
+    vfresh = jax.vmap(lambda live, t, s: _fresh_slot(live, s, start_of(t, s), m, L))
+    # one row per target: (q, dp (L,), dr (L,), stalled, start, converged, iterations)
+    out = jnp.zeros((B, n + 2 * L + 4), dtype)
 
     def assign(sl, lv, nxt):
         """Free slots take: (A) the next start of a live target with no slot running,
@@ -423,7 +479,7 @@ def _run_slots(pb, targets, start_of, n_starts, slots):
         sl, lv, nxt, out = carry
         active = sl.live < C
         li = jnp.clip(sl.live, 0, C - 1)
-        new, end, conv, stalled, dr = vstep(sl, targets[jnp.minimum(lv.target[li], B - 1)])
+        new, end, conv, stalled = vstep(sl, targets[jnp.minimum(lv.target[li], B - 1)])
         sl = _select(active, new, sl)
         end, conv = active & end, active & end & conv
         ended = jnp.where(end, sl.live, C)
@@ -432,7 +488,7 @@ def _run_slots(pb, targets, start_of, n_starts, slots):
         conv_new = lv.converged.at[jnp.where(conv, sl.live, C)].min(sl.start, mode="drop")
         win_c = conv & (sl.start == conv_new[li]) & (sl.start < lv.converged[li])
         # a start that did not converge: the smallest error wins, then the lowest start
-        err = sl.dp + dr
+        err = jnp.sum(sl.dp, 1) + jnp.sum(sl.dr, 1)
         nc = end & ~conv
         be, bs = lv.best_err[li], lv.best_start[li]
         beats = nc & ((err < be) | ((err == be) & (sl.start < bs)))
@@ -441,7 +497,7 @@ def _run_slots(pb, targets, start_of, n_starts, slots):
         bs_base = jnp.where(be_new < lv.best_err, S, lv.best_start)
         bs_new = bs_base.at[jnp.where(tie, sl.live, C)].min(sl.start, mode="drop")
         win_n = tie & (sl.start == bs_new[li]) & (conv_new[li] >= S)
-        row = jnp.concatenate([sl.q, jnp.stack([sl.dp, dr, stalled.astype(dtype)], 1)], 1)
+        row = jnp.concatenate([sl.q, sl.dp, sl.dr, stalled.astype(dtype)[:, None]], 1)
         rows = lv.row.at[jnp.where(win_c | win_n, sl.live, C)].set(row, mode="drop")
         # slots whose start ended, or that run a start above one that converged, are freed
         running = active & ~end & (sl.start < conv_new[li])
@@ -458,7 +514,7 @@ def _run_slots(pb, targets, start_of, n_starts, slots):
             jnp.where(~converged[:, None] | (jnp.arange(S) <= start[:, None]), iters, 0), 1
         )
         extra = jnp.stack([start, converged, used], 1).astype(dtype)
-        res = jnp.concatenate([rows[:, : n + 2], extra[:, :1], rows[:, n + 2 :], extra[:, 1:]], 1)
+        res = jnp.concatenate([rows, extra], 1)
         out = out.at[jnp.where(finished, lv.target, B)].set(res, mode="drop")
         lv = _select(
             finished, blank, _Live(lv.target, lv.next_start, conv_new, be_new, bs_new, rows, iters)
@@ -468,20 +524,21 @@ def _run_slots(pb, targets, start_of, n_starts, slots):
 
     blank = _Live(
         jnp.full(C, B, jnp.int32), jnp.zeros(C, jnp.int32), jnp.full(C, S, jnp.int32),
-        jnp.full(C, jnp.inf, dtype), jnp.full(C, S, jnp.int32), jnp.zeros((C, n + 3), dtype),
-        jnp.zeros((C, S), jnp.int32),
+        jnp.full(C, jnp.inf, dtype), jnp.full(C, S, jnp.int32),
+        jnp.zeros((C, n + 2 * L + 1), dtype), jnp.zeros((C, S), jnp.int32),
     )  # fmt: skip
-    empty = jax.vmap(lambda i: _fresh_slot(C, jnp.int32(0), jnp.zeros(n, dtype)))(ar)
+    empty = jax.vmap(lambda i: _fresh_slot(C, jnp.int32(0), jnp.zeros(n, dtype), m, L))(ar)
     sl, lv, nxt = assign(empty, blank, jnp.int32(0))
     out = jax.lax.while_loop(lambda c: jnp.any(c[0].live < C), advance, (sl, lv, nxt, out))[3]
-    q, (dp, dr, start, stalled, converged, iterations) = out[:, :n], out[:, n:].T
+    q, dp, dr = out[:, :n], out[:, n : n + L], out[:, n + L : n + 2 * L]
+    stalled, start, converged, iterations = out[:, n + 2 * L :].T
     as_int = lambda x: jnp.round(x).astype(jnp.int32)
     return q, dp, dr, as_int(start), stalled > 0.5, converged > 0.5, as_int(iterations)
 
 
 def _solve_batch(pb, targets, nearest_q, shared, slots):
-    """Multi-start LM for a batch of targets ``(B, 4, 4)``; starts: ``nearest_q`` ``(B, K, n)``
-    per target, then ``shared`` ``(S, n)``."""
+    """Multi-start LM for a batch of targets ``(B, L, 4, 4)``; starts: ``nearest_q``
+    ``(B, K, n)`` per target, then ``shared`` ``(S, n)``."""
     B = targets.shape[0]
     K, S = nearest_q.shape[1], shared.shape[0]
 
@@ -500,11 +557,15 @@ def _solve_batch(pb, targets, nearest_q, shared, slots):
     q, dp, dr, start, stalled, converged, iterations = _run_slots(
         pb, targets, start_of, K + S, slots
     )
-    centre, radius = link_reach_ball(pb.robot, pb.link)
-    gap = jnp.linalg.norm(targets[:, :3, 3] - jnp.asarray(centre, targets.dtype), axis=1)
-    out_of_reach = gap > radius + pb.position_tol
-    finite = jnp.all(jnp.isfinite(targets), axis=(1, 2)) & jnp.all(jnp.isfinite(q), axis=1)
-    finite = finite & is_rigid_transform(targets)
+    out_of_reach = jnp.zeros(targets.shape[0], bool)
+    for l, (link, kind) in enumerate(zip(pb.links, pb.kinds, strict=True)):
+        if kind == "orientation":
+            continue
+        centre, radius = link_reach_ball(pb.robot, link)
+        gap = jnp.linalg.norm(targets[:, l, :3, 3] - jnp.asarray(centre, targets.dtype), axis=1)
+        out_of_reach = out_of_reach | (gap > radius + pb.position_tol)
+    finite = jnp.all(jnp.isfinite(targets), axis=(1, 2, 3)) & jnp.all(jnp.isfinite(q), axis=1)
+    finite = finite & jnp.all(is_rigid_transform(targets), axis=1)
     status = jnp.where(
         converged,
         IKStatus.CONVERGED,
@@ -518,11 +579,16 @@ def _solve_batch(pb, targets, nearest_q, shared, slots):
     return RobotIKResult(q, status, dp, dr, iterations, start)
 
 
+KINDS = ("pose", "position", "orientation")
+
+
 def solve_ik(
     robot: Robot,
     target,
     link,
     *,
+    kind="pose",
+    weights=None,
     starts=None,
     n_starts: int = 63,
     nearest: int | None = None,
@@ -533,39 +599,69 @@ def solve_ik(
     slots: int = 128,
     seed: int = 0,
 ) -> RobotIKResult:
-    """Joint coordinates that put ``link`` at the pose ``target`` (see module docstring).
+    """Joint coordinates that put ``link`` at ``target`` (see module docstring).
 
     Args:
-        target: T* ∈ SE(3), shape ``(4, 4)``, or a batch ``(B, 4, 4)``: RᵀR = I and
-            bottom row [0, 0, 0, 1] within max(1e-6, 1000 ε), det R = +1.
-        link: link name or index.
+        target: T* ∈ SE(3), shape ``(4, 4)``, or a batch ``(B, 4, 4)``; with several
+            links, one per link: ``(L, 4, 4)`` or ``(B, L, 4, 4)``. RᵀR = I and bottom
+            row [0, 0, 0, 1] within max(1e-6, 1000 ε), det R = +1 (a position target
+            reads only T*[:3, 3], an orientation target only T*[:3, :3]).
+        link: link name or index, or a sequence of L of them (solved together).
+        kind: what each link's target asks: ``"pose"``, ``"position"`` or
+            ``"orientation"``; one for all links or a sequence of L.
+        weights: a positive weight per link (default 1 each) multiplying its residual
+            rows (a link's share of the cost ∝ weight²): where the targets cannot all
+            be met, the better-weighted ones are met more closely.
         starts: shared start configurations ``(S, n)``, tried after the nearest table
             configurations (default :func:`default_starts` with ``n_starts`` and ``seed``).
         nearest: how many of the table configurations nearest each target are tried
             first (default 1, or 0 when ``starts`` is given).
-        table_size: configurations in the table (drawn once per robot and link, cached).
+        table_size: configurations in the table (drawn once per robot, cached).
         max_iters: iteration cap per start.
         position_tol, rotation_tol: convergence tolerances [m], [rad].
-        slots: targets iterated side by side in a batch (a throughput setting; the
+        slots: starts iterated side by side in a batch (a throughput setting; the
             result does not depend on it).
 
     Returns:
         :class:`RobotIKResult` (fields with a leading batch axis for a batch of
-        targets). Differentiable with respect to ``target`` (implicit function
-        theorem at the solution): ``jax.jacfwd(lambda T: solve_ik(...).q)``; the
-        derivative is NaN for every target whose status is not CONVERGED.
+        targets; ``position_error`` and ``rotation_error`` with a trailing link axis
+        for a sequence of links). Differentiable with respect to ``target`` (implicit
+        function theorem at the solution): ``jax.jacfwd(lambda T: solve_ik(...).q)``;
+        the derivative is NaN for every target whose status is not CONVERGED.
 
     Raises:
-        ValueError: a bad shape or option, or a concrete finite target that is not a
-            rigid transform (naming its batch index and what is wrong).
+        ValueError: a bad shape, kind, weight or option, or a concrete finite target
+            that is not a rigid transform (naming its batch index and what is wrong).
     """
     require_fixed_base(robot, "rbx.robots.solve_ik")
+    several = isinstance(link, (list, tuple))
+    links = tuple(robot.link_index(x) for x in (link if several else [link]))
+    L = len(links)
+    if L == 0:
+        raise ValueError("link: give at least one link")
+    kinds = tuple(kind) if isinstance(kind, (list, tuple)) else (kind,) * L
+    if len(kinds) != L or any(k not in KINDS for k in kinds):
+        raise ValueError(
+            f"kind must be one of {', '.join(KINDS)} or a sequence of {L} of them, got {kind!r}"
+        )
+    w = np.ones(L) if weights is None else np.asarray(weights, float).reshape(-1)
+    if w.shape != (L,) or not np.all(np.isfinite(w) & (w > 0)):
+        raise ValueError(f"weights must be {L} positive finite numbers, got {weights!r}")
     target = jnp.asarray(target)
-    if target.shape[-2:] != (4, 4) or target.ndim not in (2, 3):
-        raise ValueError(f"target must have shape (4, 4) or (B, 4, 4), got {target.shape}")
+    link_axis = 1 if several else 0
+    if target.shape[-2:] != (4, 4) or target.ndim - link_axis not in (2, 3):
+        want = "(L, 4, 4) or (B, L, 4, 4)" if several else "(4, 4) or (B, 4, 4)"
+        raise ValueError(f"target must have shape {want}, got {target.shape}")
+    if several and target.shape[-3] != L:
+        raise ValueError(f"target has {target.shape[-3]} poses for {L} links: {target.shape}")
     if not jnp.issubdtype(target.dtype, jnp.floating):
         target = target.astype(jnp.result_type(float))
-    check_rigid_targets("solve_ik", "target", target)
+    single = target.ndim - link_axis == 2
+    T = target if several else target[..., None, :, :]
+    T = T[None] if single else T
+    for l in range(L):
+        name = f"target[..., {l}, :, :]" if several else "target"
+        check_rigid_targets("solve_ik", name, T[0, l] if single else T[:, l])
     if nearest is None:
         nearest = 1 if starts is None else 0
     for name, value, low in (
@@ -576,18 +672,18 @@ def solve_ik(
             raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
     if nearest > table_size:
         raise ValueError(f"nearest must be <= table_size ({table_size}), got {nearest}")
-    i = robot.link_index(link)
     if starts is None:
         starts = default_starts(robot, n_starts, seed=seed, dtype=target.dtype)
     starts = jnp.asarray(starts, target.dtype).reshape(-1, robot.n_q)
     if nearest + starts.shape[0] == 0:
         raise ValueError("no starts: give starts, n_starts >= 1 or nearest >= 1")
-    T = target if target.ndim == 3 else target[None]
     res = _solve(
         robot,
         T,
         starts,
-        link=i,
+        links=links,
+        kinds=kinds,
+        weights=tuple(float(x) for x in w),
         nearest=int(nearest),
         table_size=int(table_size),
         seed=int(seed),
@@ -595,15 +691,18 @@ def solve_ik(
         position_tol=float(position_tol),
         rotation_tol=float(rotation_tol),
         slots=int(slots),
-        single=target.ndim == 2,
     )
-    return res
+    if not several:
+        res = res._replace(
+            position_error=res.position_error[:, 0], rotation_error=res.rotation_error[:, 0]
+        )
+    return jax.tree_util.tree_map(lambda x: x[0], res) if single else res
 
 
 @eager_jit(
     static_argnames=(
-        "link", "nearest", "table_size", "seed", "max_iters", "position_tol", "rotation_tol",
-        "slots", "single",
+        "links", "kinds", "weights", "nearest", "table_size", "seed", "max_iters",
+        "position_tol", "rotation_tol", "slots",
     )
 )  # fmt: skip
 def _solve(
@@ -611,7 +710,9 @@ def _solve(
     T,
     starts,
     *,
-    link,
+    links,
+    kinds,
+    weights,
     nearest,
     table_size,
     seed,
@@ -619,24 +720,23 @@ def _solve(
     position_tol,
     rotation_tol,
     slots,
-    single,
 ):
-    """:func:`solve_ik` of a batch ``(B, 4, 4)`` after its checks (``single``: return the
-    one target's result without the batch axis): one executable per robot, link,
-    options, batch size and dtype."""
+    """:func:`solve_ik` of a batch ``(B, L, 4, 4)`` after its checks: one executable per
+    robot, links, kinds, options, batch size and dtype."""
     pb = _Problem(
         robot,
-        link,
+        links,
+        kinds,
+        weights,
         jnp.asarray(robot.limits.lower, T.dtype),
         jnp.asarray(robot.limits.upper, T.dtype),
         jnp.asarray(_wrappable(robot)),
-        workspace_length(robot, link),
+        tuple(workspace_length(robot, x) for x in links),
         max_iters,
         position_tol,
         rotation_tol,
     )
-    res = _differentiable_solve(pb, starts, (nearest, table_size, seed + 7919), slots, T)
-    return jax.tree_util.tree_map(lambda x: x[0], res) if single else res
+    return _differentiable_solve(pb, starts, (nearest, table_size, seed + 7919), slots, T)
 
 
 def _differentiable_solve(pb, starts, table, slots, targets):
@@ -652,7 +752,7 @@ def _differentiable_solve(pb, starts, table, slots, targets):
         lo, hi, wrap, shared = arrays
         p = pb._replace(lo=lo, hi=hi, wrap=wrap)
         if count:
-            near = _nearest_starts(p.robot, p.link, T, count, size, seed)
+            near = _nearest_starts(p, T, count, size, seed)
         else:
             near = jnp.zeros((T.shape[0], 0, lo.shape[0]), T.dtype)
         return _solve_batch(p, T, near, shared, slots)
@@ -664,10 +764,21 @@ def _differentiable_solve(pb, starts, table, slots, targets):
         res = q_of(T, arrays)
 
         def dq_of(q, T, dT):
-            _, J = _pose_and_jacobian(pb.robot, q, pb.link)
+            # at T(q) = T*: J dq = d(target rows), per link (J of the stacked residual)
+            _, J, _, _ = _residual(pb, q, T)
+            rhs = []
+            for l, kind in enumerate(pb.kinds):
+                w, ell = pb.weights[l], pb.lengths[l]
+                twist = _vee_body(inverse_transform(T[l]) @ dT[l])
+                if kind == "pose":
+                    W = jnp.concatenate([jnp.full(3, ell, q.dtype), jnp.ones(3, q.dtype)])
+                    rhs.append(w * W * twist)
+                elif kind == "position":
+                    rhs.append(w * dT[l, :3, 3])
+                else:
+                    rhs.append(w * ell * twist[:3])
             free = (q > lo + 1e-9) & (q < hi - 1e-9)
-            Jf = J * free[None, :]
-            return jnp.linalg.pinv(Jf) @ _vee_body(inverse_transform(T) @ dT)
+            return jnp.linalg.pinv(J * free[None, :]) @ jnp.concatenate(rhs)
 
         zeros = jax.tree_util.tree_map(
             lambda x: (

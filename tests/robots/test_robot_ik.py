@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from _robot_models import SHIPPED
+from _robot_models import SHIPPED, UNSEEN
 
 import rbx.robots as rr
 from rbx.kinematics import IKStatus
@@ -44,6 +44,25 @@ def test_reachable_poses_converge_within_limits(name, link, request):
     T_got = jax.vmap(lambda q: rr.link_pose(robot, robot.params, q, link))(res.q)
     dp = np.linalg.norm(np.asarray(T_got[:, :3, 3] - T[:, :3, 3]), axis=1)
     assert np.all(dp[ok] <= 1e-10)
+    q = np.asarray(res.q)
+    assert np.all(q >= robot.limits.lower - 1e-12) and np.all(q <= robot.limits.upper + 1e-12)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("name", "link"),
+    [("skew_chain", "tool"), ("branched_mimic", "l_finger"), ("chain30", "l29")],
+)
+def test_robots_it_was_not_tuned_on_converge(name, link):
+    """Skewed axes with a prismatic joint mid-chain and a continuous joint (5 coordinates),
+    a mimic joint and a prismatic finger, a 30-joint chain: 1,000 targets each converged
+    in a probe; 48 here, every one, each checked against the forward kinematics."""
+    robot = rr.load_urdf(UNSEEN[name])
+    qs, T = _targets(robot, link, 48, seed=12)
+    res = jax.jit(lambda T: rr.solve_ik(robot, T, link))(T)
+    assert np.all(np.asarray(res.status) == IKStatus.CONVERGED)
+    T_got = jax.vmap(lambda q: rr.link_pose(robot, robot.params, q, link))(res.q)
+    np.testing.assert_allclose(T_got, T, rtol=0, atol=1e-9)
     q = np.asarray(res.q)
     assert np.all(q >= robot.limits.lower - 1e-12) and np.all(q <= robot.limits.upper + 1e-12)
 
