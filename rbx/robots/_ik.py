@@ -80,7 +80,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core import damped_step, eager_jit, held_at_bounds, lm_damping
+from ..core import cholesky_solve, damped_step, eager_jit, held_at_bounds, lm_damping
 from ..kinematics import IKStatus, inverse_transform, log_se3, log_so3, reach_ball
 from ..kinematics.internal import check_rigid_targets, is_rigid_transform
 from . import _spatial as sp
@@ -273,6 +273,12 @@ class _Slot(NamedTuple):
     checkpoint: jax.Array  # ‖r‖² at the last progress check
     candidate: jax.Array  # q to evaluate next (n,)
     fresh: jax.Array  # the candidate is a new start: accept it unconditionally
+    posture: jax.Array  # the targets were met: now moving toward the posture
+    jump: jax.Array  # the candidate follows a posture step: accept it unconditionally
+    kp: jax.Array  # iterations toward the posture
+    q_ok: jax.Array  # the last iterate that met the targets (n,)
+    dp_ok: jax.Array  # its position errors (L,)
+    dr_ok: jax.Array  # its rotation errors (L,)
 
 
 class _Live(NamedTuple):
@@ -299,6 +305,10 @@ class _Problem(NamedTuple):
     max_iters: int
     position_tol: float
     rotation_tol: float
+    rest: jax.Array | None  # the posture q_rest (n,), or None
+    rest_weight: jax.Array | None  # its weights (n,)
+    posture_tol: float
+    posture_iters: int
 
 
 _ROWS = {"pose": 6, "position": 3, "orientation": 3}
@@ -340,7 +350,8 @@ def _fresh_slot(live, start, q0, m, L):
     z = lambda *s: jnp.zeros(s, dtype)
     i0 = jnp.int32(0)
     return _Slot(
-        live, start, i0, z(n), z(m), z(m, n), z(L), z(L), z(), z(), q0, jnp.bool_(True)
+        live, start, i0, z(n), z(m), z(m, n), z(L), z(L), z(), z(), q0, jnp.bool_(True),
+        jnp.bool_(False), jnp.bool_(False), i0, z(n), z(L), z(L),
     )  # fmt: skip
 
 
@@ -355,18 +366,18 @@ def _converged(pb, dp, dr):
 
 
 def _step(pb, slot, target):
-    """One LM iteration of one slot (evaluate the candidate, accept or not, next candidate).
+    """One iteration of one slot (evaluate the candidate, accept or not, next candidate).
 
     Returns the slot and whether its start ended, converged or stalled."""
     n = slot.q.shape[0]
     rc, Jc, dpc, drc = _residual(pb, slot.candidate, target)
-    accept = slot.fresh | (rc @ rc < slot.r @ slot.r)
+    accept = slot.fresh | slot.jump | (rc @ rc < slot.r @ slot.r)
     q, r, J, dp, dr = jax.tree_util.tree_map(
         lambda a, b: jnp.where(accept, a, b),
         (slot.candidate, rc, Jc, dpc, drc),
         (slot.q, slot.r, slot.J, slot.dp, slot.dr),
     )
-    lam = lm_damping(slot.lam, accept, law="residual", fresh=slot.fresh)
+    lam = lm_damping(slot.lam, accept, law="residual", fresh=slot.fresh | slot.jump)
     converged = _converged(pb, dp, dr)
     held = held_at_bounds(q, J.T @ r, pb.lo, pb.hi)
     q_new = q + damped_step(J, r, lam, law="residual", held=held, unroll=n <= _UNROLL_MAX)
@@ -385,8 +396,74 @@ def _step(pb, slot, target):
     new = _Slot(
         slot.live, slot.start, k, q, r, J, dp, dr, lam,
         jnp.where(check, e2, slot.checkpoint), q_new, jnp.bool_(False),
+        slot.posture, jnp.bool_(False), slot.kp, slot.q_ok, slot.dp_ok, slot.dr_ok,
     )  # fmt: skip
-    return new, end, converged, stalled & ~converged
+    if pb.rest is None:
+        return new, end, converged, stalled & ~converged
+    return _posture_step(pb, slot, new, converged, stalled, lam > _MU_STALL, end)
+
+
+def _posture_projection(pb, q, r, J):
+    """The posture iteration's step δ = (J_FᵀJ_F + ε𝟙)⁻¹ (J_Fᵀ r + ε g_F), g = W (q_rest − q),
+    ε = 10⁻⁹ tr(J_FᵀJ_F)/n + 10⁻¹²: the Gauss–Newton correction of the targets plus
+    ε(J_FᵀJ_F + ε𝟙)⁻¹ g, the posture gradient projected onto the null space of J_F (a
+    factor ε/(σ² + ε) on each singular direction of J_F). F: the joints not held at a
+    limit that g pushes outward. Returns (δ, ε(J_FᵀJ_F + ε𝟙)⁻¹ g_F)."""
+    n = q.shape[0]
+    g = pb.rest_weight * (pb.rest - q)
+    free = ~held_at_bounds(q, g, pb.lo, pb.hi)
+    Jf = J * free[None, :]
+    A = Jf.T @ Jf
+    eps = 1e-9 * jnp.trace(A) / n + 1e-12
+    A = A + eps * jnp.eye(n, dtype=A.dtype)
+    null = eps * cholesky_solve(A, g * free)
+    return cholesky_solve(A, Jf.T @ r) + null, null
+
+
+_POSTURE_STEP_MAX = 0.1  # [rad or m]: the largest posture step per joint
+
+
+def _posture_step(pb, slot, new, converged, stalled, damped_out, end):
+    """The slot after one iteration with a posture (see :func:`solve_ik`).
+
+    Until the targets are met, the LM iteration of :func:`_step`. Then, from each
+    iterate that meets them, a posture step (the null-space part of
+    :func:`_posture_projection`, scaled to at most ``_POSTURE_STEP_MAX`` per joint, plus
+    the Gauss–Newton correction), its result accepted unconditionally, then LM
+    iterations until the targets are met again. An iterate that meets the targets with
+    a lower posture cost Σ W (q − q_rest)² than the last one kept is kept; the start
+    ends when the targets are met with a posture step ≤ ``posture_tol``, after
+    ``posture_iters`` such iterations, or when the LM cannot meet the targets again
+    after a posture step (μ beyond its stall value); it returns the iterate kept."""
+    phase = slot.posture | converged
+    cost = lambda q: jnp.sum(pb.rest_weight * (q - pb.rest) ** 2)  # noqa: E731
+    better = converged & (~slot.posture | (cost(new.q) <= cost(slot.q_ok)))
+    keep = lambda a, b: jnp.where(better, a, b)  # noqa: E731
+    q_ok, dp_ok, dr_ok = keep(new.q, slot.q_ok), keep(new.dp, slot.dp_ok), keep(new.dr, slot.dr_ok)
+    delta, null = _posture_projection(pb, new.q, new.r, new.J)
+    size = jnp.max(jnp.abs(null))
+    scaled = null * jnp.minimum(1.0, _POSTURE_STEP_MAX / jnp.maximum(size, 1e-300))
+    kp = jnp.where(slot.posture, slot.kp + 1, 0)
+    settled = converged & (size <= pb.posture_tol)
+    lost = slot.posture & ~converged & damped_out
+    done = phase & (settled | (kp >= pb.posture_iters) | lost)
+    end = jnp.where(phase, done, end)
+    jump = phase & converged
+    candidate = jnp.where(
+        jump, jnp.clip(new.q + delta - null + scaled, pb.lo, pb.hi), new.candidate
+    )
+    out = new._replace(
+        candidate=candidate, posture=phase, jump=jump, kp=kp, q_ok=q_ok, dp_ok=dp_ok,
+        dr_ok=dr_ok,
+    )  # fmt: skip
+    # a start that ends after meeting the targets returns the iterate kept
+    fin = phase & end
+    out = out._replace(
+        q=jnp.where(fin, q_ok, out.q),
+        dp=jnp.where(fin, dp_ok, out.dp),
+        dr=jnp.where(fin, dr_ok, out.dr),
+    )
+    return out, end, phase, stalled & ~phase
 
 
 def _select(mask, a, b):
@@ -589,6 +666,10 @@ def solve_ik(
     *,
     kind="pose",
     weights=None,
+    posture=None,
+    posture_weight=1.0,
+    posture_tol: float = 1e-8,
+    posture_iters: int = 50,
     starts=None,
     n_starts: int = 63,
     nearest: int | None = None,
@@ -612,10 +693,20 @@ def solve_ik(
         weights: a positive weight per link (default 1 each) multiplying its residual
             rows (a link's share of the cost ∝ weight²): where the targets cannot all
             be met, the better-weighted ones are met more closely.
+        posture: q_rest ``(n,)``: of the configurations that meet the targets, move to
+            one nearest q_rest (a redundant arm's null space): after a start has met
+            the targets it iterates δ = (J_FᵀJ_F + ε𝟙)⁻¹(J_Fᵀr + ε W(q_rest − q)), the
+            targets' Gauss–Newton correction plus the posture gradient projected on
+            the null space of J (ε = 10⁻⁹ tr(JᵀJ)/n + 10⁻¹²), until the targets are met
+            with |δ| ≤ ``posture_tol`` [rad or m] or ``posture_iters`` have run, and
+            returns its last iterate that met the targets (a local optimum of the
+            posture within the start's branch of solutions). q_rest is the first start
+            (then the shared ``starts``; ``nearest`` defaults to 0).
+        posture_weight: W, a scalar or ``(n,)`` of non-negative weights per joint.
         starts: shared start configurations ``(S, n)``, tried after the nearest table
             configurations (default :func:`default_starts` with ``n_starts`` and ``seed``).
         nearest: how many of the table configurations nearest each target are tried
-            first (default 1, or 0 when ``starts`` is given).
+            first (default 1, or 0 when ``starts`` or ``posture`` is given).
         table_size: configurations in the table (drawn once per robot, cached).
         max_iters: iteration cap per start.
         position_tol, rotation_tol: convergence tolerances [m], [rad].
@@ -663,10 +754,10 @@ def solve_ik(
         name = f"target[..., {l}, :, :]" if several else "target"
         check_rigid_targets("solve_ik", name, T[0, l] if single else T[:, l])
     if nearest is None:
-        nearest = 1 if starts is None else 0
+        nearest = 1 if starts is None and posture is None else 0
     for name, value, low in (
         ("n_starts", n_starts, 0), ("nearest", nearest, 0), ("table_size", table_size, 1),
-        ("max_iters", max_iters, 1), ("slots", slots, 1),
+        ("max_iters", max_iters, 1), ("slots", slots, 1), ("posture_iters", posture_iters, 1),
     ):  # fmt: skip
         if not isinstance(value, (int, np.integer)) or value < low:
             raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
@@ -675,12 +766,27 @@ def solve_ik(
     if starts is None:
         starts = default_starts(robot, n_starts, seed=seed, dtype=target.dtype)
     starts = jnp.asarray(starts, target.dtype).reshape(-1, robot.n_q)
+    rest = rest_weight = None
+    if posture is not None:
+        rest = jnp.asarray(posture, target.dtype)
+        if rest.shape != (robot.n_q,):
+            raise ValueError(f"posture must have shape ({robot.n_q},), got {rest.shape}")
+        rest_weight = jnp.broadcast_to(jnp.asarray(posture_weight, target.dtype), rest.shape)
+        concrete = not isinstance(rest_weight, jax.core.Tracer)
+        if concrete and not np.all(np.isfinite(rest_weight) & (np.asarray(rest_weight) >= 0)):
+            raise ValueError(f"posture_weight must be >= 0 and finite, got {posture_weight!r}")
+        lo, hi = robot.limits.lower, robot.limits.upper
+        starts = jnp.concatenate([jnp.clip(rest, lo, hi)[None], starts])
+    if not (isinstance(posture_tol, (int, float)) and posture_tol > 0):
+        raise ValueError(f"posture_tol must be a number > 0, got {posture_tol!r}")
     if nearest + starts.shape[0] == 0:
         raise ValueError("no starts: give starts, n_starts >= 1 or nearest >= 1")
     res = _solve(
         robot,
         T,
         starts,
+        rest,
+        rest_weight,
         links=links,
         kinds=kinds,
         weights=tuple(float(x) for x in w),
@@ -691,6 +797,8 @@ def solve_ik(
         position_tol=float(position_tol),
         rotation_tol=float(rotation_tol),
         slots=int(slots),
+        posture_tol=float(posture_tol),
+        posture_iters=int(posture_iters),
     )
     if not several:
         res = res._replace(
@@ -702,13 +810,15 @@ def solve_ik(
 @eager_jit(
     static_argnames=(
         "links", "kinds", "weights", "nearest", "table_size", "seed", "max_iters",
-        "position_tol", "rotation_tol", "slots",
+        "position_tol", "rotation_tol", "slots", "posture_tol", "posture_iters",
     )
 )  # fmt: skip
 def _solve(
     robot,
     T,
     starts,
+    rest,
+    rest_weight,
     *,
     links,
     kinds,
@@ -720,6 +830,8 @@ def _solve(
     position_tol,
     rotation_tol,
     slots,
+    posture_tol,
+    posture_iters,
 ):
     """:func:`solve_ik` of a batch ``(B, L, 4, 4)`` after its checks: one executable per
     robot, links, kinds, options, batch size and dtype."""
@@ -735,6 +847,10 @@ def _solve(
         max_iters,
         position_tol,
         rotation_tol,
+        rest,
+        rest_weight,
+        posture_tol,
+        posture_iters,
     )
     return _differentiable_solve(pb, starts, (nearest, table_size, seed + 7919), slots, T)
 
@@ -749,8 +865,8 @@ def _differentiable_solve(pb, starts, table, slots, targets):
 
     @jax.custom_jvp
     def q_of(T, arrays):
-        lo, hi, wrap, shared = arrays
-        p = pb._replace(lo=lo, hi=hi, wrap=wrap)
+        lo, hi, wrap, shared, rest, rest_weight = arrays
+        p = pb._replace(lo=lo, hi=hi, wrap=wrap, rest=rest, rest_weight=rest_weight)
         if count:
             near = _nearest_starts(p, T, count, size, seed)
         else:
@@ -760,12 +876,13 @@ def _differentiable_solve(pb, starts, table, slots, targets):
     @q_of.defjvp
     def q_of_jvp(primals, tangents):
         (T, arrays), (dT, _) = primals, tangents
-        lo, hi = arrays[0], arrays[1]
+        lo, hi, wrap, _, rest, rest_weight = arrays
+        p = pb._replace(lo=lo, hi=hi, wrap=wrap, rest=rest, rest_weight=rest_weight)
         res = q_of(T, arrays)
 
         def dq_of(q, T, dT):
             # at T(q) = T*: J dq = d(target rows), per link (J of the stacked residual)
-            _, J, _, _ = _residual(pb, q, T)
+            _, J, _, _ = _residual(p, q, T)
             rhs = []
             for l, kind in enumerate(pb.kinds):
                 w, ell = pb.weights[l], pb.lengths[l]
@@ -778,7 +895,17 @@ def _differentiable_solve(pb, starts, table, slots, targets):
                 else:
                     rhs.append(w * ell * twist[:3])
             free = (q > lo + 1e-9) & (q < hi - 1e-9)
-            return jnp.linalg.pinv(J * free[None, :]) @ jnp.concatenate(rhs)
+            rhs = jnp.concatenate(rhs)
+            if p.rest is not None:
+                # and the posture's stationarity N(q) = ε(JᵀJ + ε𝟙)⁻¹ W (q_rest − q) = 0,
+                # which does not depend on T*: ∂N/∂q dq = 0
+                def null(q_):
+                    r_, J_, _, _ = _residual(p, q_, T)
+                    return _posture_projection(p, q_, r_, J_)[1]
+
+                J = jnp.concatenate([J, jax.jacfwd(null)(q)])
+                rhs = jnp.concatenate([rhs, jnp.zeros(q.shape, q.dtype)])
+            return jnp.linalg.pinv(J * free[None, :]) @ rhs
 
         zeros = jax.tree_util.tree_map(
             lambda x: (
@@ -794,7 +921,7 @@ def _differentiable_solve(pb, starts, table, slots, targets):
         mask = jnp.where(ok, 1.0, jnp.nan).astype(res.q.dtype)
         return res, zeros._replace(q=mask * jax.vmap(dq_of)(res.q, T, dT))
 
-    return q_of(targets, (pb.lo, pb.hi, pb.wrap, starts))
+    return q_of(targets, (pb.lo, pb.hi, pb.wrap, starts, pb.rest, pb.rest_weight))
 
 
 def _vee_body(X):

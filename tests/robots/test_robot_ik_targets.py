@@ -143,3 +143,43 @@ def test_bad_targets_name_the_argument(ur5, kwargs, match):
     kwargs = {"target": np.tile(np.eye(4), (2, 1, 1)), **kwargs}
     with pytest.raises(ValueError, match=match):
         rr.solve_ik(ur5, **kwargs)
+
+
+@pytest.mark.slow
+def test_posture_moves_a_redundant_arm_toward_q_rest_and_keeps_the_targets(panda_arm):
+    """From the same start, the posture run keeps meeting the targets and never ends with a
+    higher posture cost than the plain solve (it starts from that solution); at most
+    targets it ends stationary, the posture gradient orthogonal to the self-motion
+    (W (q_rest − q) ⟂ null(J)); its implicit derivative matches re-solves."""
+    link = "panda_hand_tcp"
+    _, T = _poses(panda_arm, [link], 16, seed=3)
+    T = T[:, 0]
+    rest = jnp.asarray(0.5 * (panda_arm.limits.lower + panda_arm.limits.upper))
+    # the posture's starts: q_rest, then the default ones
+    starts = jnp.concatenate([rest[None], rr.default_starts(panda_arm, 63)])
+    plain = jax.jit(lambda T_: rr.solve_ik(panda_arm, T_, link, starts=starts))(T)
+    solve = lambda T_: rr.solve_ik(  # noqa: E731
+        panda_arm, T_, link, posture=rest, posture_tol=1e-12, posture_iters=400
+    )
+    res = jax.jit(solve)(T)
+    assert np.all(np.asarray(res.status) == IKStatus.CONVERGED)
+    dp, dr = _errors(panda_arm, res.q, [link], T[:, None])
+    assert dp.max() <= 1e-10 and dr.max() <= 1e-10
+    cost = lambda q: np.sum((np.asarray(q) - np.asarray(rest)) ** 2, axis=1)  # noqa: E731
+    assert np.all(cost(res.q) <= cost(plain.q) + 1e-12)
+    assert np.mean(cost(res.q)) < 0.9 * np.mean(cost(plain.q))
+    J = jax.vmap(lambda q_: rr.link_jacobian(panda_arm, panda_arm.params, q_, link, frame="body"))(
+        res.q
+    )
+    null = np.linalg.svd(np.asarray(J))[2][:, -1]  # (B, n): the self-motion direction
+    stationary = np.abs(np.einsum("bn,bn->b", null, np.asarray(rest - res.q))) <= 1e-8
+    assert stationary.mean() >= 0.5
+    i = int(np.argmax(stationary))
+    twist = jnp.array([0.1, -0.2, 0.3, 0.02, 0.01, -0.03])
+    d = jax.jvp(lambda T_: solve(T_).q, (T[i],), (T[i] @ hat(twist),))[1]
+    eps = 1e-4
+    fd = (
+        solve(T[i] @ jax.scipy.linalg.expm(eps * hat(twist))).q
+        - solve(T[i] @ jax.scipy.linalg.expm(-eps * hat(twist))).q
+    ) / (2 * eps)
+    np.testing.assert_allclose(d, fd, atol=1e-6)
