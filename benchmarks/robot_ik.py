@@ -33,6 +33,11 @@ Contenders (each peer is skipped, by name, when it cannot be imported):
   ilimit 30 iterations per search, slimit 100 searches from random starts, joint limits
   enforced, method "chan") and tight (tol 5e-19, i.e. ‖e‖ ≤ 1e-9; other settings the
   same). Over ``--peer-sample`` targets (default: all), extrapolated.
+- Pinocchio: the damped-least-squares loop of its inverse-kinematics example, the one
+  users copy (``pin.log(oMf⁻¹ oMdes)``, ``J = −Jlog6(iMd⁻¹) J_frame``,
+  ``v = −Jᵀ(JJᵀ + 1e-12 𝟙)⁻¹ e``, ``q ← integrate(q, 0.1 v)``, ≤ 1000 iterations),
+  per target from Python, from the middle of the limits, one start, the limits
+  ignored (as in the example); stopped at ‖e‖ ≤ 1e-10. Over ``--peer-sample`` targets.
 
 The last two columns are rbx's throughput on one device and on every device over the
 row's. Success is judged the same way for every solver: q within the limits (1e-12 slack) and
@@ -243,6 +248,52 @@ def rtb_contenders(text, link, targets, sample):
     return out, robot
 
 
+def pin_contender(robot, text, link, targets, sample):
+    try:
+        import pinocchio as pin
+    except ImportError as e:
+        print(f"  skipped: Pinocchio ({e}; pip install -e .[test])")
+        return {}
+    model = pin.buildModelFromXML(stripped_urdf(text, joint_tags=("dynamics",)))
+    data = model.createData()
+    fid = model.getFrameId(link)
+    if model.nq != robot.n_q:
+        print(f"  skipped: Pinocchio (nq {model.nq} != {robot.n_q})")
+        return {}
+    # rbx coordinate k is Pinocchio's q[at[k]]
+    at = np.array([model.joints[model.getJointId(name)].idx_q for name in robot.joint_names])
+    q0 = np.empty(model.nq)
+    q0[at] = 0.5 * (robot.limits.lower + robot.limits.upper)
+    eps, it_max, dt, damp = 1e-10, 1000, 1e-1, 1e-12
+    q_out = np.empty((len(sample), robot.n_q))
+    ok = np.empty(len(sample), bool)
+    t0 = time.perf_counter()
+    for k, i in enumerate(sample):
+        oMdes = pin.SE3(targets[i][:3, :3], targets[i][:3, 3])
+        q = q0.copy()
+        for _ in range(it_max):
+            pin.framesForwardKinematics(model, data, q)
+            iMd = data.oMf[fid].actInv(oMdes)
+            err = pin.log(iMd).vector
+            if np.linalg.norm(err) < eps:
+                break
+            J = pin.computeFrameJacobian(model, data, q, fid)
+            J = -pin.Jlog6(iMd.inverse()) @ J
+            v = -J.T @ np.linalg.solve(J @ J.T + damp * np.eye(6), err)
+            q = pin.integrate(model, q, v * dt)
+        q_out[k], ok[k] = q[at], np.linalg.norm(err) < eps
+    dt_all = time.perf_counter() - t0
+    label = (
+        f"Pinocchio DLS example loop (damp 1e-12, step 0.1, <=1000 iters, 1 start, limits "
+        f"ignored, per-call loop over {len(sample)})"
+    )
+    return {
+        label: dict(
+            q=q_out, first=None, steady=dt_all * len(targets) / len(sample), own=float(ok.mean())
+        )
+    }
+
+
 def bench_robot(label, text, link, args):
     robot = rr.load_urdf(text)
     n, N = robot.n_q, args.targets
@@ -263,6 +314,7 @@ def bench_robot(label, text, link, args):
     sample = np.arange(N) if args.peer_sample is None else np.arange(min(args.peer_sample, N))
     rtb_res, rtb_robot = rtb_contenders(text, link, targets, sample)
     results.update(rtb_res)
+    results.update(pin_contender(robot, text, link, targets, sample))
     if rtb_robot is not None:  # the peer's model against the URDF
         Tq = np.stack([rtb_robot.fkine(q, end=link).A for q in q_star[:100]])
         print(f"  roboticstoolbox FK vs URDF (100 q*): {np.abs(Tq - targets[:100]).max():.1e}")

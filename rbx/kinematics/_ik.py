@@ -40,6 +40,7 @@ from ._lie import (
     jacobian_body,
     left_jacobian_inverse_se3,
     log_se3,
+    log_so3,
     point_position,
 )
 from ._reach import _safe_norm, check_rigid_targets, is_rigid_transform, reach_ball
@@ -70,20 +71,31 @@ class IKStatus(enum.IntEnum):
 
 
 class IKResult(NamedTuple):
-    """Result of one IK solve.
+    """Result of one IK solve: of :func:`ik_dls` and of :func:`rbx.robots.solve_ik`
+    (batched: each field with a leading batch axis).
 
     Attributes:
         q: joint coordinates, shape ``(n,)``.
         status: :class:`IKStatus` value, int32 scalar.
-        error: final residual norm: ‖p* − p(q)‖ [m] for position targets,
-            ‖log(T(q)⁻¹ T*)‖ (ω and v stacked) for pose targets.
-        iterations: residual/Jacobian evaluations used over all starts, int32 scalar.
+        error: the norm of the solver's residual at q: ‖p* − p(q)‖ [m] for
+            position targets, ‖log(T(q)⁻¹ T*)‖ (ω and v stacked) for pose targets
+            (:func:`ik_dls`); the weighted stacked residual of
+            :func:`rbx.robots.solve_ik`.
+        iterations: residual/Jacobian evaluations used over the starts, int32 scalar.
+        position_error: ‖p(q) − p*‖ [m] (:func:`rbx.robots.solve_ik` with several
+            links: one per link).
+        rotation_error: the rotation angle of R(q)ᵀR* [rad] (NaN for a position
+            target of :func:`ik_dls`, which has no R*).
+        start: index of the returned start in the order tried, int32 scalar.
     """
 
     q: jax.Array
     status: jax.Array
     error: jax.Array
     iterations: jax.Array
+    position_error: jax.Array
+    rotation_error: jax.Array
+    start: jax.Array
 
 
 def _fk_and_space_jacobian(screws, M_home, q):
@@ -434,22 +446,32 @@ def _solve_dls(residuals, diff, rest, pose, restarts):
         return first | (again & (k > 0))
 
     def body(c):
-        s, k = c
+        s, k, start = c
         active = needs_start(s, k)
         seed = jnp.where(k == 0, q_start, _restart_seed(key, k - 1, q0, lower, upper))
         t = solve(seed, active)
         better = active & ((t.status == IKStatus.CONVERGED) | (t.err < s.err))
         it = s.it + jnp.where(active, t.it, 0)
         s = jax.tree_util.tree_map(lambda a, b: jnp.where(better, a, b), t, s)
-        return s._replace(it=it), k + 1
+        return s._replace(it=it), k + 1, jnp.where(better, k, start)
 
-    best, _ = jax.lax.while_loop(lambda c: needs_start(*c), body, (none, 0))
+    best, _, start = jax.lax.while_loop(
+        lambda c: needs_start(c[0], c[1]), body, (none, 0, jnp.int32(0))
+    )
     stationary = (best.status == _STATIONARY) & ~invalid
     status = jnp.where(best.status == _STATIONARY, IKStatus.LOCAL_MINIMUM, best.status)
     status = jnp.where(out_of_reach & (status != IKStatus.CONVERGED), IKStatus.UNREACHABLE, status)
     status = jnp.where(invalid, IKStatus.INVALID_INPUT, status).astype(jnp.int32)
     err = jnp.where(invalid, jnp.nan, best.err)
-    return IKResult(best.q, status, err, best.it), stationary
+    T = fk_space(screws, M_home, best.q)
+    if pose:
+        dp = _safe_norm(T[:3, 3] - target[:3, 3])
+        dr = _safe_norm(log_so3(_mm(T[:3, :3].T, target[:3, :3])))
+    else:
+        dp, dr = err, jnp.asarray(jnp.nan, dtype)
+    dp, dr = jnp.where(invalid, jnp.nan, dp), jnp.where(invalid, jnp.nan, dr)
+    result = IKResult(best.q, status, err, best.it, dp, dr, start.astype(jnp.int32))
+    return result, stationary
 
 
 _STATIONARY = 5  # internal: a start that stopped at a stationary point
@@ -584,6 +606,9 @@ def ik_dls_batch(screws, M_home, targets, q0, *, batch_size=32, **options):
         return IKResult(
             jnp.zeros((0, n), q0.dtype),
             jnp.zeros((0,), jnp.int32),
+            jnp.zeros((0,), q0.dtype),
+            jnp.zeros((0,), jnp.int32),
+            jnp.zeros((0,), q0.dtype),
             jnp.zeros((0,), q0.dtype),
             jnp.zeros((0,), jnp.int32),
         )

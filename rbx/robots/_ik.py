@@ -81,7 +81,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core import cholesky_solve, damped_step, eager_jit, held_at_bounds, lm_damping
-from ..kinematics import IKStatus, inverse_transform, log_se3, log_so3, reach_ball
+from ..kinematics import IKResult, IKStatus, inverse_transform, log_se3, log_so3, reach_ball
 from ..kinematics.internal import check_rigid_targets, is_rigid_transform
 from . import _spatial as sp
 from ._kinematics import (
@@ -94,33 +94,18 @@ from ._kinematics import (
 )
 from ._model import PRISMATIC, Robot, require_fixed_base
 
-
-class RobotIKResult(NamedTuple):
-    """Outcome of :func:`solve_ik` for one target (batch with ``jax.vmap`` or pass many targets).
-
-    Attributes:
-        q: joint coordinates, shape ``(n,)``.
-        status: :class:`rbx.kinematics.IKStatus` (int32): CONVERGED, MAX_ITERS,
-            LOCAL_MINIMUM (stalled at a stationary point above tolerance),
-            UNREACHABLE (outside a link's reach ball, proven out of reach) or
-            INVALID_INPUT (a non-finite target or start, or, under ``jit``, a target
-            that is not a rigid transform).
-        position_error: ‖p(q) − p*‖ [m] (with several links: one per link, ``(L,)``,
-            whatever each target asks).
-        rotation_error: rotation angle of R(q)ᵀ R* [rad] (likewise).
-        iterations: iterations of the starts up to the returned one (all starts when
-            none converged), as if tried one after the other; a later start tried side
-            by side in an idle slot is not counted.
-        start: index of the returned start in the order tried (the nearest table
-            configurations first, then ``starts``).
-    """
-
-    q: jax.Array
-    status: jax.Array
-    position_error: jax.Array
-    rotation_error: jax.Array
-    iterations: jax.Array
-    start: jax.Array
+RobotIKResult = IKResult
+"""The result of :func:`solve_ik`: :class:`rbx.kinematics.IKResult` (the one result type of
+pose IK in rbx). ``error`` is the norm of the weighted stacked residual;
+``position_error`` and ``rotation_error`` are per target (and per link for a
+sequence of links); ``iterations`` counts the starts up to the returned one (all
+starts when none converged), as if tried one after the other; a later start tried
+side by side in an idle slot is not counted; ``start`` indexes the order tried (the
+nearest table configurations first, then ``starts``). Statuses: CONVERGED,
+MAX_ITERS, LOCAL_MINIMUM (stalled at a stationary point above tolerance),
+UNREACHABLE (outside a link's reach ball, proven out of reach) or INVALID_INPUT (a
+non-finite target or start, or, under ``jit``, a target that is not a rigid
+transform)."""
 
 
 @functools.lru_cache(maxsize=64)
@@ -289,7 +274,7 @@ class _Live(NamedTuple):
     converged: jax.Array  # the lowest start that converged (S: none yet)
     best_err: jax.Array  # the smallest dp + dr of a start that did not converge
     best_start: jax.Array  # its start (S: none)
-    row: jax.Array  # (q, dp (L,), dr (L,), stalled) of the start to return
+    row: jax.Array  # (q, dp (L,), dr (L,), ‖r‖, stalled) of the start to return
     iterations: jax.Array  # (S,) iterations of each start that ended
 
 
@@ -493,8 +478,8 @@ def _run_slots(pb, targets, start_of, n_starts, slots):
     iterations reported are those of the starts up to the returned one (all starts
     when none converged), as if tried one after the other.
 
-    Returns the per-target best q, dp, dr, start, stalled flag, converged flag and
-    iteration count."""
+    Returns the per-target best q, dp, dr, ‖r‖, start, stalled flag, converged flag
+    and iteration count."""
     B, n, S = targets.shape[0], pb.lo.shape[0], n_starts
     L = len(pb.links)
     m = sum(_ROWS[k] for k in pb.kinds)
@@ -504,8 +489,8 @@ def _run_slots(pb, targets, start_of, n_starts, slots):
     ar = jnp.arange(C, dtype=jnp.int32)
     vstep = jax.vmap(lambda s, T: _step(pb, s, T))
     vfresh = jax.vmap(lambda live, t, s: _fresh_slot(live, s, start_of(t, s), m, L))
-    # one row per target: (q, dp (L,), dr (L,), stalled, start, converged, iterations)
-    out = jnp.zeros((B, n + 2 * L + 4), dtype)
+    # one row per target: (q, dp (L,), dr (L,), ‖r‖, stalled, start, converged, iterations)
+    out = jnp.zeros((B, n + 2 * L + 5), dtype)
 
     def assign(sl, lv, nxt):
         """Free slots take: (A) the next start of a live target with no slot running,
@@ -574,7 +559,8 @@ def _run_slots(pb, targets, start_of, n_starts, slots):
         bs_base = jnp.where(be_new < lv.best_err, S, lv.best_start)
         bs_new = bs_base.at[jnp.where(tie, sl.live, C)].min(sl.start, mode="drop")
         win_n = tie & (sl.start == bs_new[li]) & (conv_new[li] >= S)
-        row = jnp.concatenate([sl.q, sl.dp, sl.dr, stalled.astype(dtype)[:, None]], 1)
+        norm = jnp.linalg.norm(sl.r, axis=1)
+        row = jnp.concatenate([sl.q, sl.dp, sl.dr, jnp.stack([norm, stalled.astype(dtype)], 1)], 1)
         rows = lv.row.at[jnp.where(win_c | win_n, sl.live, C)].set(row, mode="drop")
         # slots whose start ended, or that run a start above one that converged, are freed
         running = active & ~end & (sl.start < conv_new[li])
@@ -602,15 +588,15 @@ def _run_slots(pb, targets, start_of, n_starts, slots):
     blank = _Live(
         jnp.full(C, B, jnp.int32), jnp.zeros(C, jnp.int32), jnp.full(C, S, jnp.int32),
         jnp.full(C, jnp.inf, dtype), jnp.full(C, S, jnp.int32),
-        jnp.zeros((C, n + 2 * L + 1), dtype), jnp.zeros((C, S), jnp.int32),
+        jnp.zeros((C, n + 2 * L + 2), dtype), jnp.zeros((C, S), jnp.int32),
     )  # fmt: skip
     empty = jax.vmap(lambda i: _fresh_slot(C, jnp.int32(0), jnp.zeros(n, dtype), m, L))(ar)
     sl, lv, nxt = assign(empty, blank, jnp.int32(0))
     out = jax.lax.while_loop(lambda c: jnp.any(c[0].live < C), advance, (sl, lv, nxt, out))[3]
     q, dp, dr = out[:, :n], out[:, n : n + L], out[:, n + L : n + 2 * L]
-    stalled, start, converged, iterations = out[:, n + 2 * L :].T
+    norm, stalled, start, converged, iterations = out[:, n + 2 * L :].T
     as_int = lambda x: jnp.round(x).astype(jnp.int32)
-    return q, dp, dr, as_int(start), stalled > 0.5, converged > 0.5, as_int(iterations)
+    return q, dp, dr, norm, as_int(start), stalled > 0.5, converged > 0.5, as_int(iterations)
 
 
 def _solve_batch(pb, targets, nearest_q, shared, slots):
@@ -631,7 +617,7 @@ def _solve_batch(pb, targets, nearest_q, shared, slots):
             )
         return q
 
-    q, dp, dr, start, stalled, converged, iterations = _run_slots(
+    q, dp, dr, norm, start, stalled, converged, iterations = _run_slots(
         pb, targets, start_of, K + S, slots
     )
     out_of_reach = jnp.zeros(targets.shape[0], bool)
@@ -653,7 +639,7 @@ def _solve_batch(pb, targets, nearest_q, shared, slots):
         ),
     )
     status = jnp.where(finite, status, IKStatus.INVALID_INPUT).astype(jnp.int32)
-    return RobotIKResult(q, status, dp, dr, iterations, start)
+    return IKResult(q, status, norm, iterations, dp, dr, start)
 
 
 KINDS = ("pose", "position", "orientation")

@@ -50,6 +50,8 @@ def test_leg_batch_converges_within_limits():
     err = np.linalg.norm(np.asarray(jax.vmap(leg.fk)(q)) - P, axis=1)
     assert np.all(err[status == 0] <= 1e-10)
     np.testing.assert_allclose(np.asarray(res.error)[status == 0], err[status == 0], atol=1e-15)
+    np.testing.assert_array_equal(res.position_error, res.error)  # a point: the same distance
+    assert np.all(np.isnan(np.asarray(res.rotation_error)))  # no rotation asked
     assert np.all((q >= LO) & (q <= HI))
     assert np.asarray(res.iterations).max() <= 30
     # FK(IK(x)) = x and, within these limits, IK is unique: it matches the analytic solution
@@ -153,6 +155,15 @@ def test_ur5_pose_ik_against_ikinspace():
     assert np.all(np.asarray(res.status) == rbx.kinematics.IKStatus.CONVERGED)
     T_got = np.asarray(jax.vmap(lambda q: screw.fk_space(UR5_SCREWS, UR5_HOME, q))(res.q))
     np.testing.assert_allclose(T_got, T, atol=1e-9)
+    # the pose errors of the one IK result type, against scipy's matrix logarithm
+    dp = np.linalg.norm(T_got[:, :3, 3] - T[:, :3, 3], axis=1)
+    dr = [
+        np.linalg.norm(scipy.linalg.logm(a[:3, :3].T @ b[:3, :3])) / np.sqrt(2)
+        for a, b in zip(T_got, T, strict=True)
+    ]
+    np.testing.assert_allclose(res.position_error, dp, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(res.rotation_error, dr, rtol=0, atol=1e-13)
+    assert np.all(np.asarray(res.start) == 0)  # no restarts: the first start
     n_mr = 0
     for i in range(len(Qt)):
         q_mr, ok = mr.IKinSpace(UR5_SCREWS.T, UR5_HOME, T[i], Q0s[i], 1e-10, 1e-10)

@@ -40,6 +40,7 @@ def test_reachable_poses_converge_within_limits(name, link, request):
     assert ok.sum() >= 199
     assert float(jnp.max(jnp.where(ok, res.position_error, 0))) <= 1e-10
     assert float(jnp.max(jnp.where(ok, res.rotation_error, 0))) <= 1e-10
+    assert float(jnp.max(jnp.where(ok, res.error, 0))) <= 1e-9  # the weighted residual
     # the status is honest: the pose of the returned q really is that close
     T_got = jax.vmap(lambda q: rr.link_pose(robot, robot.params, q, link))(res.q)
     dp = np.linalg.norm(np.asarray(T_got[:, :3, 3] - T[:, :3, 3]), axis=1)
