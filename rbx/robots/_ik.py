@@ -194,13 +194,11 @@ def workspace_length(robot: Robot, link) -> float:
 
 
 def _pose_features(T, kind, ell, w):
-    """The entries of a link pose ``(…, 4, 4)`` compared by the start table:
+    """The entries of link poses ``(…, 4, 4)`` compared by the start table:
     w (p, ℓR) for a pose, w p for a position, w ℓR for an orientation ``(…, 12 | 3 | 9)``."""
     p, R = T[..., :3, 3], ell * T[..., :3, :3].reshape(T.shape[:-2] + (9,))
     parts = {"pose": [p, R], "position": [p], "orientation": [R]}[kind]
-    return w * (
-        np.concatenate(parts, -1) if isinstance(T, np.ndarray) else jnp.concatenate(parts, -1)
-    )
+    return w * jnp.concatenate(parts, -1)
 
 
 def _nearest_starts(pb, targets, count, size, seed):
@@ -209,15 +207,22 @@ def _nearest_starts(pb, targets, count, size, seed):
     link's target asks, shape ``(B, count, n)``."""
     robot, dtype = pb.robot, targets.dtype
     q = _seed_table(robot, pb.links[0], size, seed)[0]  # the same q for every link
-    parts = zip(pb.links, pb.kinds, pb.lengths, pb.weights, strict=True)
-    feat = np.concatenate(
-        [_pose_features(_seed_table(robot, x, size, seed)[1], *rest) for x, *rest in parts], 1
+    links = list(enumerate(zip(pb.links, pb.kinds, pb.lengths, strict=True)))
+    feat = jnp.concatenate(
+        [
+            _pose_features(
+                jnp.asarray(_seed_table(robot, x, size, seed)[1], dtype), k, ell, pb.weights[l]
+            )
+            for l, (x, k, ell) in links
+        ],
+        1,
     )
-    norms, feat = jnp.asarray(np.sum(feat**2, 1), dtype), jnp.asarray(feat.T, dtype)
+    norms, feat = jnp.sum(feat**2, 1), feat.T
 
     def picks(chunk):  # (c, L, 4, 4) → (c, count) table rows; chunks keep d in cache
-        parts = zip(pb.kinds, pb.lengths, pb.weights, strict=True)
-        tf = jnp.concatenate([_pose_features(chunk[:, l], *r) for l, r in enumerate(parts)], 1)
+        tf = jnp.concatenate(
+            [_pose_features(chunk[:, l], k, ell, pb.weights[l]) for l, (_, k, ell) in links], 1
+        )
         d = norms[None, :] - 2.0 * tf @ feat
         d = jnp.where(jnp.isnan(d), jnp.inf, d)
         cols, out = jnp.arange(d.shape[1]), []
@@ -282,7 +287,7 @@ class _Problem(NamedTuple):
     robot: Robot
     links: tuple  # link indices (L,)
     kinds: tuple  # "pose", "position" or "orientation" per link
-    weights: tuple  # residual weight per link
+    weights: jax.Array  # residual weight per link (L,)
     lo: jax.Array
     hi: jax.Array
     wrap: jax.Array
@@ -678,7 +683,8 @@ def solve_ik(
             ``"orientation"``; one for all links or a sequence of L.
         weights: a positive weight per link (default 1 each) multiplying its residual
             rows (a link's share of the cost ∝ weight²): where the targets cannot all
-            be met, the better-weighted ones are met more closely.
+            be met, the better-weighted ones are met more closely. Traced (new
+            weights do not compile again).
         posture: q_rest ``(n,)``: of the configurations that meet the targets, move to
             one nearest q_rest (a redundant arm's null space): after a start has met
             the targets it iterates δ = (J_FᵀJ_F + ε𝟙)⁻¹(J_Fᵀr + ε W(q_rest − q)), the
@@ -721,8 +727,11 @@ def solve_ik(
         raise ValueError(
             f"kind must be one of {', '.join(KINDS)} or a sequence of {L} of them, got {kind!r}"
         )
-    w = np.ones(L) if weights is None else np.asarray(weights, float).reshape(-1)
-    if w.shape != (L,) or not np.all(np.isfinite(w) & (w > 0)):
+    w = jnp.ones(L) if weights is None else jnp.asarray(weights).reshape(-1)
+    bad = w.shape != (L,)
+    if not bad and not isinstance(w, jax.core.Tracer):  # a traced weight is not checked
+        bad = not np.all(np.isfinite(np.asarray(w)) & (np.asarray(w) > 0))
+    if bad:
         raise ValueError(f"weights must be {L} positive finite numbers, got {weights!r}")
     target = jnp.asarray(target)
     link_axis = 1 if several else 0
@@ -773,9 +782,9 @@ def solve_ik(
         starts,
         rest,
         rest_weight,
+        jnp.asarray(w, target.dtype),
         links=links,
         kinds=kinds,
-        weights=tuple(float(x) for x in w),
         nearest=int(nearest),
         table_size=int(table_size),
         seed=int(seed),
@@ -795,7 +804,7 @@ def solve_ik(
 
 @eager_jit(
     static_argnames=(
-        "links", "kinds", "weights", "nearest", "table_size", "seed", "max_iters",
+        "links", "kinds", "nearest", "table_size", "seed", "max_iters",
         "position_tol", "rotation_tol", "slots", "posture_tol", "posture_iters",
     )
 )  # fmt: skip
@@ -805,10 +814,10 @@ def _solve(
     starts,
     rest,
     rest_weight,
+    weights,
     *,
     links,
     kinds,
-    weights,
     nearest,
     table_size,
     seed,
@@ -851,8 +860,10 @@ def _differentiable_solve(pb, starts, table, slots, targets):
 
     @jax.custom_jvp
     def q_of(T, arrays):
-        lo, hi, wrap, shared, rest, rest_weight = arrays
-        p = pb._replace(lo=lo, hi=hi, wrap=wrap, rest=rest, rest_weight=rest_weight)
+        lo, hi, wrap, shared, rest, rest_weight, weights = arrays
+        p = pb._replace(
+            lo=lo, hi=hi, wrap=wrap, rest=rest, rest_weight=rest_weight, weights=weights
+        )
         if count:
             near = _nearest_starts(p, T, count, size, seed)
         else:
@@ -862,16 +873,18 @@ def _differentiable_solve(pb, starts, table, slots, targets):
     @q_of.defjvp
     def q_of_jvp(primals, tangents):
         (T, arrays), (dT, _) = primals, tangents
-        lo, hi, wrap, _, rest, rest_weight = arrays
-        p = pb._replace(lo=lo, hi=hi, wrap=wrap, rest=rest, rest_weight=rest_weight)
+        lo, hi, wrap, _, rest, rest_weight, weights = arrays
+        p = pb._replace(
+            lo=lo, hi=hi, wrap=wrap, rest=rest, rest_weight=rest_weight, weights=weights
+        )
         res = q_of(T, arrays)
 
         def dq_of(q, T, dT):
             # at T(q) = T*: J dq = d(target rows), per link (J of the stacked residual)
             _, J, _, _ = _residual(p, q, T)
             rhs = []
-            for l, kind in enumerate(pb.kinds):
-                w, ell = pb.weights[l], pb.lengths[l]
+            for l, kind in enumerate(p.kinds):
+                w, ell = p.weights[l], p.lengths[l]
                 twist = _vee_body(inverse_transform(T[l]) @ dT[l])
                 if kind == "pose":
                     W = jnp.concatenate([jnp.full(3, ell, q.dtype), jnp.ones(3, q.dtype)])
@@ -907,7 +920,8 @@ def _differentiable_solve(pb, starts, table, slots, targets):
         mask = jnp.where(ok, 1.0, jnp.nan).astype(res.q.dtype)
         return res, zeros._replace(q=mask * jax.vmap(dq_of)(res.q, T, dT))
 
-    return q_of(targets, (pb.lo, pb.hi, pb.wrap, starts, pb.rest, pb.rest_weight))
+    arrays = (pb.lo, pb.hi, pb.wrap, starts, pb.rest, pb.rest_weight, pb.weights)
+    return q_of(targets, arrays)
 
 
 def _vee_body(X):

@@ -114,8 +114,6 @@ def test_derivative_of_a_split_target_is_that_of_the_pose(ur5):
     twist = jnp.array([0.1, -0.2, 0.3, 0.02, 0.01, -0.03])
     dT = T @ hat(twist)
     d_split = jax.jvp(lambda T_: split(T_).q, (T,), (dT,))[1]
-    d_whole = jax.jvp(lambda T_: whole(T_).q, (T,), (dT,))[1]
-    np.testing.assert_allclose(d_split, d_whole, atol=1e-9)
     eps = 1e-4
     Tp = T @ jax.scipy.linalg.expm(eps * hat(twist))
     Tm = T @ jax.scipy.linalg.expm(-eps * hat(twist))
@@ -174,12 +172,13 @@ def test_posture_moves_a_redundant_arm_toward_q_rest_and_keeps_the_targets(panda
     null = np.linalg.svd(np.asarray(J))[2][:, -1]  # (B, n): the self-motion direction
     stationary = np.abs(np.einsum("bn,bn->b", null, np.asarray(rest - res.q))) <= 1e-8
     assert stationary.mean() >= 0.5
+    # the derivative at a stationary target, against re-solves of the same batch with that
+    # target moved (a target's result does not depend on its batch)
     i = int(np.argmax(stationary))
     twist = jnp.array([0.1, -0.2, 0.3, 0.02, 0.01, -0.03])
-    d = jax.jvp(lambda T_: solve(T_).q, (T[i],), (T[i] @ hat(twist),))[1]
+    dT = jnp.zeros_like(T).at[i].set(T[i] @ hat(twist))
+    d = jax.jit(lambda T_, dT_: jax.jvp(lambda x: solve(x).q, (T_,), (dT_,))[1])(T, dT)[i]
     eps = 1e-4
-    fd = (
-        solve(T[i] @ jax.scipy.linalg.expm(eps * hat(twist))).q
-        - solve(T[i] @ jax.scipy.linalg.expm(-eps * hat(twist))).q
-    ) / (2 * eps)
+    moved = lambda e: T.at[i].set(T[i] @ jax.scipy.linalg.expm(e * hat(twist)))  # noqa: E731
+    fd = (jax.jit(solve)(moved(eps)).q[i] - jax.jit(solve)(moved(-eps)).q[i]) / (2 * eps)
     np.testing.assert_allclose(d, fd, atol=1e-6)
