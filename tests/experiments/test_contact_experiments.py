@@ -46,7 +46,7 @@ def test_stand_refuses_an_unknown_foot(capsys, tmp_path):
 
 
 def test_throw_through_a_bounce_hits_the_target(tmp_path):
-    out = run_config(ROOT / "configs/contact_throw.toml", ["dt=2e-4", "iterations=6"], tmp_path)
+    out = run_config(ROOT / "configs/contact_throw.toml", ["dt=5e-4", "iterations=6"], tmp_path)
     m = _metrics(out)
     assert m["cost_before_m2"] > 0.1 and m["cost_after_m2"] < 1e-20, m
     assert m["bounces"] == 1
