@@ -28,6 +28,7 @@ jax.config.update("jax_enable_x64", True)
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+from rbx_experiments._timing import first_and_second_call  # noqa: E402
 
 import rbx.robots as rr  # noqa: E402
 from rbx.kinematics import IKStatus  # noqa: E402
@@ -62,12 +63,7 @@ def run(name, text, link, N):
     pose = jax.jit(jax.vmap(lambda q_: rr.link_pose(robot, robot.params, q_, link)))
     T = pose(jnp.asarray(q))
     f = jax.jit(lambda T_: rr.solve_ik(robot, T_, link))
-    t0 = time.perf_counter()
-    r = jax.block_until_ready(f(T))
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    r = jax.block_until_ready(f(T))
-    dt = time.perf_counter() - t0
+    r, first, dt = first_and_second_call(lambda: f(T))
     P, Tn = np.asarray(pose(r.q)), np.asarray(T)
     dp = np.linalg.norm(P[:, :3, 3] - Tn[:, :3, 3], axis=1)
     M = np.einsum("bji,bjk->bik", P[:, :3, :3], Tn[:, :3, :3])
