@@ -226,7 +226,7 @@ def _iterations_figure(r: RobotIKResult):
     for c in r.cases:
         ax.hist(c.iterations, bins=bins, histtype="step", lw=1.5, label=f"{c.robot}/{c.link}")
     ax.set_yscale("log")
-    ax.set_xlabel("iterations over all starts tried")
+    ax.set_xlabel("iterations of the starts up to the returned one")
     ax.set_ylabel("targets")
     ax.set_title("Levenberg–Marquardt iterations to stop")
     ax.legend(fontsize=8.5)
