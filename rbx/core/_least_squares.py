@@ -37,6 +37,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from ._compiled import eager_jit
 from ._descent import descend
 from ._linalg import cholesky_solve, ldl_solve_scalars
 
@@ -47,6 +48,7 @@ LM_DAMPING_INITIAL = {"residual": 1e-2, "marquardt": 1e-3}
 LM_DAMPING_MIN, LM_DAMPING_MAX = 1e-12, 1e10
 
 
+@eager_jit(static_argnames=("law",))
 def lm_damping(mu, accepted, *, law, fresh=False):
     """The damping factor after a trial: μ₀ of ``law`` (:data:`LM_DAMPING_INITIAL`) for a
     fresh start, max(μ/3, 10⁻¹²) after an accepted trial, min(4μ, 10¹⁰) after a rejected
@@ -58,6 +60,7 @@ def lm_damping(mu, accepted, *, law, fresh=False):
     return jnp.where(fresh, LM_DAMPING_INITIAL[law], new).astype(mu.dtype)
 
 
+@eager_jit
 def held_at_bounds(z, g, lower, upper):
     """Coordinates held for a step: at a bound that the step direction g = J_Fᵀ r (of
     the step δz ∝ g) pushes outward: (z ≤ lower and g < 0) or (z ≥ upper and g > 0).
@@ -73,6 +76,7 @@ def held_at_bounds(z, g, lower, upper):
 DAMPING_LAWS = ("residual", "marquardt")
 
 
+@eager_jit(static_argnames=("law", "unroll"))
 def damped_step(J, r, mu, *, law, held=None, unroll=False):
     """The Levenberg–Marquardt step δz = (J_Fᵀ J_F + λ D)⁻¹ J_Fᵀ r (module docstring).
 

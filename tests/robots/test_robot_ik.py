@@ -57,7 +57,7 @@ def test_reachable_poses_converge_within_limits(name, link, request):
 def test_robots_it_was_not_tuned_on_converge(name, link):
     """Skewed axes with a prismatic joint mid-chain and a continuous joint (5 coordinates),
     a mimic joint and a prismatic finger, a 30-joint chain: 1,000 targets each converged
-    in a probe; 48 here, every one, each checked against the forward kinematics."""
+    (benchmarks/ik_success.py); 48 here, every one, each checked against the forward kinematics."""
     robot = rr.load_urdf(UNSEEN[name])
     qs, T = _targets(robot, link, 48, seed=12)
     res = jax.jit(lambda T: rr.solve_ik(robot, T, link))(T)
