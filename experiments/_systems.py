@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import rbx.viz
 from rbx.run import ConfigError, from_dict, option
 from rbx.systems import pendulum, planar_2r
 
@@ -24,6 +25,21 @@ FACTS = {
     "parameterization": "parameterization(params): its identifiable (base) parameters",
 }
 """What an experiment may ask of a system module, by name."""
+
+
+def system_motion(module, params, t, q, *, labels=()) -> rbx.viz.Motion:
+    """The stick drawing of a shipped system along q ``(T, n)`` or ``(B, T, n)``: its
+    ``points`` joined in order, the last one marked."""
+    names = module.POINT_NAMES
+    return rbx.viz.points_motion(
+        lambda qi: module.points(params, qi),
+        t,
+        q,
+        names=names,
+        segments=[(i, i + 1) for i in range(len(names) - 1)],
+        labels=labels,
+        marked=len(names) - 1,
+    )
 
 
 def read_params(kind: str, table: dict):

@@ -24,6 +24,7 @@ import numpy as np
 
 import rbx
 import rbx.robots as rr
+import rbx.viz
 from rbx.run import ConfigError, option, step_count
 
 from ._plotting import plt
@@ -80,6 +81,7 @@ class FallResult(NamedTuple):
     first_call_s: float
     steady_s: float
     arrays: dict
+    motion: rbx.viz.Motion | None = None
 
 
 def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> FallResult:
@@ -142,6 +144,7 @@ def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> FallResult:
         first,
         steady,
         arrays,
+        rbx.viz.robot_motion(robot, t, arrays["q"]),
     )
 
 
@@ -208,3 +211,4 @@ def figures(r: FallResult, run: rbx.run.Run):
     run.save_figure(_momentum_figure(r), "momentum_balance.png")
     run.save_figure(_joints_figure(r), "joints.png")
     run.save_arrays("trajectory.npz", **r.arrays)
+    run.save_motion(r.motion)

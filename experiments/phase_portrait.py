@@ -27,11 +27,12 @@ import numpy as np
 from matplotlib.colors import BoundaryNorm, ListedColormap
 
 import rbx
+import rbx.viz
 from rbx.run import ConfigError, from_dict, option, step_count, to_dict
 
 from ._plotting import PI, break_wraps, pi_ticks, plt, trajectory_color
 from ._robots import LockedRobotConfig
-from ._systems import SystemConfig
+from ._systems import SYSTEMS, SystemConfig, system_motion
 
 # Measured by benchmarks/precision.py against float64 (pendulum_phase_portrait,
 # planar_2r_phase_portrait).
@@ -206,6 +207,7 @@ class PortraitResult(NamedTuple):
     trajectory_samples: int
     coordinate_names: tuple = ()
     wrap: bool = False
+    motion: rbx.viz.Motion | None = None
 
 
 # ------------------------------------------------------------------ compute
@@ -353,7 +355,17 @@ def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> PortraitResult:
         trajectory_samples=n_draw,
         coordinate_names=system.coordinate_names,
         wrap=cfg.wrap,
+        motion=_motion(kind, base, traj, tq0, cfg.damping[-1]),
     )
+
+
+def _motion(kind, params, traj, q0, damping) -> rbx.viz.Motion | None:
+    """The sample trajectories of the last damping, for playback (shipped systems only)."""
+    module = SYSTEMS.get(kind)
+    if module is None or not hasattr(module, "points"):
+        return None
+    labels = [f"b = {damping:g}, q0 = {np.round(np.asarray(q), 2).tolist()}" for q in q0]
+    return system_motion(module, params, traj.t[-1, 0], traj.q[-1], labels=labels)
 
 
 # ------------------------------------------------------------------ metrics
@@ -513,6 +525,8 @@ def figures(r: PortraitResult, run: rbx.run.Run):
     fields = ("damping", "basin", "q_final", "qd_final")
     run.save_fields("basins.npz", r, *fields, q=r.qs, qd=r.vs, energy_final=r.e_final)
     run.save_arrays("trajectories.npz", t=r.traj.t[0, 0], q=r.traj.q, qd=r.traj.qd)
+    if r.motion is not None:
+        run.save_motion(r.motion)
 
 
 # ------------------------------------------------------------------ experiment

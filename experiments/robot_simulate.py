@@ -28,6 +28,7 @@ import numpy as np
 
 import rbx
 import rbx.robots as rr
+import rbx.viz
 from rbx.run import ConfigError, option, step_count
 
 from ._plotting import plt
@@ -101,6 +102,7 @@ class RobotSimResult(NamedTuple):
     steady_time_s: float
     arrays: dict
     scale: float
+    motion: rbx.viz.Motion | None = None
 
 
 def robot_params(cfg: Config, robot: rr.Robot, dtype) -> rr.RobotParams:
@@ -207,6 +209,7 @@ def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> RobotSimResult:
         steady_time_s=steady,
         arrays=arrays,
         scale=float(np.max(T) + np.ptp(V)) or 1.0,
+        motion=rbx.viz.robot_motion(robot, t, q),
     )
 
 
@@ -283,3 +286,4 @@ def figures(r: RobotSimResult, run: rbx.run.Run):
     run.save_figure(_energy_figure(r), "energy_balance.png")
     run.save_figure(_joints_figure(r), "joint_angles.png")
     run.save_arrays("trajectory.npz", **r.arrays)
+    run.save_motion(r.motion)

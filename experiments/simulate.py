@@ -14,7 +14,7 @@ import rbx
 from rbx.run import ConfigError, option, step_count
 
 from ._plotting import plt
-from ._systems import SystemConfig
+from ._systems import SystemConfig, system_motion
 
 # Measured by benchmarks/precision.py against float64 (pendulum_simulate, planar_2r_simulate).
 FLOAT32_CAVEAT = (
@@ -75,6 +75,7 @@ class SimulateResult(NamedTuple):
     arrays: dict
     drift: float
     scale: float
+    motion: rbx.viz.Motion | None = None
 
 
 def _energies(system, params, tr):
@@ -135,6 +136,9 @@ def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> SimulateResult:
         arrays=arrays,
         drift=float(np.max(np.abs(E0 - E0[0]))),
         scale=float(np.max(T0) + np.ptp(V0)) or 1.0,
+        motion=system_motion(
+            module, params, tr.t, np.stack([tr.q, tr0.q]), labels=("damped", "undamped")
+        ),
     )
 
 
@@ -224,3 +228,4 @@ def figures(r: SimulateResult, run: rbx.run.Run):
     if r.has_fk:
         run.save_figure(_end_effector_figure(r), "end_effector_path.png")
     run.save_arrays("trajectory.npz", **r.arrays)
+    run.save_motion(r.motion)

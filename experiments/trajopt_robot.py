@@ -43,7 +43,7 @@ import numpy as np
 from jax.tree_util import Partial
 
 import rbx
-from rbx import control
+from rbx import control, viz
 from rbx import robots as rr
 from rbx.run import ConfigError, option
 
@@ -214,6 +214,7 @@ class TrajoptRobotResult(NamedTuple):
     compile_s: float
     solve_s: float
     converged: bool  # every round's iLQR converged
+    motion: viz.Motion | None = None  # the solution's links over the knots
 
 
 def limit_violation(X, U, x_lower, x_upper, u_max) -> dict:
@@ -334,6 +335,9 @@ def compute(
         compile_s,
         solve_s,
         all(h["converged"] for h in history),
+        viz.robot_motion(
+            pb.robot, pb.h * np.arange(cfg.steps + 1), X[:, : pb.robot.n_q], marked=cfg.link
+        ),
     )
 
 
@@ -411,3 +415,4 @@ def figures(r: TrajoptRobotResult, run: rbx.run.Run):
     run.save_figure(_torques_figure(r), "torques.png")
     run.save_figure(_path_figure(r), "ee_path.png")
     run.save_arrays("trajopt_robot.npz", t=r.t, X=r.X, U=r.U, ee_path=r.ee_path)
+    run.save_motion(r.motion)

@@ -15,6 +15,7 @@ one topic namespace each:
     rbx.systems         the shipped systems (pendulum, planar_2r, rrp_leg, slider_crank)
     rbx.robots          robots from URDF/MJCF: link kinematics, recursive dynamics, pose IK
     rbx.contact         compliant contact: spheres against a plane and each other
+    rbx.viz             motion records, run reports (index.html), a 3-D viewer
     rbx.run             configs, run directories, the ``rbx`` command
 
 ``core`` and ``sim`` load with ``import rbx``; the other namespaces on first use.
@@ -57,6 +58,7 @@ _LAZY_NAMESPACES = (
     "systems",
     "robots",
     "contact",
+    "viz",
     "run",
 )
 

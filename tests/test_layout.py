@@ -21,7 +21,8 @@ LAYERS = {
     "systems": 4,
     "robots": 4,
     "contact": 5,
-    "run": 6,
+    "viz": 6,
+    "run": 7,
 }
 
 

@@ -48,8 +48,10 @@ from ._robot_excitation import design_robot_excitation as design_robot_excitatio
 from ._robot_excitation import excitation_score as excitation_score
 from ._tree import InertiaWarning as InertiaWarning
 from ._tree import ModelError as ModelError
+from ._urdf import Visual as Visual
 from ._urdf import load_urdf as load_urdf
 from ._urdf import urdf_collision_spheres as urdf_collision_spheres
+from ._urdf import urdf_visuals as urdf_visuals
 from ._whole_body import center_of_mass as center_of_mass
 from ._whole_body import center_of_mass_jacobian as center_of_mass_jacobian
 from ._whole_body import centroidal_momentum as centroidal_momentum

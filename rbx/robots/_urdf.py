@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import pathlib
 import xml.etree.ElementTree as ET
+from typing import NamedTuple
 
 import numpy as np
 
@@ -191,6 +192,124 @@ def urdf_collision_spheres(source) -> tuple[tuple[str, float, tuple[float, float
                 raise ModelError(f"{where}: radius = {sphere.get('radius')!r} must be > 0")
             xyz = _floats(col.find("origin"), "xyz", 3, (0.0, 0.0, 0.0), where)
             out.append((name, radius, tuple(float(x) for x in xyz)))
+    return tuple(out)
+
+
+class Visual(NamedTuple):
+    """One ``<visual>`` of a URDF link.
+
+    Attributes:
+        link: the link's name.
+        geometry: ``"box"``, ``"cylinder"``, ``"sphere"`` or ``"mesh"``.
+        size: box (x, y, z) edge lengths, cylinder (radius, length), sphere (radius,) [m];
+            a mesh's (sx, sy, sz) scale.
+        origin: the geometry's pose in the link frame, shape ``(4, 4)`` [m].
+        rgba: colour (r, g, b, a) in [0, 1], from the visual's ``<material>`` or the
+            robot-level material it names; None when the file gives none.
+        mesh: a mesh's filename as written (``package://…``, relative or absolute), else "".
+        mesh_path: the mesh file found on disk, or None (not found, or not a mesh).
+    """
+
+    link: str
+    geometry: str
+    size: tuple[float, ...]
+    origin: np.ndarray
+    rgba: tuple[float, float, float, float] | None
+    mesh: str
+    mesh_path: pathlib.Path | None
+
+
+_VISUAL_ATTRIBUTES = {
+    "box": ("size",),
+    "cylinder": ("radius", "length"),
+    "sphere": ("radius",),
+    "mesh": ("filename",),
+}
+
+
+def _mesh_file(filename: str, base: pathlib.Path | None, package_dirs) -> pathlib.Path | None:
+    """Where ``filename`` is on disk: ``package://pkg/rest`` under each search folder as
+    ``pkg/rest`` or ``rest``; ``file://`` and plain paths as given or beside the URDF."""
+    search = [pathlib.Path(d) for d in package_dirs]
+    if base is not None:
+        search += [base, *base.parents][:4]
+    search += [pathlib.Path(d) for d in os.environ.get("ROS_PACKAGE_PATH", "").split(":") if d]
+    if filename.startswith("package://"):
+        rest = filename.removeprefix("package://")
+        pkg, _, tail = rest.partition("/")
+        candidates = [d / rest for d in search] + [d / tail for d in search]
+    else:
+        p = pathlib.Path(filename.removeprefix("file://"))
+        candidates = [p] if p.is_absolute() else [d / p for d in search]
+    return next((c.resolve() for c in candidates if c.is_file()), None)
+
+
+def urdf_visuals(source, *, package_dirs=()) -> tuple[Visual, ...]:
+    """The ``<visual>`` geometry of every link of a URDF, in file order.
+
+    Mesh files are looked for as :class:`Visual` says (``package://`` under
+    ``package_dirs``, the URDF's folder and three above it, then ``ROS_PACKAGE_PATH``);
+    one not found keeps its filename with ``mesh_path=None``, so a viewer can say which
+    and draw the rest.
+
+    Args:
+        source: a path to a ``.urdf`` file, or the XML text itself.
+        package_dirs: folders to search for ``package://`` meshes.
+
+    Raises:
+        ModelError: malformed XML, a visual without geometry, or a size that is missing,
+            not a number or not > 0 (naming the link and attribute).
+    """
+    root, origin = _read_root(source)
+    base = None if origin == "URDF string" else pathlib.Path(origin).resolve().parent
+    colours = {}
+    for mat in root.findall("material"):
+        c = mat.find("color")
+        if mat.get("name") and c is not None:
+            colours[mat.get("name")] = tuple(_floats(c, "rgba", 4, [1, 1, 1, 1], "material"))
+    out = []
+    for link in root.findall("link"):
+        name = link.get("name")
+        for vis in link.findall("visual"):
+            where = f"{origin}: link {name!r} visual"
+            geom = vis.find("geometry")
+            shape = None if geom is None else next(iter(geom), None)
+            if shape is None:
+                raise ModelError(f"{where}: <geometry> has no shape")
+            kind = shape.tag
+            needed = _VISUAL_ATTRIBUTES.get(kind)
+            if needed is None:
+                raise ModelError(f"{where}: unknown geometry <{kind}>")
+            missing = [a for a in needed if shape.get(a) is None]
+            if missing:
+                raise ModelError(f"{where}: <{kind}> has no {' or '.join(missing)}")
+            if kind == "box":
+                size = tuple(_floats(shape, "size", 3, [0, 0, 0], where))
+            elif kind == "cylinder":
+                size = (_float(shape, "radius", -1, where), _float(shape, "length", -1, where))
+            elif kind == "sphere":
+                size = (_float(shape, "radius", -1, where),)
+            else:
+                size = tuple(_floats(shape, "scale", 3, [1, 1, 1], where))
+            if not all(s > 0 for s in size):
+                raise ModelError(f"{where}: <{kind}> sizes {size} must all be > 0")
+            mat = vis.find("material")
+            rgba = None
+            if mat is not None:
+                c = mat.find("color")
+                rgba = (
+                    tuple(_floats(c, "rgba", 4, [1, 1, 1, 1], where))
+                    if c is not None
+                    else colours.get(mat.get("name"))
+                )
+            mesh = shape.get("filename", "") if kind == "mesh" else ""
+            path = _mesh_file(mesh, base, package_dirs) if mesh else None
+            rgba = None if rgba is None else tuple(float(x) for x in rgba)
+            out.append(
+                Visual(
+                    name, kind, tuple(float(s) for s in size), _origin(vis, where), rgba, mesh, path
+                )
+            )
     return tuple(out)
 
 

@@ -1,4 +1,4 @@
-"""The ``rbx`` command: ``rbx run CONFIG`` and ``rbx list``.
+"""The ``rbx`` command: ``rbx run CONFIG``, ``rbx list`` and ``rbx view PATH``.
 
 User errors (bad config keys, types, ranges, missing files, an ``--out`` that
 cannot hold directories, a resume whose config or sweep store no longer
@@ -18,7 +18,7 @@ import time
 import traceback
 from pathlib import Path
 
-from . import _longrun
+from . import _longrun, _view
 from ._config import (
     ConfigError,
     RunSettings,
@@ -130,8 +130,9 @@ def run_config(config_path, overrides=(), out="runs", *, resume=None):
         metrics.setdefault("wall_time_s", time.perf_counter() - t0)
         run.save_metrics(metrics)
         prov["wall_time_s"] = time.perf_counter() - t0
-        prov["files"] = sorted([*run.files, "provenance.json"])
+        prov["files"] = sorted([*run.files, "provenance.json", "index.html"])
         run.save_json("provenance.json", prov)
+        run.save_report()
     except ConfigError:
         if resume is None:
             shutil.rmtree(run.path, ignore_errors=True)  # a user error: nothing worth keeping
@@ -152,6 +153,7 @@ def run_config(config_path, overrides=(), out="runs", *, resume=None):
         if resume is not None:
             _longrun.restore_previous(run.path)
         e.run_dir = failed = run.fail()
+        _report_failed_run(run)
         if not isinstance(e, KeyboardInterrupt):
             print(f"rbx: run failed; partial output kept in {failed}", file=sys.stderr)
         raise
@@ -167,6 +169,15 @@ def run_config(config_path, overrides=(), out="runs", *, resume=None):
         summary["non_finite"] = written["non_finite"]
     print(json.dumps(summary, indent=2))
     return final
+
+
+def _report_failed_run(run) -> None:
+    """The report of a failed or interrupted run, from what it wrote; a report that cannot
+    be written is said on stderr, never raised over the run's own error."""
+    try:
+        run.save_report(status="failed")
+    except Exception as e:  # noqa: BLE001  (the run's own exception is the one to raise)
+        print(f"rbx: could not write the failed run's report: {e}", file=sys.stderr)
 
 
 def _config_dirs() -> list[Path]:
@@ -245,10 +256,13 @@ def main(argv=None, *, default_compile_cache: bool = False) -> int:
     )
     _longrun.add_arguments(p_run)
     sub.add_parser("list", help="list experiments and shipped configs")
+    _view.add_arguments(sub.add_parser("view", help=_view.HELP, description=_view.HELP))
     args = parser.parse_args(argv)
     try:
         if args.command == "list":
             list_all()
+        elif args.command == "view":
+            return _view.view(args)
         else:
             _longrun.setup(args, parser, default_compile_cache=default_compile_cache)
             run_config(args.config, args.overrides, args.out, resume=args.resume)

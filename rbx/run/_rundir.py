@@ -231,6 +231,22 @@ class Run:
         plt.close(fig)
         return write_atomic(self.file(name), buf.getvalue())
 
+    def save_motion(self, motion, name: str = "motion.npz") -> Path:
+        """Write a :class:`rbx.viz.Motion` for the report's playback and ``rbx view``, as
+        the sample :func:`rbx.viz.bounded` keeps (at most 16 trajectories of 600 instants)."""
+        from ..viz import bounded, save_motion
+
+        return write_atomic(self.file(name), save_motion(bounded(motion)))
+
+    def save_report(self, *, status: str = "done") -> Path:
+        """Write the run's ``index.html`` (:func:`rbx.viz.write_report`) from what is in the
+        directory now, titled with the run's final name."""
+        from ..viz import write_report
+
+        return write_report(
+            self.path, title=f"{self.experiment} / {self._final_stem}", status=status
+        )
+
     def sweep_store(self, label: str):
         """A :class:`~rbx.sim.SweepStore` at ``sweeps/<label>`` for ``rbx.sweep(checkpoint=)``.
 

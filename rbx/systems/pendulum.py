@@ -96,6 +96,18 @@ system = System(
 # ------------------------------------------------------ facts the experiments read
 
 
+def points(params: Params, q):
+    """Pivot and centre of mass in the swing plane, (0, 0) and l (sin θ, −cos θ), shape
+    ``(2, 2)`` [m] (gravity along −y); q has shape ``(1,)``."""
+    q = jnp.asarray(q)
+    bob = params.length * jnp.stack([_trig.sin(q[0]), -_trig.cos(q[0])])
+    return jnp.stack([jnp.zeros_like(bob), bob])
+
+
+POINT_NAMES = ("pivot", "centre of mass")
+"""Names of :func:`points`, in order."""
+
+
 def with_damping(params: Params, b) -> Params:
     """The same pendulum with viscous damping b [N·m·s/rad]."""
     return params.replace(damping=b)

@@ -171,6 +171,18 @@ def fk(params: Params, q):
     )
 
 
+def points(params: Params, q):
+    """Joint 1, joint 2 and the end effector in the plane, shape ``(3, 2)`` [m]:
+    (0, 0), l1 (c1, s1) and :func:`fk` (gravity along −y)."""
+    q = jnp.asarray(q)
+    elbow = params.l1 * jnp.stack([_trig.cos(q[0]), _trig.sin(q[0])])
+    return jnp.stack([jnp.zeros_like(elbow), elbow, fk(params, q)])
+
+
+POINT_NAMES = ("joint 1", "joint 2", "end effector")
+"""Names of :func:`points`, in order."""
+
+
 def jacobian(params: Params, q):
     """End-effector Jacobian J = ∂x/∂q, shape ``(2, 2)``."""
     return jax.jacfwd(fk, argnums=1)(params, q)

@@ -61,6 +61,17 @@ def fk(q):
     return jnp.stack([q[2] * s1 * c2, -q[2] * s2, q[2] * c1 * c2])
 
 
+def points(q):
+    """Hip (the origin, where both revolute axes meet) and foot (:func:`fk`), shape
+    ``(2, 3)`` [m]."""
+    foot = fk(q)
+    return jnp.stack([jnp.zeros_like(foot), foot])
+
+
+POINT_NAMES = ("hip", "foot")
+"""Names of :func:`points`, in order."""
+
+
 def fk_pose(q):
     """Foot pose T(q) = exp([S₁]q₁) exp([S₂]q₂) exp([S₃]q₃) M, shape ``(4, 4)``."""
     q = jnp.asarray(q)

@@ -91,6 +91,10 @@ def points(params: Params, q1):
     return jnp.stack([A, B, C])
 
 
+POINT_NAMES = ("A (crank pivot)", "B (crank pin)", "C (actuator pivot)")
+"""Names of :func:`points`, in order."""
+
+
 def _safe_q3(params, q1):
     q3 = inverse_position(params, q1)
     return jnp.where(q3 > 0, q3, jnp.ones_like(q3)), q3 > 0

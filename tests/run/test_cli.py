@@ -136,6 +136,8 @@ def test_run_directory_contents_and_no_overwrite(capsys, tmp_path):
         "trajectory.png",
         "energy.png",
         "end_effector_path.png",
+        "motion.npz",
+        "index.html",
     }
     assert expected <= names
     assert not [n for n in names if n.endswith(".tmp")]
@@ -158,6 +160,14 @@ def test_run_directory_contents_and_no_overwrite(capsys, tmp_path):
     assert arrays["q"].shape == (21, 2) and arrays["q"].dtype == np.float64
     assert arrays["end_effector"].shape == (21, 2)
     np.testing.assert_allclose(arrays["q"][0], [0.3, 0.8])
+    assert sorted(prov["files"]) == sorted(names)
+    # the report: the run's final name, its status, figures embedded, the motion playable
+    page = (first / "index.html").read_text()
+    assert f"simulate / {first.name}</h1>" in page and "<td>status</td><td>done</td>" in page
+    assert page.count("data:image/png;base64,") == 3 and 'id="rbx-motion"' in page
+    motion = rbx.viz.load_motion(first / "motion.npz")
+    assert motion.shape == (2, 21, 3) and motion.labels == ("damped", "undamped")
+    np.testing.assert_allclose(motion.points[0, :, 2, :2], arrays["end_effector"], atol=1e-6)
 
 
 def test_set_overrides_take_effect(capsys, tmp_path):

@@ -159,6 +159,7 @@ def test_ctrl_c_finishes_the_chunk_exits_130_and_resumes(workdir, reference):
     assert "Traceback" not in err
     kept = _only_dir(out / "phase_portrait")
     assert kept.name.endswith("-failed") and not (kept / "metrics.json").exists()
+    assert "<td>status</td><td>failed</td>" in (kept / "index.html").read_text()
     assert 3 <= len(_chunk_files(out)) < N_CHUNKS
     code, _, err = _done(_rbx(workdir, "--resume", kept, "--compile-cache", workdir / "cache"))
     assert code == 0, err[-3000:]

@@ -1,0 +1,129 @@
+"""Motion records: link positions against Pinocchio, the stored-sample rule, the file
+round trip and its errors; the report page's parts without a browser."""
+
+import json
+
+import numpy as np
+import pytest
+
+import rbx.robots as rr
+import rbx.viz as rv
+from rbx.systems import planar_2r, slider_crank
+
+UR5 = "data/robots/ur5/ur5_robot.urdf"
+
+
+def test_robot_motion_puts_every_link_where_pinocchio_does():
+    pin = pytest.importorskip("pinocchio")
+    robot = rr.load_urdf(UR5)
+    model = pin.buildModelFromUrdf(UR5)
+    data = model.createData()
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-np.pi, np.pi, (2, 3, robot.n_q))  # two trajectories of three instants
+    motion = rv.robot_motion(robot, [0.0, 0.1, 0.2], q)
+    assert motion.shape == (2, 3, len(robot.link_names))
+    assert motion.names[motion.marked] == "tool0"
+    for b in range(2):
+        for k in range(3):
+            pin.framesForwardKinematics(model, data, q[b, k])
+            for i, name in enumerate(robot.link_names):
+                want = data.oMf[model.getFrameId(name, pin.BODY)].translation
+                np.testing.assert_allclose(motion.points[b, k, i], want, atol=1e-12)
+    parents = {motion.names[j]: motion.names[i] for i, j in motion.segments}
+    assert parents["tool0"] == "wrist_3_link"
+
+
+def test_the_shipped_systems_points_are_their_closed_forms():
+    p = planar_2r.Params(l1=0.7, l2=0.4)
+    q = np.array([[0.3, -1.1], [2.0, 0.5]])
+    motion = rv.points_motion(
+        lambda qi: planar_2r.points(p, qi),
+        [0.0, 1.0],
+        q,
+        names=planar_2r.POINT_NAMES,
+        segments=[(0, 1), (1, 2)],
+        marked=2,
+    )
+    for k, (a, b) in enumerate(q):
+        want = [
+            [0, 0, 0],
+            [0.7 * np.cos(a), 0.7 * np.sin(a), 0],
+            [0.7 * np.cos(a) + 0.4 * np.cos(a + b), 0.7 * np.sin(a) + 0.4 * np.sin(a + b), 0],
+        ]
+        np.testing.assert_allclose(motion.points[0, k], want, atol=1e-12)
+    assert len(slider_crank.POINT_NAMES) == slider_crank.points(slider_crank.Params(), 0.3).shape[0]
+
+
+def _motion(B, T, P=3):
+    rng = np.random.default_rng(1)
+    return rv.Motion(
+        t=np.linspace(0, 1, T),
+        points=rng.normal(size=(B, T, P, 3)),
+        segments=[(0, 1), (1, 2)],
+        names=["a", "b", "c"][:P],
+        labels=[f"run {i}" for i in range(B)],
+    )
+
+
+def test_stored_motion_keeps_an_evenly_spaced_sample_with_first_and_last():
+    big = _motion(10_000, 1_801)
+    kept = rv.bounded(big)
+    B, T, _ = kept.shape
+    # every k-th instant, k = ⌈1801 / 600⌉ = 4: 0, 4, …, 1800 (the last one)
+    assert B == rv.MAX_TRAJECTORIES and T == 451
+    assert kept.trajectory_index[0] == 0 and kept.trajectory_index[-1] == 9_999
+    assert np.all(np.diff(kept.trajectory_index) > 0)
+    assert kept.t[0] == big.t[0] and kept.t[-1] == big.t[-1]
+    assert kept.labels[-1] == "run 9999" and kept.source_shape == (10_000, 1_801)
+    np.testing.assert_array_equal(kept.points[-1, -1], big.points[-1, -1])
+    small = _motion(3, 50)
+    assert rv.bounded(small).shape == small.shape
+
+
+def test_motion_file_round_trip_and_errors(tmp_path):
+    m = _motion(2, 5)
+    path = tmp_path / "motion.npz"
+    path.write_bytes(rv.save_motion(m))
+    back = rv.load_motion(path)
+    np.testing.assert_allclose(back.points, m.points, rtol=1e-6)
+    assert back.names == m.names and back.labels == m.labels and back.up == "z"
+    path.write_bytes(b"junk")
+    with pytest.raises(rv.MotionFileError, match="motion.npz: not a readable motion file"):
+        rv.load_motion(path)
+    np.savez(path, t=np.zeros(2))
+    with pytest.raises(rv.MotionFileError, match="no points, segments, names entry"):
+        rv.load_motion(path)
+    with pytest.raises(ValueError, match=r"expected \(B, T, P, 3\) with T = len\(t\) = 4"):
+        rv.Motion(np.arange(4.0), np.zeros((1, 5, 2, 3)), [], ["a", "b"], [])
+    with pytest.raises(ValueError, match="segments index points 0…1, got 0…2"):
+        rv.Motion(np.arange(2.0), np.zeros((1, 2, 2, 3)), [(0, 2)], ["a", "b"], [])
+    with pytest.raises(ValueError, match="t must be finite and non-decreasing"):
+        rv.Motion([1.0, 0.0], np.zeros((1, 2, 1, 3)), [], ["a"], [])
+
+
+def test_report_embeds_figures_reads_array_headers_and_rounds_non_finite_to_null(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run = tmp_path / "exp" / "20261225-000000-demo"
+    run.mkdir(parents=True)
+    fig, ax = plt.subplots()
+    ax.plot([0, 1])
+    fig.savefig(run / "line.png")
+    plt.close(fig)
+    np.savez(run / "big.npz", q=np.zeros((7, 3), np.float32))
+    (run / "metrics.json").write_text(json.dumps({"a": {"b": 1.5}, "n": 3}))
+    (run / "config.toml").write_text('experiment = "demo"\n')
+    m = _motion(1, 4)
+    pts = m.points.copy()
+    pts[0, 2, 1] = np.nan  # a diverged instant: not drawn, written as null
+    (run / "motion.npz").write_bytes(rv.save_motion(rv.Motion(m.t, pts, m.segments, m.names, ())))
+    page = rv.report_html(run)
+    assert "exp / 20261225-000000-demo" in page and "<td>status</td><td>done</td>" in page
+    assert page.count("data:image/png;base64,") == 1
+    assert "big.npz: q</td><td>(7, 3) float32" in page
+    assert "<td>a.b</td><td>1.5</td>" in page and "provenance.json is missing" in page
+    data = json.loads(page.split('id="rbx-motion">')[1].split("</script>")[0])
+    assert data["points"][0][(2 * 3 + 1) * 3] is None
