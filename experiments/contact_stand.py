@@ -23,6 +23,7 @@ import numpy as np
 import rbx
 import rbx.contact as rc
 import rbx.robots as rr
+import rbx.viz
 from rbx.run import ConfigError, option, step_count
 
 from ._plotting import plt
@@ -86,6 +87,7 @@ class StandResult(NamedTuple):
     first_call_s: float
     steady_s: float
     arrays: dict
+    motion: rbx.viz.Motion | None = None
 
 
 def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> StandResult:
@@ -159,9 +161,34 @@ def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> StandResult:
         energy=energy,
         pd_work=work,
     )
+    motion = _motion(robot, cfg, t, arrays["q"], force, m * g)
     return StandResult(
-        robot.name, tuple(cfg.feet), cfg.method, cfg.dt, cfg.steps, m, m * g, first, steady, arrays
+        robot.name,
+        tuple(cfg.feet),
+        cfg.method,
+        cfg.dt,
+        cfg.steps,
+        m,
+        m * g,
+        first,
+        steady,
+        arrays,
+        motion,
     )
+
+
+FORCE_ARROW_M_PER_WEIGHT = 0.3
+"""Playback arrows: a foot force equal to the robot's weight is drawn 0.3 m long."""
+
+
+def _motion(robot, cfg, t, q, force, weight) -> rbx.viz.Motion:
+    """The links, and each foot's contact force as an arrow from the sphere's lowest point."""
+    m = rbx.viz.robot_motion(robot, t, q)
+    feet = [robot.link_index(f) for f in cfg.feet]
+    start = m.points[0][:, feet] - np.array([0.0, 0.0, cfg.foot_radius])
+    end = start + force * (FORCE_ARROW_M_PER_WEIGHT / weight)
+    arrows = np.stack([start, end], axis=2)[None]  # (1, T, feet, 2, 3)
+    return rbx.viz.Motion(m.t, m.points, m.segments, m.names, m.labels, marked=-1, arrows=arrows)
 
 
 def summarize(r: StandResult) -> dict:
@@ -214,3 +241,4 @@ def figures(r: StandResult, run: rbx.run.Run):
     """stand.png (base height, foot forces against m g, energy) and trajectory.npz."""
     run.save_figure(_stand_figure(r), "stand.png")
     run.save_arrays("trajectory.npz", **r.arrays)
+    run.save_motion(r.motion)

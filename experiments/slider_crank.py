@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import rbx
+import rbx.viz
 from rbx.run import option
 from rbx.systems import slider_crank as sc
 
@@ -47,6 +48,7 @@ class SliderCrankResult(NamedTuple):
     speed: np.ndarray
     singular: np.ndarray
     q3_newton: np.ndarray
+    motion: rbx.viz.Motion | None = None
 
 
 def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> SliderCrankResult:
@@ -75,7 +77,16 @@ def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> SliderCrankResul
         )
 
     out = {k: np.asarray(v) for k, v in evaluate(q1).items()}
-    return SliderCrankResult(cfg=cfg, q1=np.asarray(q1), **out)
+    # playback: the crank turning through the swept angles at 1 rad/s
+    motion = rbx.viz.points_motion(
+        lambda q: sc.points(params, q[0]),
+        np.abs(np.asarray(q1) - float(q1[0])),
+        np.asarray(q1)[:, None],
+        names=sc.POINT_NAMES,
+        segments=[(0, 1), (1, 2), (0, 2)],
+        marked=1,
+    )
+    return SliderCrankResult(cfg=cfg, q1=np.asarray(q1), **out, motion=motion)
 
 
 def summarize(r: SliderCrankResult) -> dict:
@@ -149,5 +160,6 @@ def figures(r: SliderCrankResult, run: rbx.run.Run):
     )
     fig.tight_layout()
     run.save_figure(fig, "slider_crank.png")
-    arrays = {k: v for k, v in r._asdict().items() if k != "cfg"}
+    run.save_motion(r.motion)
+    arrays = {k: v for k, v in r._asdict().items() if k not in ("cfg", "motion")}
     run.save_arrays("slider_crank.npz", **arrays)

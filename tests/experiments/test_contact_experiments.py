@@ -36,6 +36,14 @@ def test_solo12_lands_and_stands_on_its_four_feet(tmp_path):
     # contact and PD damping only take energy out (to the quadrature of the saved samples)
     assert np.all(np.diff(passive) <= 1e-3 * passive[0]), np.diff(passive).max()
     assert (out / "stand.png").stat().st_size > 10_000
+    # the playback's force arrows: standing still, their vertical lengths add up to the
+    # robot's weight at 0.3 m per weight, and each starts at its foot sphere's lowest point
+    import rbx.viz
+
+    motion = rbx.viz.load_motion(out / "motion.npz")
+    arrows = motion.arrows[0, -1]  # (feet, 2, 3) at the last instant
+    np.testing.assert_allclose(np.sum(arrows[:, 1, 2] - arrows[:, 0, 2]), 0.3, rtol=2e-3)
+    np.testing.assert_allclose(arrows[:, 0, 2], 0.0, atol=2e-3)  # on the ground (z = 0)
 
 
 def test_stand_refuses_an_unknown_foot(capsys, tmp_path):

@@ -8,7 +8,7 @@ import pytest
 
 import rbx.robots as rr
 import rbx.viz as rv
-from rbx.systems import planar_2r, slider_crank
+from rbx.systems import planar_2r, rrp_leg, slider_crank
 
 UR5 = "data/robots/ur5/ur5_robot.urdf"
 
@@ -52,6 +52,8 @@ def test_the_shipped_systems_points_are_their_closed_forms():
         ]
         np.testing.assert_allclose(motion.points[0, k], want, atol=1e-12)
     assert len(slider_crank.POINT_NAMES) == slider_crank.points(slider_crank.Params(), 0.3).shape[0]
+    q = np.array([0.4, -0.7, 0.9])
+    np.testing.assert_allclose(rrp_leg.points(q)[1], rrp_leg.fk_pose(q)[:3, 3], atol=1e-12)
 
 
 def _motion(B, T, P=3):
