@@ -161,29 +161,18 @@ def compute(cfg: Config, ctx: rbx.run.Context | None = None) -> StandResult:
         energy=energy,
         pd_work=work,
     )
-    motion = _motion(robot, cfg, t, arrays["q"], force, m * g)
-    return StandResult(
-        robot.name,
-        tuple(cfg.feet),
-        cfg.method,
-        cfg.dt,
-        cfg.steps,
-        m,
-        m * g,
-        first,
-        steady,
-        arrays,
-        motion,
-    )
+    head = (robot.name, tuple(cfg.feet), cfg.method, cfg.dt, cfg.steps, m, m * g)
+    return StandResult(*head, first, steady, arrays, _motion(robot, cfg, arrays, m * g))
 
 
 FORCE_ARROW_M_PER_WEIGHT = 0.3
 """Playback arrows: a foot force equal to the robot's weight is drawn 0.3 m long."""
 
 
-def _motion(robot, cfg, t, q, force, weight) -> rbx.viz.Motion:
+def _motion(robot, cfg, arrays, weight) -> rbx.viz.Motion:
     """The links, and each foot's contact force as an arrow from the sphere's lowest point."""
-    m = rbx.viz.robot_motion(robot, t, q)
+    m = rbx.viz.robot_motion(robot, arrays["t"], arrays["q"])
+    force = arrays["foot_force"]
     feet = [robot.link_index(f) for f in cfg.feet]
     start = m.points[0][:, feet] - np.array([0.0, 0.0, cfg.foot_radius])
     end = start + force * (FORCE_ARROW_M_PER_WEIGHT / weight)

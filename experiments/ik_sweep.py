@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import rbx
+import rbx.viz
 from rbx.kinematics import IKStatus
 from rbx.run import option
 from rbx.systems import rrp_leg
@@ -193,3 +194,28 @@ def figures(r: IKSweepResult, run: rbx.run.Run):
     run.save_figure(fig, "ik_sweep.png")
     fields = ("targets", "q", "status", "iterations", "error", "reachable")
     run.save_fields("ik_sweep.npz", r, *fields)
+    run.save_motion(_motion(r))
+
+
+def _motion(r: IKSweepResult) -> rbx.viz.Motion:
+    """The leg moving from the start q0 to each target's solution (instants 0 and 1 s), the
+    target a point of its own; the report and ``rbx view`` keep 16 of the targets."""
+    B = r.q.shape[0]
+    path = np.stack([np.broadcast_to(r.q0, r.q.shape), r.q], axis=1)  # (B, 2, 3)
+    leg = rbx.viz.points_motion(
+        rrp_leg.points, [0.0, 1.0], path, names=rrp_leg.POINT_NAMES, segments=[(0, 1)], up="z"
+    )
+    target = np.broadcast_to(r.targets[:, None, None, :], (B, 2, 1, 3))
+    labels = [
+        f"target {i} ({'reachable' if ok else 'out of reach'}, {IKStatus(int(s)).name})"
+        for i, (ok, s) in enumerate(zip(r.reachable, r.status, strict=True))
+    ]
+    return rbx.viz.Motion(
+        leg.t,
+        np.concatenate([leg.points, target], axis=2),
+        leg.segments,
+        (*leg.names, "target"),
+        labels,
+        up="z",
+        marked=1,
+    )

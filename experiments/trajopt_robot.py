@@ -196,6 +196,18 @@ def minimum_jerk_guess(pb: Problem, steps: int, duration: float) -> np.ndarray:
     return np.clip(np.asarray(tau), -pb.u_max, pb.u_max)
 
 
+def _motion(pb: Problem, cfg: Config, t: np.ndarray, X: np.ndarray) -> viz.Motion:
+    """Before and after: the optimal motion over the knots t, and the minimum-jerk path
+    q_a + (q_b − q_a) σ(t/T) whose torques were the initial guess (limits ignored)."""
+    s = t / cfg.duration
+    sig = 10 * s**3 - 15 * s**4 + 6 * s**5
+    n = pb.robot.n_q
+    guess = pb.x_start[:n] + sig[:, None] * (pb.x_goal[:n] - pb.x_start[:n])
+    labels = ("optimal", "minimum-jerk guess (limits ignored)")
+    q = np.stack([X[:, :n], guess])
+    return viz.robot_motion(pb.robot, t, q, labels=labels, marked=cfg.link)
+
+
 class TrajoptRobotResult(NamedTuple):
     """What :func:`compute` returns (N steps, n = 6 joints)."""
 
@@ -335,9 +347,7 @@ def compute(
         compile_s,
         solve_s,
         all(h["converged"] for h in history),
-        viz.robot_motion(
-            pb.robot, pb.h * np.arange(cfg.steps + 1), X[:, : pb.robot.n_q], marked=cfg.link
-        ),
+        _motion(pb, cfg, pb.h * np.arange(cfg.steps + 1), X),
     )
 
 

@@ -1,9 +1,18 @@
-"""Headless Chromium for the report and viewer tests: screenshots, the DOM after scripts
-ran, console errors, and colour blobs in a screenshot."""
+"""Headless Chromium for the report and viewer tests: its installation, screenshots, the
+DOM after scripts ran, console errors, and colour blobs in a screenshot.
+
+The browser is Debian's ``chromium`` package. When it is missing and the suite runs as
+root with ``apt-get``, the test session starts installing it at once, in the background
+(:func:`start_install`, about a minute, overlapping the compile-bound tests), and the
+browser tests wait for it (:func:`wait_for_chromium`); otherwise they are skipped,
+saying why. ``RBX_TEST_NO_BROWSER_INSTALL=1`` turns the install off.
+"""
 
 import os
+import shutil
 import subprocess
 import tempfile
+import time
 
 import numpy as np
 
@@ -21,6 +30,52 @@ CHROMIUM_FLAGS = (
     "--enable-logging=stderr",
     "--v=0",
 )
+
+
+_INSTALL_PID = "RBX_TEST_BROWSER_INSTALL_PID"
+
+
+def find_chromium():
+    """The path of a Chromium binary on PATH, or None."""
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+def start_install():
+    """Start ``apt-get install chromium`` in the background when it is missing and can be
+    installed here; its pid goes to the environment, which the test processes inherit."""
+    if find_chromium() or os.environ.get("RBX_TEST_NO_BROWSER_INSTALL") == "1":
+        return
+    if os.geteuid() != 0 or not shutil.which("apt-get") or os.environ.get(_INSTALL_PID):
+        return
+    proc = subprocess.Popen(
+        ["apt-get", "install", "-y", "-q", "chromium"],
+        env={**os.environ, "DEBIAN_FRONTEND": "noninteractive"},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    os.environ[_INSTALL_PID] = str(proc.pid)
+
+
+def _running(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(") ", 1)[1][0] != "Z"  # a finished, unreaped child
+    except (OSError, IndexError):
+        return False
+
+
+def wait_for_chromium(timeout: float = 900.0):
+    """Chromium's path once the background install (if any) is done, or None."""
+    pid = int(os.environ.get(_INSTALL_PID, "0") or 0)
+    deadline = time.monotonic() + timeout
+    while pid and find_chromium() is None and _running(pid) and time.monotonic() < deadline:
+        time.sleep(1.0)
+    return find_chromium()
 
 
 class Browser:

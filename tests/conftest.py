@@ -19,6 +19,7 @@ tests' tolerances are meant to hold on any CPU and code generator.
 (it passed that way too).
 """
 
+import gc
 import os
 import shutil
 import tempfile
@@ -78,6 +79,17 @@ def pytest_collection_modifyitems(config, items):
     items.sort(key=seconds)  # stable: the rest keep their order
 
 
+def pytest_collection_finish(session):
+    # Tracing a robot's unrolled dynamics makes millions of short-lived objects: with the
+    # default thresholds Python's cycle collector runs every 700 allocations and rescans the
+    # whole heap every 100 runs. Everything imported by now is frozen out of those scans and
+    # the collector runs 140× less often (tracing time measured about 25 % lower; memory
+    # stays far below the box's).
+    gc.collect()
+    gc.freeze()
+    gc.set_threshold(100_000, 20, 100)
+
+
 def pytest_configure(config):
     # the controller chooses the folder; xdist workers inherit it through the environment
     if not os.environ.get(_CACHE_VAR):
@@ -87,6 +99,10 @@ def pytest_configure(config):
     jax.config.update("jax_compilation_cache_dir", os.environ[_CACHE_VAR])
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    if not hasattr(config, "workerinput"):  # the controller: the browser tests' Chromium
+        from _browser import start_install
+
+        start_install()
 
 
 def pytest_unconfigure(config):

@@ -132,7 +132,7 @@ def run_config(config_path, overrides=(), out="runs", *, resume=None):
         prov["wall_time_s"] = time.perf_counter() - t0
         prov["files"] = sorted([*run.files, "provenance.json", "index.html"])
         run.save_json("provenance.json", prov)
-        run.save_report()
+        _write_report(run, "done")
     except ConfigError:
         if resume is None:
             shutil.rmtree(run.path, ignore_errors=True)  # a user error: nothing worth keeping
@@ -153,7 +153,7 @@ def run_config(config_path, overrides=(), out="runs", *, resume=None):
         if resume is not None:
             _longrun.restore_previous(run.path)
         e.run_dir = failed = run.fail()
-        _report_failed_run(run)
+        _write_report(run, "failed")
         if not isinstance(e, KeyboardInterrupt):
             print(f"rbx: run failed; partial output kept in {failed}", file=sys.stderr)
         raise
@@ -171,13 +171,14 @@ def run_config(config_path, overrides=(), out="runs", *, resume=None):
     return final
 
 
-def _report_failed_run(run) -> None:
-    """The report of a failed or interrupted run, from what it wrote; a report that cannot
-    be written is said on stderr, never raised over the run's own error."""
+def _write_report(run, status: str) -> None:
+    """The run's ``index.html``, from what it wrote. The page is derived from the run's
+    files: one that cannot be written is said on stderr and never fails the run (nor
+    replaces a failed run's own error)."""
     try:
-        run.save_report(status="failed")
-    except Exception as e:  # noqa: BLE001  (the run's own exception is the one to raise)
-        print(f"rbx: could not write the failed run's report: {e}", file=sys.stderr)
+        run.save_report(status=status)
+    except Exception as e:  # noqa: BLE001  (any error of the page: the run itself stands)
+        print(f"rbx: could not write the run's report index.html: {e}", file=sys.stderr)
 
 
 def _config_dirs() -> list[Path]:

@@ -129,3 +129,26 @@ def test_report_embeds_figures_reads_array_headers_and_rounds_non_finite_to_null
     assert "<td>a.b</td><td>1.5</td>" in page and "provenance.json is missing" in page
     data = json.loads(page.split('id="rbx-motion">')[1].split("</script>")[0])
     assert data["points"][0][(2 * 3 + 1) * 3] is None
+
+
+def test_rbx_view_of_a_run_without_motion_says_so_and_of_a_missing_path_exits_2(tmp_path, capsys):
+    pytest.importorskip("viser")
+    import socket
+
+    from rbx.run import main
+
+    run = tmp_path / "exp" / "run"
+    run.mkdir(parents=True)
+    (run / "metrics.json").write_text('{"rmse": 0.5}')
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    assert main(["view", str(run), "--port", str(port), "--seconds", "0"]) == 0
+    err = capsys.readouterr().err
+    assert f"{run} has no motion.npz" in err and f"open http://localhost:{port}" in err
+    assert main(["view", str(tmp_path / "nowhere")]) == 2
+    assert "does not exist: rbx view takes a run directory" in capsys.readouterr().err
+    bad = tmp_path / "bad.urdf"
+    bad.write_text("<robot name='x'><link name='a'/><joint name='j' type='revolute'>")
+    assert main(["view", str(bad), "--port", str(port)]) == 2
+    assert "malformed XML" in capsys.readouterr().err
