@@ -30,6 +30,7 @@ from ._kinematics import link_poses as link_poses
 from ._looped import EAGER_LOOPED_MIN_BODIES as EAGER_LOOPED_MIN_BODIES
 from ._looped import UNROLLED_MAX_BODIES as UNROLLED_MAX_BODIES
 from ._mjcf import load_mjcf as load_mjcf
+from ._mjcf import mjcf_visuals as mjcf_visuals
 from ._model import JointLimits as JointLimits
 from ._model import Robot as Robot
 from ._model import RobotParams as RobotParams

@@ -265,3 +265,50 @@ def load_mjcf(source, *, dtype=None) -> Robot:
     )
     g = np.zeros(3) if flag("mjDSBL_GRAVITY") else np.asarray(m.opt.gravity, float)
     return robot.replace(params=robot.params.replace(gravity=robot.params.gravity * 0 + g))
+
+
+def mjcf_visuals(source, *, groups=(0, 1, 2)) -> tuple:
+    """The geoms of an MJCF as :class:`rbx.robots.Visual` s, compiled by MuJoCo, in its
+    geom order: boxes (full edge lengths), spheres, cylinders and capsules (radius, full
+    length), ellipsoids (radii) and meshes (their compiled vertices and faces in
+    ``mesh_data``), each in its body's frame (the link of that name in
+    :func:`load_mjcf`'s robot). Planes and height fields are left out, and so are geoms
+    outside ``groups`` (MuJoCo's viewer shows groups 0–2).
+
+    Raises:
+        ImportError without MuJoCo; ModelError if MuJoCo cannot compile the file.
+    """
+    from ._urdf import Visual
+
+    mujoco, m = _compile(source)
+    name_of = lambda kind, i: mujoco.mj_id2name(m, kind, i) or f"{kind.name[6:].lower()}{i}"
+    G = mujoco.mjtGeom
+    out = []
+    for g in range(m.ngeom):
+        if int(m.geom_group[g]) not in groups:
+            continue
+        kind, size = int(m.geom_type[g]), m.geom_size[g]
+        data = None
+        if kind == G.mjGEOM_BOX:
+            geometry, dims = "box", 2 * size
+        elif kind == G.mjGEOM_SPHERE:
+            geometry, dims = "sphere", size[:1]
+        elif kind in (G.mjGEOM_CYLINDER, G.mjGEOM_CAPSULE):
+            geometry = "cylinder" if kind == G.mjGEOM_CYLINDER else "capsule"
+            dims = (size[0], 2 * size[1])
+        elif kind == G.mjGEOM_ELLIPSOID:
+            geometry, dims = "ellipsoid", size
+        elif kind == G.mjGEOM_MESH:
+            i = int(m.geom_dataid[g])
+            v0, nv = int(m.mesh_vertadr[i]), int(m.mesh_vertnum[i])
+            f0, nf = int(m.mesh_faceadr[i]), int(m.mesh_facenum[i])
+            data = (m.mesh_vert[v0 : v0 + nv].copy(), m.mesh_face[f0 : f0 + nf].copy())
+            geometry, dims = "mesh", (1.0, 1.0, 1.0)
+        else:  # planes and height fields: the ground, not the robot
+            continue
+        body = name_of(mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[g]))
+        origin = _transform(_quat_matrix(*m.geom_quat[g]), m.geom_pos[g])
+        rgba = tuple(float(c) for c in m.geom_rgba[g])
+        dims = tuple(float(d) for d in dims)
+        out.append(Visual(body, geometry, dims, origin, rgba, "", None, data))
+    return tuple(out)

@@ -208,6 +208,11 @@ class Visual(NamedTuple):
             robot-level material it names; None when the file gives none.
         mesh: a mesh's filename as written (``package://…``, relative or absolute), else "".
         mesh_path: the mesh file found on disk, or None (not found, or not a mesh).
+        mesh_data: a mesh's (vertices ``(V, 3)`` [m], faces ``(F, 3)``) when the model
+            holds them (MJCF, compiled by MuJoCo), else None.
+
+    ``geometry`` is also ``"capsule"`` (radius, length between the caps' centres) or
+    ``"ellipsoid"`` (three radii) for an MJCF.
     """
 
     link: str
@@ -217,6 +222,7 @@ class Visual(NamedTuple):
     rgba: tuple[float, float, float, float] | None
     mesh: str
     mesh_path: pathlib.Path | None
+    mesh_data: tuple[np.ndarray, np.ndarray] | None = None
 
 
 _VISUAL_ATTRIBUTES = {

@@ -3,7 +3,7 @@
 ``PATH`` is a run directory (its ``motion.npz`` is played back; a run without one
 shows its metrics and says why there is no motion), a ``.urdf`` file (the model
 with a slider per joint, its visual geometry, link frames and joint axes) or an
-MJCF ``.xml`` (the same, as a stick figure). The address to open is printed;
+MJCF ``.xml`` (the same, from the geoms MuJoCo compiles). The address to open is printed;
 over SSH, forward the port first (``ssh -L 8080:localhost:8080 HOST``).
 """
 
@@ -79,8 +79,7 @@ def _serve_model(path: Path, args):
         visuals = robots.urdf_visuals(path, package_dirs=args.package_dir)
     else:
         robot = robots.load_mjcf(path)
-        visuals = ()
-        _say(f"{path.name}: MJCF geometry is not drawn; showing the link frames and skeleton")
+        visuals = robots.mjcf_visuals(path)
     if not visuals:
         _say(f"{path.name} has no visual geometry; showing the link frames and skeleton")
     server, messages = viz.serve_model(robot, visuals=visuals, host=args.host, port=args.port)

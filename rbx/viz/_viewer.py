@@ -185,6 +185,14 @@ def _mesh(visual, messages: list):
         return trimesh.creation.cylinder(radius=visual.size[0], height=visual.size[1])
     if visual.geometry == "sphere":
         return trimesh.creation.icosphere(subdivisions=2, radius=visual.size[0])
+    if visual.geometry == "capsule":
+        return trimesh.creation.capsule(height=visual.size[1], radius=visual.size[0])
+    if visual.geometry == "ellipsoid":
+        mesh = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+        mesh.apply_scale(visual.size)
+        return mesh
+    if visual.mesh_data is not None:
+        return trimesh.Trimesh(*visual.mesh_data, process=False)
     if visual.mesh_path is None:
         messages.append(f"link {visual.link!r}: mesh file not found: {visual.mesh}")
         return None
@@ -235,7 +243,9 @@ def serve_model(
     lower, upper = np.asarray(robot.limits.lower, float), np.asarray(robot.limits.upper, float)
     if q is None:
         q = np.zeros(robot.n_q)
-        mid = np.where(np.isfinite(lower) & np.isfinite(upper), 0.5 * (lower + upper), 0.0)
+        both = np.isfinite(lower) & np.isfinite(upper)
+        mid = np.zeros_like(lower)
+        mid[both] = 0.5 * (lower[both] + upper[both])
         q[robot.n_q - n_joint :] = mid[-n_joint:] if len(mid) >= n_joint else 0.0
         if robot.floating_base:
             q[6] = 1.0  # identity quaternion (x, y, z, w)

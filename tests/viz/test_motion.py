@@ -152,3 +152,72 @@ def test_rbx_view_of_a_run_without_motion_says_so_and_of_a_missing_path_exits_2(
     bad.write_text("<robot name='x'><link name='a'/><joint name='j' type='revolute'>")
     assert main(["view", str(bad), "--port", str(port)]) == 2
     assert "malformed XML" in capsys.readouterr().err
+
+
+MJCF = """<mujoco model="demo"><asset>
+  <mesh name="tet" vertex="0 0 0  0.1 0 0  0 0.1 0  0 0 0.1"/></asset>
+  <worldbody><body name="arm" pos="0 0 0.3">
+    <joint name="j1" type="hinge" axis="0 1 0"/>
+    <geom type="capsule" fromto="0 0 0 0.4 0 0" size="0.03" rgba="0.2 0.4 0.9 1"/>
+    <body name="hand" pos="0.4 0 0" euler="0 0 30">
+      <joint name="j2" type="hinge" axis="0 0 1"/>
+      <geom type="box" size="0.05 0.02 0.01" pos="0.05 0 0"/>
+      <geom type="mesh" mesh="tet" pos="0.1 0.02 0"/>
+    </body></body></worldbody></mujoco>"""
+
+
+def test_mjcf_visuals_sit_where_mujoco_puts_its_geoms(tmp_path):
+    mujoco = pytest.importorskip("mujoco")
+    robot = rr.load_mjcf(MJCF)
+    visuals = rr.mjcf_visuals(MJCF)
+    assert [v.geometry for v in visuals] == ["capsule", "box", "mesh"]
+    np.testing.assert_allclose(visuals[0].size, [0.03, 0.4])
+    np.testing.assert_allclose(visuals[1].size, [0.1, 0.04, 0.02])
+    m = mujoco.MjModel.from_xml_string(MJCF)
+    d = mujoco.MjData(m)
+    q = np.array([0.7, -0.4])
+    d.qpos[:] = q
+    mujoco.mj_forward(m, d)
+    T = np.asarray(rr.link_poses(robot, robot.params, q))
+    for g, v in enumerate(visuals):
+        pose = T[robot.link_index(v.link)] @ v.origin
+        np.testing.assert_allclose(pose[:3, 3], d.geom_xpos[g], atol=1e-12)
+        np.testing.assert_allclose(pose[:3, :3], d.geom_xmat[g].reshape(3, 3), atol=1e-12)
+    vertices, faces = visuals[2].mesh_data
+    assert vertices.shape == (4, 3) and faces.shape == (4, 3)
+
+
+def test_model_viewer_draws_found_meshes_and_names_the_missing_ones(tmp_path):
+    pytest.importorskip("viser")
+    trimesh = pytest.importorskip("trimesh")
+    import socket
+
+    (tmp_path / "pkg" / "meshes").mkdir(parents=True)
+    trimesh.creation.box(extents=(0.1, 0.2, 0.3)).export(tmp_path / "pkg/meshes/body.stl")
+    urdf = tmp_path / "robot.urdf"
+    urdf.write_text(
+        """<robot name="r"><link name="base"><visual><geometry>
+        <mesh filename="package://pkg/meshes/body.stl"/></geometry></visual></link>
+        <link name="arm"><inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1"
+        ixy="0" ixz="0" iyz="0"/></inertial><visual><geometry>
+        <mesh filename="package://pkg/meshes/gone.dae"/></geometry></visual></link>
+        <joint name="j" type="revolute"><parent link="base"/><child link="arm"/>
+        <axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+        </robot>"""
+    )
+    elsewhere = tmp_path / "other"
+    elsewhere.mkdir()
+    visuals = rr.urdf_visuals(urdf, package_dirs=[elsewhere, tmp_path])
+    assert visuals[0].mesh_path == (tmp_path / "pkg/meshes/body.stl").resolve()
+    assert visuals[1].mesh_path is None
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    server, messages = rv.serve_model(rr.load_urdf(urdf), visuals=visuals, port=port)
+    server.stop()
+    assert messages == ["link 'arm': mesh file not found: package://pkg/meshes/gone.dae"]
+    pytest.importorskip("mujoco")
+    mjcf_robot = rr.load_mjcf(MJCF)
+    server, messages = rv.serve_model(mjcf_robot, visuals=rr.mjcf_visuals(MJCF), port=port)
+    server.stop()
+    assert messages == []  # capsule, box and the compiled mesh all drawn
