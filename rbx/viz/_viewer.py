@@ -19,6 +19,7 @@ import numpy as np
 from ._motion import Motion
 
 _MAGENTA = (255, 0, 255)
+_GREEN = (0, 170, 0)
 _PALETTE = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189))
 
 
@@ -53,6 +54,13 @@ def serve_markdown(text: str, *, host: str = "127.0.0.1", port: int = 8080, serv
     server = _server(host, port, server)
     server.gui.add_markdown(text)
     return server
+
+
+def _arrows(motion: Motion, b: int, k: int) -> np.ndarray:
+    """The arrows ``(A, 2, 3)`` of trajectory b at instant k; a non-finite one collapsed."""
+    a = np.array(motion.arrows[b, k], np.float32)
+    a[~np.all(np.isfinite(a), axis=(1, 2))] = 0.0
+    return a
 
 
 def _aim(server, points: np.ndarray, up: str) -> float:
@@ -101,8 +109,8 @@ def serve_motion(
     given) at instant index ``frame`` and return the server.
 
     Each trajectory is drawn as rods (its segments) and a point cloud (its points), the
-    marked point in magenta; the GUI has a frame slider, play/pause, a speed factor and
-    a visibility checkbox per trajectory.
+    marked point in magenta and its arrows (contact forces) in green; the GUI has a frame
+    slider, play/pause, a speed factor and a visibility checkbox per trajectory.
     """
     server = _server(host, port, server)
     scene, gui = server.scene, server.gui
@@ -128,10 +136,18 @@ def serve_motion(
             point_size=0.04 * radius,
             point_shape="circle",
         )
-        mark = None
+        mark = arrows = None
         if motion.marked >= 0:
             mark = scene.add_icosphere(f"/motion/{b}/marked", radius=0.05 * radius, color=_MAGENTA)
-        handles.append((rods, cloud, mark))
+        if motion.arrows is not None:
+            arrows = scene.add_line_segments(
+                f"/motion/{b}/arrows",
+                _arrows(motion, b, 0),
+                _GREEN,
+                thickness=3.0,
+                thickness_units="screen",
+            )
+        handles.append((rods, cloud, mark, arrows))
     if title:
         gui.add_markdown(f"**{title}**")
     first = int(min(max(frame, 0), T - 1))
@@ -143,16 +159,18 @@ def serve_motion(
 
     def draw(k: int) -> None:
         k = int(min(max(k, 0), T - 1))
-        for b, (rods, cloud, mark) in enumerate(handles):
+        for b, (rods, cloud, mark, arrows) in enumerate(handles):
             pts = motion.points[b, k]
             rods.points = _segments(pts, motion.segments)
             cloud.points = np.nan_to_num(pts).astype(np.float32)
-            if mark is not None:
-                mark.position = tuple(np.nan_to_num(pts[motion.marked]).tolist())
             visible = shown[b].value
             rods.visible = cloud.visible = visible
             if mark is not None:
+                mark.position = tuple(np.nan_to_num(pts[motion.marked]).tolist())
                 mark.visible = visible
+            if arrows is not None:
+                arrows.points = _arrows(motion, b, k)
+                arrows.visible = visible
         clock.content = f"t = {motion.t[k]:.3f} s ({k + 1}/{T})"
 
     frame.on_update(lambda _: draw(frame.value))

@@ -153,6 +153,8 @@ def test_rbx_view_of_a_urdf_draws_its_boxes_and_prints_the_address(chromium, tmp
     finally:
         proc.terminate()
         proc.wait(timeout=30)
-    # the file's three boxes are red, green and blue (URDF materials)
-    for rgb in ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0)):
-        assert colour_centroid(pixels, rgb, tol=0.35)[1] > 1000, f"no {rgb} box drawn"
+    # the file's boxes are red, green and blue (URDF materials), shaded by the scene's
+    # lights: count the pixels where that channel leads the other two by 0.3
+    for c, name in ((0, "red"), (1, "green")):
+        others = np.delete(pixels, c, axis=-1).max(axis=-1)
+        assert np.sum(pixels[..., c] - others > 0.3) > 1000, f"no {name} box drawn"

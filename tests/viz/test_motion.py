@@ -148,6 +148,14 @@ def test_rbx_view_of_a_run_without_motion_says_so_and_of_a_missing_path_exits_2(
     assert f"{run} has no motion.npz" in err and f"open http://localhost:{port}" in err
     assert main(["view", str(tmp_path / "nowhere")]) == 2
     assert "does not exist: rbx view takes a run directory" in capsys.readouterr().err
+    bare = tmp_path / "bare.urdf"  # no <visual> at all: said, and the skeleton is served
+    bare.write_text(
+        "<robot name='b'><link name='a'/><link name='c'><inertial><mass value='1'/><inertia"
+        " ixx='1' iyy='1' izz='1' ixy='0' ixz='0' iyz='0'/></inertial></link><joint name='j'"
+        " type='continuous'><parent link='a'/><child link='c'/></joint></robot>"
+    )
+    assert main(["view", str(bare), "--port", str(port), "--seconds", "0"]) == 0
+    assert "bare.urdf has no visual geometry" in capsys.readouterr().err
     bad = tmp_path / "bad.urdf"
     bad.write_text("<robot name='x'><link name='a'/><joint name='j' type='revolute'>")
     assert main(["view", str(bad), "--port", str(port)]) == 2
@@ -221,3 +229,20 @@ def test_model_viewer_draws_found_meshes_and_names_the_missing_ones(tmp_path):
     server, messages = rv.serve_model(mjcf_robot, visuals=rr.mjcf_visuals(MJCF), port=port)
     server.stop()
     assert messages == []  # capsule, box and the compiled mesh all drawn
+
+
+def test_viewer_serves_a_motion_with_arrows_and_a_diverged_instant():
+    pytest.importorskip("viser")
+    import socket
+
+    m = _motion(2, 5)
+    pts = m.points.copy()
+    pts[1, 3] = np.nan  # a diverged instant: drawn collapsed, not an error
+    arrows = np.zeros((2, 5, 1, 2, 3))
+    arrows[..., 1, 2] = 0.3
+    motion = rv.Motion(m.t, pts, m.segments, m.names, m.labels, marked=2, arrows=arrows)
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    server = rv.serve_motion(motion, port=port, frame=3)
+    server.stop()
