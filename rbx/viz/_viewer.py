@@ -244,12 +244,12 @@ def serve_model(
     found or unreadable), which the GUI shows too.
 
     Args:
-        robot: a :class:`rbx.robots.Robot` (a floating base gets sliders for its position
-            and fixed orientation).
+        robot: a :class:`rbx.robots.Robot`; the sliders move its joints (a floating base
+            stays at the base pose in ``q``).
         visuals: :class:`rbx.robots.Visual` geometry (``rbx.robots.urdf_visuals``); a
             link without any is drawn as the stick figure only.
-        q: the first configuration, shape ``(n_q,)`` (default: the neutral one, limits'
-            midpoints where both are finite).
+        q: the first configuration, shape ``(n_q,)`` (default: each joint at its limits'
+            midpoint where both are finite, else 0; a floating base at the origin).
     """
     import jax
 
