@@ -177,18 +177,26 @@ def serve_motion(
     for box in shown:
         box.on_update(lambda _: draw(frame.value))
 
-    def play_loop() -> None:  # advances the slider at real time × speed while "play" is on
-        last = time.perf_counter()
-        while True:
+    def play() -> None:  # while "play" is on, the slider follows a clock at real time × speed
+        k = frame.value
+        clock, last = motion.t[k], time.perf_counter()
+        while playing.value:
             time.sleep(1 / 30)
+            if frame.value != k:  # the slider was moved by hand: play on from there
+                clock = motion.t[frame.value]
             now = time.perf_counter()
-            if playing.value and T > 1:
-                t_now = motion.t[frame.value] + (now - last) * speed.value
-                k = int(np.searchsorted(motion.t, t_now, side="right")) - 1
-                frame.value = 0 if t_now > motion.t[-1] else max(k, frame.value)
+            clock += (now - last) * speed.value
             last = now
+            if clock > motion.t[-1]:
+                clock = motion.t[0]
+            k = int(np.searchsorted(motion.t, clock, side="right")) - 1
+            frame.value = k
 
-    threading.Thread(target=play_loop, daemon=True).start()
+    def toggle(_) -> None:
+        if playing.value and T > 1:
+            threading.Thread(target=play, daemon=True).start()
+
+    playing.on_update(toggle)
     draw(first)
     return server
 

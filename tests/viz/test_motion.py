@@ -246,3 +246,34 @@ def test_viewer_serves_a_motion_with_arrows_and_a_diverged_instant():
         port = s.getsockname()[1]
     server = rv.serve_motion(motion, port=port, frame=3)
     server.stop()
+
+
+def test_viewer_playback_advances_through_frames_sparser_than_its_ticks():
+    """Frames 1 s apart, played at 4×: the clock keeps the fraction of a frame between its
+    30 Hz ticks, so within 0.6 s the slider passes t = 1 s (at most 0.6 × 4 = 2.4 s, so it
+    has not wrapped), and it stops with "play"."""
+    pytest.importorskip("viser")
+    import socket
+    import time
+
+    m = rv.Motion([0.0, 1.0, 2.0, 3.0], np.zeros((1, 4, 2, 3)), [(0, 1)], ["a", "b"], ())
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    server = rv.serve_motion(m, port=port)
+    try:
+        inputs = getattr(server.gui, "_gui_input_handle_from_uuid", None)
+        if inputs is None:
+            pytest.skip("this viser keeps its GUI handles elsewhere")
+        gui = {h.label: h for h in inputs.values()}
+        gui["speed"].value = 4.0
+        gui["play"].value = True
+        time.sleep(0.6)
+        assert 1 <= gui["frame"].value <= 2
+        gui["play"].value = False
+        time.sleep(0.1)
+        stopped = gui["frame"].value
+        time.sleep(0.3)
+        assert gui["frame"].value == stopped
+    finally:
+        server.stop()
