@@ -1,14 +1,18 @@
 """Identification of the real pendulum: rbx vs MuJoCo's system-identification toolbox.
 
 Run: ``.venv/bin/python benchmarks/identification.py`` (needs the ``bench`` extra,
-``mujoco[sysid]``; a few minutes). For each leave-one-recording-out fold of the shipped
-DFKI recordings both tools fit the same model on the same training windows, from the
-same start, and both fits are scored by the same held-out metric.
+``mujoco[sysid]``; 10–30 minutes). Folds: each of the two identification recordings
+(direct collocation, energy shaping) predicted by a fit on the other, and four more
+recordings of the same pendulum (DDP, iLQR and SAC swing-ups, a PD excitation) predicted
+by a fit on both. In each fold both tools fit the same model on the same training
+windows, from the same start, and every fit is scored by the same held-out metric.
 
 The same model on both sides:
-  rbx     J q̈ + m l g sin q + b q̇ + F_c tanh(q̇/v_s) + τ0 = τ   (v_s = 0.05 rad/s),
-          parameters J, m·l, b, F_c, τ0; multiple-shooting output error, Gauss–Newton
-          (Levenberg–Marquardt) with forward-mode Jacobians, RK4, 2 steps per sample.
+  rbx     J q̈ + m l g sin q + b q̇ + F_c tanh(q̇/v_s) + τ0 = τ   (v_s and the step bound
+          those of ``configs/identify_dfki_pendulum.toml``), parameters J, m·l, b, F_c,
+          τ0; multiple-shooting output error, Gauss–Newton (Levenberg–Marquardt) with
+          forward-mode Jacobians, RK4, 2 steps per sample or more (no step longer than
+          the config's ``max_step``).
   MuJoCo  the same pendulum as MJCF: a hinge with ``damping`` (b), ``frictionloss``
           (F_c, MuJoCo's constraint-based dry friction), ``armature``; a body of free
           ``mass`` m with its centre of mass at l = 0.5 m; a ``general`` actuator with
@@ -32,11 +36,26 @@ Set up fairly:
     those times — the residual rbx minimises.
   * Same start for both: the nominal point mass (m = 0.546 kg at 0.5 m), b = 0.05,
     F_c = 0.1, τ0 = 0, armature 5e-3 (J = 0.1415).
+  * rbx's default path first: ``configs/identify_dfki_pendulum.toml`` through the
+    identify experiment (the model and fitting choice cross-validation selected, the
+    disturbance rule, equation-error start, trim) — the "rbx default" column.
+  * Disturbances: the windows that path's rule (``rbx.identification.detect_disturbances``,
+    z* = 4, 50 ms) flags in the training recordings are left out of the toolbox's fit and
+    of rbx's base least-squares fit; the held-out windows it flags are left out of every
+    score's third figure, the same windows for every model.
   * Score: RMSE of 0.25 s held-out predictions from measured states (all windows;
-    and the median window), each model simulated by its own simulator.
-  * Timing: wall time of the whole fit; rbx's first call includes compilation, its
-    second call (same shapes, new start) is the steady state. Both run on the same
-    machine in one process, interleaved; the load average is printed.
+    the median window; all windows but the flagged ones), each model simulated by its
+    own simulator.
+  * rbx's base model by least squares on exactly the toolbox's windows, from the same
+    start (like for like: "rbx base least squares").
+  * Parameters or simulator? Each tool's fit is also simulated by the other (rbx's as
+    the MJCF pendulum with its centre of mass at l_c = J/(m·l), no armature; MuJoCo's
+    in rbx's model), scored by the same metric.
+  * Timing: wall time of the whole fit; rbx's first call includes compilation (the
+    base fit's solver is compiled fresh, after the default path has warmed JAX up), its
+    second call (same shapes, new start) is the steady state; the default path is timed
+    over every fold from its first call, against the toolbox's fits of every fold. Both
+    run on the same machine in one process, interleaved; the load average is printed.
 """
 
 from __future__ import annotations
@@ -45,13 +64,24 @@ import argparse
 import json
 import os
 import time
+import tomllib
 from pathlib import Path
 
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 FILES = ("dircol_swingup_measured", "energy_shaping_swingup_measured")
-L, G, VS, ARM0, I_BODY = 0.5, 9.81, 0.05, 5e-3, 1e-5
+UNSEEN = (
+    "ddp_swingup_measured",
+    "ilqr_swingup_measured",
+    "sac_swingup_measured",
+    "pd_excitation_measured",
+)
+L, G, ARM0, I_BODY = 0.5, 9.81, 5e-3, 1e-5
+# rbx's smooth-Coulomb scale v_s [rad/s] and step bound: those of the identify config
+_CFG = tomllib.loads((REPO / "configs" / "identify_dfki_pendulum.toml").read_text())
+VS = float(_CFG["system"]["params"]["coulomb_velocity_scale"])
+MAX_STEP = float(_CFG.get("max_step", 0.0025))
 START = dict(m=0.546, armature=ARM0, b=0.05, Fc=0.1, tau0=0.0)
 WINDOW, DT_SIM = 0.25, 0.001
 
@@ -64,7 +94,7 @@ def _recordings():
 
     return {
         f: rbx.identification.load_recording(REPO / "data" / "dfki_pendulum" / f"{f}.csv", n_q=1)
-        for f in FILES
+        for f in FILES + UNSEEN
     }
 
 
@@ -78,13 +108,16 @@ def _windows(rec):
     )
 
 
-def _rmse(pred_q, w):
-    """(all-window RMSE, median window RMSE) over the masked samples after each start."""
+def _rmse(pred_q, w, drop=None):
+    """(all-window RMSE, median window RMSE, RMSE without the ``drop`` windows) over the
+    masked samples after each start."""
     m = np.asarray(w.mask)[:, 1:]
     e2 = (pred_q[:, 1:] - np.asarray(w.q)[:, 1:, 0]) ** 2
+    keep = np.ones(m.shape[0], bool) if drop is None else ~drop
     with np.errstate(invalid="ignore", over="ignore"):
         per = np.sqrt(np.sum(m * e2, 1) / m.sum(1))
-        return float(np.sqrt(np.sum(m * e2) / m.sum())), float(np.median(per))
+        und = np.sqrt(np.sum((m * e2)[keep]) / m[keep].sum())
+        return float(np.sqrt(np.sum(m * e2) / m.sum())), float(np.median(per)), float(und)
 
 
 # ------------------------------------------------------------------------ rbx
@@ -100,13 +133,34 @@ def _rbx_param():
     return rbx, pendulum, pendulum.parameterization(base, initial=init)
 
 
-def rbx_fit(train_rec):
+def _substeps(w) -> int:
+    """2 RK4 steps per sample interval, more where the median interval / 2 > MAX_STEP."""
+    m = np.asarray(w.mask)[:, 1:] > 0
+    dt = float(np.median(np.diff(np.asarray(w.t), axis=1)[m]))
+    return max(2, int(np.ceil(dt / MAX_STEP - 1e-6)))
+
+
+def _train_windows(recs, keep=None):
+    """The training recordings' windows joined (recording i of ``recs`` is index i), with
+    the windows ``keep`` marks False at weight 0."""
+    import jax.numpy as jnp
+
+    import rbx
+
+    w = rbx.identification.complete_windows(
+        rbx.identification.concat_windows(*(_windows(r) for r in recs))
+    )
+    if keep is not None:
+        w = w._replace(weight=np.where(keep, np.asarray(w.weight), 0.0))
+    return rbx.identification.Windows(*(jnp.asarray(x) for x in w))
+
+
+def rbx_fit(train_recs, keep=None):
     import jax.numpy as jnp
 
     rbx, pendulum, par = _rbx_param()
-    w = _windows(train_rec)
-    w = rbx.identification.Windows(*(jnp.asarray(x) for x in w))
-    kw = dict(substeps=2, method="gauss_newton", steps=15)
+    w = _train_windows(train_recs, keep)
+    kw = dict(substeps=_substeps(w), method="gauss_newton", steps=15)
     t0 = time.perf_counter()
     est = rbx.identification.fit_output_error(pendulum.system, par, w, **kw)
     est.theta.block_until_ready()
@@ -120,16 +174,16 @@ def rbx_fit(train_rec):
     return dict(zip(par.names, map(float, est.theta), strict=True)), first, steady
 
 
-def rbx_predict(theta: dict, rec):
+def rbx_predict(theta: dict, rec, drop=None):
     import jax.numpy as jnp
 
     rbx, pendulum, par = _rbx_param()
     w = _windows(rec)
     th = jnp.asarray([theta[n] for n in par.names])
     q, _ = rbx.identification.shooting_predictions(
-        pendulum.system, par.to_params(th), w, substeps=2
+        pendulum.system, par.to_params(th), w, substeps=_substeps(w)
     )
-    return _rmse(np.asarray(q)[:, :, 0], w)
+    return _rmse(np.asarray(q)[:, :, 0], w, drop)
 
 
 # --------------------------------------------------------------------- MuJoCo
@@ -142,7 +196,8 @@ def _mjcf(p=START):
     <body name="pole">
       <joint name="hinge" type="hinge" axis="0 1 0" damping="{p["b"]}"
              frictionloss="{p["Fc"]}" armature="{p["armature"]}"/>
-      <inertial pos="0 0 -{L}" mass="{p["m"]}" diaginertia="{I_BODY} {I_BODY} {I_BODY}"/>
+      <inertial pos="0 0 -{p.get("lc", L)}" mass="{p["m"]}"
+                diaginertia="{I_BODY} {I_BODY} {I_BODY}"/>
     </body>
   </worldbody>
   <actuator>
@@ -189,22 +244,24 @@ def _mj_params():
     return pd
 
 
-def _mj_sequences(model, rec):
-    """Each 0.25 s window as a measured sequence: initial state, ZOH control, positions."""
+def _mj_sequences(model, rec, keep=None):
+    """Each 0.25 s window (those ``keep`` marks) as a measured sequence: initial state,
+    ZOH control, positions."""
     from mujoco import sysid
     from mujoco.sysid._src.trajectory import create_initial_state
 
     w = _windows(rec)
+    mj_ctrl = sysid.SignalType.MjCtrl
     inits, ctrls, sens = [], [], []
     for i in range(w.q.shape[0]):
+        if keep is not None and not keep[i]:
+            continue
         t = np.asarray(w.t[i]) - float(w.t[i, 0])
         n = int(np.ceil(t[-1] / DT_SIM)) + 1
         ts = DT_SIM * np.arange(n)
         k = np.clip(np.searchsorted(t, ts, side="right") - 1, 0, len(t) - 1)
         ctrls.append(
-            sysid.TimeSeries(
-                ts, np.asarray(w.tau[i])[k], {"motor": (sysid.SignalType.MjCtrl, np.array([0]))}
-            )
+            sysid.TimeSeries(ts, np.asarray(w.tau[i])[k], {"motor_ctrl": (mj_ctrl, np.array([0]))})
         )
         sens.append(sysid.TimeSeries.from_names(t, np.asarray(w.q[i]), model, ["q"]))
         inits.append(create_initial_state(model, np.asarray(w.q[i, 0]), np.asarray(w.qd[i, 0])))
@@ -223,13 +280,16 @@ def _position_error(
     return res, measured_sensordata, measured_sensordata
 
 
-def mujoco_fit(train_rec):
+def mujoco_fit(train_recs, keeps):
     import mujoco
     from mujoco import sysid
 
     spec = mujoco.MjSpec.from_string(_mjcf())
     model = spec.compile()
-    inits, ctrls, sens = _mj_sequences(model, train_rec)
+    inits, ctrls, sens = [], [], []
+    for rec, keep in zip(train_recs, keeps, strict=True):
+        i, c, s_ = _mj_sequences(model, rec, keep)
+        inits, ctrls, sens = inits + i, ctrls + c, sens + s_
     seqs = sysid.ModelSequences(
         "pendulum", spec, [f"w{i}" for i in range(len(inits))], inits, ctrls, sens
     )
@@ -244,7 +304,7 @@ def mujoco_fit(train_rec):
     return theta, wall, int(getattr(result, "nfev", -1) or -1)
 
 
-def mujoco_predict(theta: dict, rec):
+def mujoco_predict(theta: dict, rec, drop=None):
     import mujoco
     from mujoco import rollout
 
@@ -263,7 +323,7 @@ def mujoco_predict(theta: dict, rec):
         t_sim, q_sim = state[0, :, 0], state[0, :, 1]
         t = np.asarray(w.t[i]) - float(w.t[i, 0])
         pred[i] = np.interp(t, np.r_[0.0, t_sim], np.r_[w.q[i, 0, 0], q_sim])
-    return _rmse(pred, w)
+    return _rmse(pred, w, drop)
 
 
 def mujoco_as_rbx(theta: dict) -> dict:
@@ -278,9 +338,67 @@ def mujoco_as_rbx(theta: dict) -> dict:
     )
 
 
+def _folds(only=None):
+    folds = [((next(f for f in FILES if f != test),), (test,)) for test in FILES]
+    folds.append((FILES, UNSEEN))
+    return folds if only is None else [folds[i] for i in only]
+
+
+def rbx_as_mujoco(theta: dict) -> dict:
+    """rbx's fit as the MJCF pendulum, exactly: no armature, the centre of mass at
+    l_c = (J − I_body)/(m·l) and the mass m·l/l_c (J = m l_c² + I_body, m·l = m l_c)."""
+    lc = (theta["J"] - I_BODY) / theta["ml"]
+    return dict(
+        m=theta["ml"] / lc, lc=lc, armature=0.0, b=theta["b"], Fc=theta["Fc"], tau0=-theta["tau0"]
+    )
+
+
+def rbx_default(folds, recs):
+    """rbx's default path: the identify experiment with ``configs/identify_dfki_pendulum.toml``
+    (its selected model, fitting choice and disturbance rule) in this process, timed from
+    the first call (every fold: equation-error starts, fits, trim, detection)."""
+    import rbx
+    from rbx.run._cli import resolve
+
+    _, module, cfg = resolve(REPO / "configs" / "identify_dfki_pendulum.toml")
+    t0 = time.perf_counter()
+    r = module.compute(cfg)
+    wall = time.perf_counter() - t0
+    out = {}
+    for test in (t for _, tests in folds for t in tests):
+        use = r.folds[test]
+        det = r.detections["+".join(use)]
+        fit = r.fits[("identified", "+".join(use))]
+        out[test] = dict(
+            heldout=_rmse(
+                r.predictions[test]["identified"][:, :, 0], r.eval_windows[test], r.disturbed[test]
+            ),
+            drop=r.disturbed[test],
+            training={
+                n: ~rbx.identification.disturbed_windows(_windows(recs[n]), [det.recordings[n]])
+                for n in use
+            },
+            theta=dict(
+                zip(
+                    r.variants["identified"].param.names,
+                    map(float, fit.estimate.theta),
+                    strict=True,
+                )
+            ),
+        )
+    return out, wall, r
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--json", type=Path, help="also write the figures here")
+    ap.add_argument(
+        "--folds",
+        type=int,
+        nargs="*",
+        help="fold indices to run (0, 1: the two recordings "
+        "each fitted on the other; 2: both → the four others); default all",
+    )
     args = ap.parse_args(argv)
     import jax
 
@@ -288,53 +406,90 @@ def main(argv=None):
     import mujoco
 
     recs = _recordings()
-    rows = []
-    for test in FILES:
-        train = next(f for f in FILES if f != test)
-        print(f"fold: fit on {train}, predict {test}  (load {os.getloadavg()})", flush=True)
-        th_rbx, first, steady = rbx_fit(recs[train])
-        th_mj, wall_mj, nfev = mujoco_fit(recs[train])
-        th_rbx2, first2, steady2 = rbx_fit(recs[train])  # interleaved second run
-        row = dict(
-            train=train,
-            test=test,
-            rbx=dict(
-                theta=th_rbx,
-                fit_s_first_call=first,
-                fit_s_steady=min(steady, steady2),
-                heldout=rbx_predict(th_rbx, recs[test]),
-            ),
-            mujoco_sysid=dict(
-                theta=th_mj,
-                theta_as_rbx=mujoco_as_rbx(th_mj),
-                fit_s=wall_mj,
-                nfev=nfev,
-                heldout=mujoco_predict(th_mj, recs[test]),
-            ),
-        )
-        rows.append(row)
-        r, m = row["rbx"], row["mujoco_sysid"]
+    folds = _folds(args.folds)
+    default, wall_default, res = rbx_default(folds, recs)
+    print(
+        f"rbx default path (identify_dfki_pendulum.toml, every fold, first call): fits "
+        f"{res.fit_time:.2f} s (data load to the last estimate), with the predictions of "
+        f"every model {wall_default:.2f} s  (load {os.getloadavg()})",
+        flush=True,
+    )
+    rows, wall_mj_total = [], 0.0
+    for train, tests in folds:
+        print(f"fold: fit on {train}, predict {tests}  (load {os.getloadavg()})", flush=True)
+        tr = [recs[f] for f in train]
+        keeps = [default[tests[0]]["training"][f] for f in train]
+        excluded = int(sum((~k).sum() for k in keeps))
+        th_ls, first, _ = rbx_fit(tr, np.concatenate(keeps))
+        th_mj, wall_mj, nfev = mujoco_fit(tr, keeps)
+        wall_mj_total += wall_mj
+        _, _, steady = rbx_fit(tr, np.concatenate(keeps))  # interleaved second run
+        for test in tests:
+            d = default[test]
+            drop = d["drop"]
+            row = dict(
+                train=list(train),
+                test=test,
+                training_windows_excluded=excluded,
+                heldout_windows_flagged=int(drop.sum()),
+                heldout_windows=int(drop.size),
+                rbx=dict(theta=d["theta"], heldout=d["heldout"]),
+                rbx_least_squares=dict(
+                    theta=th_ls,
+                    fit_s_first_call=first,
+                    fit_s_steady=steady,
+                    heldout=rbx_predict(th_ls, recs[test], drop),
+                ),
+                mujoco_sysid=dict(
+                    theta=th_mj,
+                    theta_as_rbx=mujoco_as_rbx(th_mj),
+                    fit_s=wall_mj,
+                    nfev=nfev,
+                    heldout=mujoco_predict(th_mj, recs[test], drop),
+                ),
+                # each tool's least-squares parameters in the other's simulator
+                rbx_params_in_mujoco=mujoco_predict(rbx_as_mujoco(th_ls), recs[test], drop),
+                mujoco_params_in_rbx=rbx_predict(mujoco_as_rbx(th_mj), recs[test], drop),
+            )
+            rows.append(row)
+            r, ls, m = row["rbx"], row["rbx_least_squares"], row["mujoco_sysid"]
+
+            def fmt(x):
+                return ", ".join(f"{v:.4g}" for v in x)
+
+            print(
+                f"  {test}: held-out RMSE [rad] (all windows, median window, without the "
+                f"{int(drop.sum())} of {drop.size} flagged): rbx default {fmt(r['heldout'])}"
+                f"   rbx base least squares {fmt(ls['heldout'])}   mujoco.sysid "
+                f"{fmt(m['heldout'])}   rbx's least-squares parameters in MuJoCo "
+                f"{fmt(row['rbx_params_in_mujoco'])}   MuJoCo's parameters in rbx "
+                f"{fmt(row['mujoco_params_in_rbx'])}"
+            )
         print(
-            f"  held-out RMSE [rad] (all windows, median window): rbx {r['heldout'][0]:.4g}, "
-            f"{r['heldout'][1]:.4g}   mujoco.sysid {m['heldout'][0]:.4g}, {m['heldout'][1]:.4g}"
+            f"  fit wall time: rbx base least squares {first:.2f} s first call (with "
+            f"compile), {steady:.3f} s steady; mujoco.sysid {wall_mj:.2f} s ({nfev} residual "
+            f"evaluations): {wall_mj / first:.1f}x; {excluded} training windows disturbed"
         )
-        print(
-            f"  fit wall time: rbx {first:.2f} s first call (with compile), "
-            f"{r['fit_s_steady']:.2f} s steady; mujoco.sysid {wall_mj:.2f} s "
-            f"(ratio mujoco/rbx steady {wall_mj / r['fit_s_steady']:.1f}x, "
-            f"vs rbx first call {wall_mj / first:.1f}x)"
-        )
-        print(f"  rbx theta {json.dumps({k: round(v, 5) for k, v in th_rbx.items()})}")
-        as_rbx = row["mujoco_sysid"]["theta_as_rbx"]
+        print(f"  rbx default theta {json.dumps({k: round(v, 5) for k, v in d['theta'].items()})}")
+        print(f"  rbx least-squares theta {json.dumps({k: round(v, 5) for k, v in th_ls.items()})}")
+        as_rbx = m["theta_as_rbx"]
         print(f"  mujoco theta (as rbx) {json.dumps({k: round(v, 5) for k, v in as_rbx.items()})}")
-        del first2
+    print(
+        f"every fold: rbx default path fits {res.fit_time:.1f} s (with every model's "
+        f"predictions {wall_default:.1f} s), mujoco.sysid fits {wall_mj_total:.1f} s "
+        f"({wall_mj_total / res.fit_time:.1f}x, {wall_mj_total / wall_default:.1f}x)"
+    )
     info = dict(
         mujoco=mujoco.__version__,
         jax=jax.__version__,
         loadavg=os.getloadavg(),
         cpus=os.cpu_count(),
+        rbx_default_fit_s=res.fit_time,
+        rbx_default_wall_s=wall_default,
+        mujoco_wall_s=wall_mj_total,
         rows=rows,
     )
+    print(f"rbx base model: v_s = {VS} rad/s, RK4 steps of at most {MAX_STEP} s")
     print(
         f"versions: mujoco {mujoco.__version__}, jax {jax.__version__}; "
         f"load {os.getloadavg()}; {os.cpu_count()} CPUs"

@@ -245,10 +245,52 @@ def ablation_figure(r, selection: dict):
     return fig
 
 
+def disturbances_figure(r, test: str):
+    """A recording, its disturbed spans, and the torque its motion needs vs the measured one."""
+    det = r.heldout_detections[test]
+    d = det.recordings[test]
+    rec = r.tests[test]
+    n = d.needed.shape[1]
+    fig, axes = plt.subplots(1 + n, 1, figsize=(11, 3 + 2.5 * n), sharex=True)
+    axes[0].plot(rec.t, rec.q, color="0.3", lw=1)
+    axes[0].set_ylabel("q [rad]")
+    band = d.threshold
+    for j in range(n):
+        ax = axes[1 + j]
+        ax.plot(d.t, d.needed[:, j], color="C3", lw=1, label="needed: ID(q, q̇, q̈; θ)")
+        ax.plot(d.t, d.measured[:, j], color="C0", lw=1, label="measured τ")
+        lo, hi = d.centre[j] - band * d.scale[j], d.centre[j] + band * d.scale[j]
+        ax.fill_between(
+            d.t,
+            d.measured[:, j] + lo,
+            d.measured[:, j] + hi,
+            color="C0",
+            alpha=0.15,
+            lw=0,
+            label=f"measured + c ± {band:g} s (s = {d.scale[j]:.3g} N·m)",
+        )
+        ax.set_ylabel(f"τ_{j + 1} [N·m]")
+        ax.legend(loc="lower left", fontsize=8)
+    for ax in axes:
+        for a, b, _ in d.spans:
+            ax.axvspan(a, b, color="C1", alpha=0.3, lw=0)
+    n_flag = int(np.sum(r.disturbed[test]))
+    axes[0].set_title(
+        f"{test}: {len(d.spans)} disturbance(s) shaded, {n_flag} of "
+        f"{r.disturbed[test].shape[0]} prediction windows flagged\n(torque imbalance beyond "
+        f"{band:g} robust σ for ≥ {1e3 * d.min_duration:g} ms; model fitted on the training data)"
+    )
+    axes[-1].set_xlabel("t [s]")
+    fig.tight_layout()
+    return fig
+
+
 def all_figures(r, run, selection: dict | None = None):
     for test in r.folds:
         run.save_figure(predictions_figure(r, test), f"predictions_{test}.png")
         run.save_figure(window_rmse_figure(r, test), f"window_rmse_{test}.png")
+        if test in r.heldout_detections:
+            run.save_figure(disturbances_figure(r, test), f"disturbances_{test}.png")
     run.save_figure(sweep_figure(r), "filter_window_sweep.png")
     run.save_figure(torque_decomposition_figure(r), "torque_decomposition.png")
     run.save_figure(estimates_figure(r), "estimates.png")

@@ -27,15 +27,29 @@ FLOAT32_CAVEAT = (
 )
 
 
-def _check_variant(spec: str, key: str) -> tuple[tuple[str, ...], dict]:
-    """``"delay+lag"`` → (effects, {}); ``"gain|ml=0.273"`` → (("gain",), {"ml": 0.273})."""
-    effects, _, held = spec.partition("|")
+FITTING = ("squared", "all", "huber", "cauchy")
+"""Fitting choices: least squares with the disturbed windows left out ('squared'), least
+squares on every window ('all'), a robust loss on every window ('huber', 'cauchy'). The
+identified model's is ``fitting``; a variant's follows '@' (without one, ``fitting``)."""
+
+
+def _check_variant(spec: str, key: str) -> tuple[tuple[str, ...], dict, str]:
+    """``"delay+lag"`` → (effects, {}, ""); ``"gain|ml=0.273"`` → (("gain",), {"ml": 0.273},
+    ""); ``"base@huber"`` → ((), {}, "huber")."""
+    body, at, fitting = spec.partition("@")
+    if at and fitting not in FITTING:
+        raise rbx.run.ConfigError(
+            f"{key}: {fitting!r} after '@' in {spec!r} is not a fitting choice; allowed: "
+            f"{', '.join(FITTING)}"
+        )
+    effects, _, held = body.partition("|")
     parts = () if effects == "base" else tuple(effects.split("+"))
     bad = [p for p in parts if p not in EFFECTS]
     if bad or len(set(parts)) != len(parts):
         raise rbx.run.ConfigError(
             f"{key}: {spec!r} is not 'base' or effects joined by '+' (each once) from {EFFECTS},"
-            " optionally followed by '|name=value,...' (parameters held fixed)"
+            " optionally followed by '|name=value,...' (parameters held fixed) and '@' with "
+            f"one of {FITTING}"
         )
     fixed = {}
     for item in filter(None, held.split(",")):
@@ -51,7 +65,7 @@ def _check_variant(spec: str, key: str) -> tuple[tuple[str, ...], dict]:
         fixed[name] = v
     if held and not fixed:
         raise rbx.run.ConfigError(f"{key}: nothing after '|' in {spec!r} (expected name=value)")
-    return parts, fixed
+    return parts, fixed, fitting
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,7 +87,8 @@ class Config:
     model_selection: tuple[str, ...] = option(
         (),
         doc="model variants compared: 'base' or effects joined by '+', e.g. 'delay+lag', "
-        "optionally with held parameters, e.g. 'gain|ml=0.273'",
+        "optionally with held parameters, e.g. 'gain|ml=0.273', and a fitting choice after "
+        "'@' (squared, all, huber, cauchy), e.g. 'base@huber'",
     )
     delay_history: float = option(0.05, gt=0, le=1.0, doc="torque kept before a window [s]")
     # synthetic data
@@ -96,10 +111,29 @@ class Config:
     # output error
     window: float = option(0.25, gt=0, doc="multiple-shooting window for the fit [s]")
     eval_window: float = option(0.25, gt=0, doc="prediction window for held-out RMSE [s]")
-    substeps: int = option(2, ge=1, doc="integrator steps per sample interval")
+    substeps: int = option(2, ge=1, doc="integrator steps per sample interval (at least)")
+    max_step: float = option(
+        0.0025,
+        ge=0,
+        doc="more substeps where the median sample interval / substeps exceeds this [s] (0: off)",
+    )
     integrator: str = option("rk4", choices=("euler", "semi_implicit_euler", "verlet", "rk4"))
     initial_velocity: str = option("filtered", choices=("filtered", "measured"), doc="window q̇0")
     trim_factor: float = option(5.0, ge=0, doc="drop windows with RMSE > factor·median (0: off)")
+    disturbance_threshold: float = option(
+        4.0,
+        ge=0,
+        doc="z*: a disturbance is a torque imbalance beyond z* robust σ (0: no detection)",
+    )
+    disturbance_duration: float = option(
+        0.05, ge=0, le=1.0, doc="shortest disturbance: z* exceeded this long without a break [s]"
+    )
+    fitting: str = option(
+        "squared",
+        choices=FITTING,
+        doc="identified model's fit: least squares without the disturbed windows ('squared'),"
+        " on every window ('all'), or a robust loss on every window ('huber', 'cauchy')",
+    )
     estimate_initial_states: bool = option(False, doc="also estimate each window's (q0, q̇0)")
     oe_method: str = option("gauss_newton", choices=("lbfgs", "adam", "gauss_newton"))
     oe_steps: int = option(
@@ -125,6 +159,7 @@ class Config:
             _check_variant(v, f"model_selection[{i}]")
         if self.effects:
             _check_variant("+".join(self.effects), "effects")
+
         for k, v in self.fixed.items():
             if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v):
                 raise rbx.run.ConfigError(f"fixed.{k}: must be a finite number, got {v!r}")
@@ -278,6 +313,9 @@ class Variant(NamedTuple):
     param: rbx.identification.Parameterization
     n_system: int
     fixed: dict = {}
+    loss: str = "squared"
+    exclude: bool = True  # leave the disturbed windows out of the fit
+    fitting: str = "squared"  # the choice of FITTING that set loss and exclude
 
 
 def _held(variant: Variant, fixed: dict, key: str) -> Variant:
@@ -328,13 +366,20 @@ def _variants(cfg: Config, model: Model, recordings) -> dict[str, Variant]:
     ident = _variant(cfg, model, "identified", cfg.effects, recordings)
     for k, v in cfg.fixed.items():  # each on its own first, so an error names its key
         _held(ident, {k: v}, f"fixed.{k}")
-    out = {"identified": _held(ident, cfg.fixed, "fixed")}
+    out = {"identified": _fitted_by(_held(ident, cfg.fixed, "fixed"), cfg.fitting)}
     for i, spec in enumerate(cfg.model_selection):
         key = f"model_selection[{i}]"
-        effects, fixed = _check_variant(spec, key)
+        effects, fixed, fitting = _check_variant(spec, key)
         v = _variant(cfg, model, f"variant:{spec}", effects, recordings)
-        out[v.name] = _held(v, fixed, key)
+        out[v.name] = _fitted_by(_held(v, fixed, key), fitting or cfg.fitting)
     return out
+
+
+def _fitted_by(variant: Variant, fitting: str) -> Variant:
+    """The variant with a fitting choice of :data:`FITTING` (a robust loss takes the place
+    of leaving the disturbed windows out)."""
+    loss = "squared" if fitting == "all" else fitting
+    return variant._replace(loss=loss, exclude=fitting == "squared", fitting=fitting)
 
 
 def _for_evaluation(params):
@@ -361,6 +406,7 @@ class Fit(NamedTuple):
     start: str
     windows: rbx.identification.Windows
     dropped: int
+    excluded: int = 0  # windows left out as disturbed
 
 
 class EquationErrorFit(NamedTuple):
@@ -413,25 +459,50 @@ def _equation_error(cfg: Config, model: Model, recs: dict, use) -> EquationError
     return EquationErrorFit(ee, np.asarray(ls), float(nonlin))
 
 
-def _solver(cfg: Config, model: Model, variant: Variant):
+def _solver(cfg: Config, model: Model, variant: Variant, substeps: int):
     return rbx.identification.output_error_solver(
         model.system,
         variant.param,
-        substeps=cfg.substeps,
+        substeps=substeps,
         integrator=cfg.integrator,
         estimate_initial_states=cfg.estimate_initial_states,
         method=cfg.oe_method,
         steps=cfg.oe_steps,
+        loss=variant.loss,
     )
 
 
-def _oe_kw(cfg: Config) -> dict:
-    return dict(substeps=cfg.substeps, method=cfg.integrator)
+def _substeps(cfg: Config, *window_sets) -> int:
+    """``substeps``, raised until the median sample interval of the windows is cut into
+    steps of at most ``max_step`` (a coarse recording, a stiff smooth Coulomb law)."""
+    if not cfg.max_step > 0:
+        return cfg.substeps
+    dts = []
+    for w in window_sets:
+        w = rbx.identification.complete_windows(w)
+        m = np.asarray(w.mask)[:, 1:] > 0
+        dts.append(np.diff(np.asarray(w.t), axis=1)[m & (np.asarray(w.weight)[:, None] > 0)])
+    dts = np.concatenate(dts)
+    if dts.size == 0:
+        return cfg.substeps
+    return max(cfg.substeps, int(np.ceil(float(np.median(dts)) / cfg.max_step - 1e-6)))
 
 
-def _output_error(cfg, model, variant, solve, windows, ee: EquationErrorFit, use) -> Fit:
+def _oe_kw(cfg: Config, substeps: int) -> dict:
+    return dict(substeps=substeps, method=cfg.integrator)
+
+
+def _output_error(
+    cfg, model, variant, solve, windows, ee: EquationErrorFit, use, substeps, exclude=None
+):
     """Start from the better of the configured guess and the equation-error estimate
-    (often much closer on clean data, useless on quantised real data); trim; refit."""
+    (often much closer on clean data, useless on quantised real data); trim; refit.
+    ``exclude``: windows (``(W,)`` bool) left out from the start (disturbed)."""
+    excluded = 0
+    if exclude is not None and variant.exclude and np.any(exclude):
+        weight = jnp.where(jnp.asarray(exclude), 0.0, windows.weight)
+        excluded = int(np.sum(np.asarray(exclude) & (np.asarray(windows.weight) > 0)))
+        windows = windows._replace(weight=weight.astype(windows.weight.dtype))
     p, ns = variant.param, variant.n_system
     tail = jnp.asarray(p.initial[ns:], windows.q.dtype)
     sys_names = p.names[:ns]
@@ -442,7 +513,9 @@ def _output_error(cfg, model, variant, solve, windows, ee: EquationErrorFit, use
     }
     rmse = {
         k: float(
-            rbx.identification.shooting_rmse(model.system, p.to_params(v), windows, **_oe_kw(cfg))
+            rbx.identification.shooting_rmse(
+                model.system, p.to_params(v), windows, **_oe_kw(cfg, substeps)
+            )
         )
         for k, v in starts.items()
     }
@@ -451,12 +524,61 @@ def _output_error(cfg, model, variant, solve, windows, ee: EquationErrorFit, use
     dropped = 0
     if cfg.trim_factor > 0:
         windows, drop = rbx.identification.trim_windows(
-            model.system, p.to_params(est.theta), windows, factor=cfg.trim_factor, **_oe_kw(cfg)
+            model.system,
+            p.to_params(est.theta),
+            windows,
+            factor=cfg.trim_factor,
+            **_oe_kw(cfg, substeps),
         )
         dropped = int(drop.sum())
         if dropped:
             est = solve(windows, est.theta)
-    return Fit(variant.name, tuple(use), est, start, windows, dropped)
+    return Fit(variant.name, tuple(use), est, start, windows, dropped, excluded)
+
+
+class Detection(NamedTuple):
+    """The disturbance rule applied with one fit: its centre and scale (from the fit's
+    training recordings) and each examined recording's disturbances."""
+
+    centre: np.ndarray
+    scale: np.ndarray
+    recordings: dict  # name -> rbx.identification.Disturbances
+
+
+def _detect(cfg, model, params, recs: dict, names, scale_from=None) -> Detection:
+    """The rule on ``names`` with the model ``params``; centre and scale from the
+    recordings themselves or from ``scale_from`` (a training set's :class:`Detection`)."""
+    system = model.system
+    if scale_from is not None:  # a held-out recording: no offset of its own
+        params = _for_evaluation(params)
+    kw = dict(filter_window=cfg.filter_window, filter_order=cfg.filter_order)
+    if scale_from is None:
+        parts = [
+            rbx.identification.torque_imbalance(system, params, recs[n], recording=i, **kw)
+            for i, n in enumerate(names)
+        ]
+        c, s = rbx.identification.imbalance_scale([need - meas for _, need, meas in parts])
+    else:
+        c, s = scale_from.centre, scale_from.scale
+    found = {
+        n: rbx.identification.detect_disturbances(
+            system,
+            params,
+            recs[n],
+            centre=c,
+            scale=s,
+            threshold=cfg.disturbance_threshold,
+            min_duration=cfg.disturbance_duration,
+            recording=0 if scale_from is not None else i,
+            **kw,
+        )
+        for i, n in enumerate(names)
+    }
+    return Detection(c, s, found)
+
+
+def _flags(windows, detection: Detection, names) -> np.ndarray:
+    return rbx.identification.disturbed_windows(windows, [detection.recordings[n] for n in names])
 
 
 # ------------------------------------------------------------------ compute
@@ -478,6 +600,10 @@ class IdentifyResult(NamedTuple):
         references: reference name → θ.
         sweep: filter window → {theta, heldout_rmse}.
         fit_time: seconds from data load to the last estimate.
+        detections: training set → :class:`Detection` (the rule with its identified fit).
+        heldout_detections: test → :class:`Detection` of the held-out recording (the
+            fold's identified model, the training set's centre and scale).
+        disturbed: test → its evaluation windows that overlap a disturbance, ``(W,)``.
     """
 
     cfg: Config
@@ -494,6 +620,9 @@ class IdentifyResult(NamedTuple):
     references: dict
     sweep: dict
     fit_time: float
+    detections: dict
+    heldout_detections: dict
+    disturbed: dict
 
 
 def _reference_model(cfg: Config, model: Model, name: str, table: dict):
@@ -540,7 +669,11 @@ def _common_shape(sets) -> tuple[int, int, int]:
 
 
 def _fit_all(cfg, model, variants, train, training_sets, dtype, progress):
-    """Fit every variant on every training set, one compiled solver per variant."""
+    """Fit every variant on every training set, one compiled solver per variant.
+
+    With the disturbance rule on, the first variant's fit on each set (the identified
+    model) decides which of that set's windows are disturbed; every variant that
+    leaves them out is fitted without them, the identified model refitted."""
     history = cfg.delay_history if any("delay" in v.effects for v in variants.values()) else 0.0
     raw = {
         k: _windows(cfg, train, use, cfg.window, history=history)
@@ -555,19 +688,35 @@ def _fit_all(cfg, model, variants, train, training_sets, dtype, progress):
     }
     ws = {k: rbx.identification.Windows(*(jnp.asarray(x) for x in w)) for k, w in ws.items()}
     ee = {k: _equation_error(cfg, model, train, use) for k, use in training_sets.items()}
-    fits = {}
+    fits, detections, flags = {}, {}, {}
+    sub = _substeps(cfg, *ws.values())
     for v in variants.values():
-        solve = jax.jit(_solver(cfg, model, v))
+        solve = jax.jit(_solver(cfg, model, v, sub))
         for k, use in training_sets.items():
-            fits[(v.name, k)] = _output_error(cfg, model, v, solve, ws[k], ee[k], use)
+            fit = _output_error(cfg, model, v, solve, ws[k], ee[k], use, sub, flags.get(k))
+            if cfg.disturbance_threshold > 0 and k not in detections:
+                params = v.param.to_params(fit.estimate.theta)
+                detections[k] = _detect(cfg, model, params, train, use)
+                flags[k] = _flags(ws[k], detections[k], use)
+                if v.exclude and np.any(flags[k]):
+                    fit = _output_error(cfg, model, v, solve, ws[k], ee[k], use, sub, flags[k])
+            fits[(v.name, k)] = fit
             if progress is not None:
                 progress.update()
-    return ee, fits
+    return ee, fits, detections
 
 
-def _predict(cfg, system, params, windows):
-    q, _ = rbx.identification.shooting_predictions(system, params, windows, **_oe_kw(cfg))
-    return np.asarray(q)
+def _predict(cfg, system, params, windows, shape=None):
+    """Predictions ``(W, K + 1, n)``; with ``shape`` = (W', K' + 1, H') the windows are
+    padded to it first, so every held-out recording shares one compiled simulation."""
+    kw = _oe_kw(cfg, _substeps(cfg, windows))
+    W, K1 = np.shape(windows.q)[:2]
+    if shape is not None:
+        windows = rbx.identification.pad_windows(
+            windows, shape[0], n_samples=shape[1], n_history=shape[2]
+        )
+    q, _ = rbx.identification.shooting_predictions(system, params, windows, **kw)
+    return np.asarray(q)[:W, :K1]
 
 
 def _filter_sweep(cfg, model, train, use, eval_windows):
@@ -580,7 +729,9 @@ def _filter_sweep(cfg, model, train, use, eval_windows):
         if ok:
             p_ = model.param.to_params(th)
             rm = float(
-                rbx.identification.shooting_rmse(model.system, p_, eval_windows, **_oe_kw(cfg))
+                rbx.identification.shooting_rmse(
+                    model.system, p_, eval_windows, **_oe_kw(cfg, _substeps(cfg, eval_windows))
+                )
             )
         sweep[str(fw)] = dict(
             theta=dict(zip(model.param.names, map(float, th), strict=True)), heldout_rmse=rm
@@ -597,6 +748,7 @@ def compute(cfg: Config, ctx: rbx.run.Context | None = None):
     train, tests = _recordings(cfg, model, seed)
     folds = _folds(cfg, train, tests)
     variants = _variants(cfg, model, list(train))
+    refs = {k: _reference_model(cfg, model, k, t) for k, t in cfg.references.items()}
     sets = {"+".join(use): use for use in folds.values()}
     if cfg.joint_fit:
         sets.setdefault("+".join(train), tuple(train))
@@ -605,15 +757,15 @@ def compute(cfg: Config, ctx: rbx.run.Context | None = None):
         if ctx.progress
         else None
     )
-    ee, fits = _fit_all(cfg, model, variants, train, sets, dtype, bar)
+    ee, fits, detections = _fit_all(cfg, model, variants, train, sets, dtype, bar)
     if bar is not None:
         bar.close()
     fit_time = time.perf_counter() - t_start
-    refs = {k: _reference_model(cfg, model, k, t) for k, t in cfg.references.items()}
     eval_windows = {
         k: _windows(cfg, tests, (k,), cfg.eval_window, history=cfg.delay_history) for k in folds
     }
-    models, preds = {}, {}
+    shape = _common_shape(eval_windows.values())
+    models, preds, heldout_detections, disturbed = {}, {}, {}, {}
     for test, use in folds.items():
         key = "+".join(use)
         m = {
@@ -626,7 +778,11 @@ def compute(cfg: Config, ctx: rbx.run.Context | None = None):
         m["equation_error"] = (model.system, model.param.to_params(ee[key].estimate.theta))
         m.update({k: (s, p) for k, (s, p, _) in refs.items()})
         models[test] = m
-        preds[test] = {k: _predict(cfg, s, p, eval_windows[test]) for k, (s, p) in m.items()}
+        preds[test] = {k: _predict(cfg, s, p, eval_windows[test], shape) for k, (s, p) in m.items()}
+        if key in detections:
+            det = _detect(cfg, model, m["identified"][1], tests, (test,), detections[key])
+            heldout_detections[test] = det
+            disturbed[test] = _flags(eval_windows[test], det, (test,))
     first = next(iter(folds))
     sweep = _filter_sweep(cfg, model, train, folds[first], eval_windows[first])
     joint = {}
@@ -650,6 +806,9 @@ def compute(cfg: Config, ctx: rbx.run.Context | None = None):
         {k: th for k, (_, _, th) in refs.items()},
         sweep,
         fit_time,
+        detections,
+        heldout_detections,
+        disturbed,
     )
 
 
@@ -665,6 +824,61 @@ def _rmse(pred, windows, per_window=False):
         if per_window:
             return np.sqrt(np.sum(m * se, 1) / (n * np.maximum(m.sum(1), 1)))
         return float(np.sqrt(np.sum(np.where(m > 0, se, 0.0)) / (n * m.sum())))
+
+
+def _undisturbed(r: IdentifyResult, test: str, pred):
+    """(pred, windows) of the held-out windows no disturbance overlaps (all, rule off)."""
+    w = rbx.identification.complete_windows(r.eval_windows[test])
+    keep = ~r.disturbed.get(test, np.zeros(w.q.shape[0], bool))
+    return pred[keep], rbx.identification.Windows(*(np.asarray(x)[keep] for x in w))
+
+
+def _undisturbed_rmse(r: IdentifyResult, test: str, pred, per_window=False):
+    p, w = _undisturbed(r, test, pred)
+    if p.shape[0] == 0:
+        return None
+    return _rmse(p, w, per_window)
+
+
+def _disturbance_summary(r: IdentifyResult) -> dict:
+    """The rule, the training windows it left out and the held-out spans it found."""
+    cfg = r.cfg
+
+    def spans(det: Detection) -> dict:
+        return {
+            n: [dict(start=a, end=b, peak_imbalance=pk) for a, b, pk in d.spans]
+            for n, d in det.recordings.items()
+        }
+
+    training = {}
+    for key, det in r.detections.items():
+        fit = r.fits[("identified", key)]
+        training[key] = dict(
+            centre=np.asarray(det.centre).tolist(),
+            scale=np.asarray(det.scale).tolist(),
+            spans=spans(det),
+            windows_excluded=fit.excluded,
+        )
+    heldout = {}
+    for test, det in r.heldout_detections.items():
+        d = det.recordings[test]
+        heldout[test] = dict(
+            spans=spans(det)[test],
+            windows_flagged=int(np.sum(r.disturbed[test])),
+            n_windows=int(r.disturbed[test].shape[0]),
+            largest_imbalance=float(np.max(np.abs(d.imbalance))),
+            largest_measured_torque=float(np.max(np.abs(d.measured))),
+        )
+    return dict(
+        rule=dict(
+            threshold=cfg.disturbance_threshold,
+            min_duration=cfg.disturbance_duration,
+            filter_window=cfg.filter_window,
+            filter_order=cfg.filter_order,
+        ),
+        training=training,
+        heldout=heldout,
+    )
 
 
 def _worst_window(pred, windows) -> dict:
@@ -712,12 +926,16 @@ def _model_selection(r: IdentifyResult) -> dict:
             t: float(np.median(_rmse(r.predictions[t][name], r.eval_windows[t], True)))
             for t in r.folds
         }
+        und = {t: _undisturbed_rmse(r, t, r.predictions[t][name]) for t in r.folds}
         row = dict(
             effects=list(v.effects),
             fixed=dict(v.fixed),
+            loss=v.loss,
+            disturbed_windows_left_out=v.exclude and bool(r.detections),
             n_parameters=v.param.size,
             heldout_rmse=held,
             heldout_median_window_rmse=med,
+            heldout_rmse_undisturbed=und,
             mean_heldout_rmse=float(np.mean(list(held.values()))),
             criteria_by_fold={
                 t: _criteria(r.cfg, r, r.fits[(name, "+".join(u))]) for t, u in r.folds.items()
@@ -729,8 +947,84 @@ def _model_selection(r: IdentifyResult) -> dict:
         )
         if r.joint:
             row["joint_criteria"] = _criteria(r.cfg, r, r.joint[name])
+        row["fitting"] = v.fitting
+        row["unbounded_parameters"] = _unbounded(r, name, v)
         out[name] = row
     return out
+
+
+SELECTION_TOLERANCE = 0.02
+"""A variant is as good as the best when its score is within 2 % of the best one's."""
+
+
+def _unbounded(r: IdentifyResult, name: str, v: Variant) -> list[str]:
+    """Parameters of the variant with an unbounded standard error in any of its fits (the
+    data do not determine them: Gauss–Newton's information is singular there)."""
+    fits = [r.fits[(name, "+".join(u))] for u in r.folds.values()]
+    if r.joint:
+        fits.append(r.joint[name])
+    bad = np.zeros(v.param.size, bool)
+    for fit in fits:
+        bad |= ~np.isfinite(np.asarray(fit.estimate.std_error))
+    return [n for n, b in zip(v.param.names, bad, strict=True) if b]
+
+
+def _selected(r: IdentifyResult, table: dict) -> dict | None:
+    """The variant cross-validation selects: the simplest (fewest parameters, then least
+    squares before a robust loss) whose mean held-out RMSE over the cross-validation folds
+    (each training recording predicted by a fit on the others), with the disturbed windows
+    left out, is within 2 % of the best. Recordings outside the training set never vote;
+    a variant with a parameter the data leave undetermined (:func:`_unbounded`) is not
+    selectable."""
+    trained = {n for use in r.folds.values() for n in use}
+    cv = [t for t in r.folds if t in trained]
+    if not cv:
+        return None
+    score, unbounded = {}, {}
+    for name, row in table.items():
+        held = row["heldout_rmse_undisturbed"] if r.detections else row["heldout_rmse"]
+        vals = [held[t] for t in cv]
+        if row["unbounded_parameters"]:
+            unbounded[name] = row["unbounded_parameters"]
+        elif all(v is not None and np.isfinite(v) for v in vals):
+            score[name] = float(np.mean(vals))
+    if not score:
+        return None
+    best = min(score, key=score.get)
+    near = [k for k in score if score[k] <= (1 + SELECTION_TOLERANCE) * score[best]]
+
+    def simplicity(k):  # fewer parameters, then least squares, then the lower score (to
+        # 0.1 %; equal ones keep the table's order, the identified model first)
+        return (
+            table[k]["n_parameters"],
+            table[k]["loss"] != "squared",
+            round(score[k] / score[best], 3),
+        )
+
+    pick = min(near, key=simplicity)
+    metric = "held-out RMSE, disturbed windows left out" if r.detections else "held-out RMSE"
+    skipped = "".join(
+        f"; {k} is not selectable: the data leave {', '.join(v)} undetermined (unbounded "
+        "standard errors)"
+        for k, v in unbounded.items()
+    )
+    return dict(
+        variant=pick,
+        fitting=table[pick]["fitting"],
+        not_selectable=unbounded,
+        score=score[pick],
+        best=best,
+        best_score=score[best],
+        within_tolerance=sorted(near, key=score.get),
+        scores=score,
+        folds=cv,
+        why=(
+            f"lowest mean {metric} over the folds {', '.join(cv)} is {best} "
+            f"({score[best]:.4g} rad); {pick} ({score[pick]:.4g} rad, "
+            f"{table[pick]['n_parameters']} parameters, fitting '{table[pick]['fitting']}') "
+            f"is the simplest within {SELECTION_TOLERANCE:.0%} of it{skipped}"
+        ),
+    )
 
 
 def _fold_summary(r: IdentifyResult, test: str, use) -> dict:
@@ -745,6 +1039,7 @@ def _fold_summary(r: IdentifyResult, test: str, use) -> dict:
         linear_least_squares=dict(zip(names, map(float, ee.linear_ls), strict=True)),
         model_nonlinearity=ee.nonlinearity,
         windows_trimmed=fit.dropped,
+        windows_disturbed=fit.excluded,
         output_error_start=fit.start,
         oe_residual_rms=float(np.sqrt(fit.estimate.cost)),
     )
@@ -778,6 +1073,7 @@ def summarize(r: IdentifyResult) -> dict:
     )
     if len(r.variants) > 1:
         metrics["model_selection"] = _model_selection(r)
+        metrics["selected_model"] = _selected(r, metrics["model_selection"])
     if r.joint:
         fit = r.joint["identified"]
         metrics["joint"] = dict(
@@ -789,6 +1085,12 @@ def summarize(r: IdentifyResult) -> dict:
     if cfg.mode == "recordings":
         metrics["heldout_rmse"] = heldout
         metrics["heldout_median_window_rmse"] = median
+        if r.detections:
+            metrics["heldout_rmse_undisturbed"] = {
+                t: {k: _undisturbed_rmse(r, t, p) for k, p in pr.items()}
+                for t, pr in r.predictions.items()
+            }
+            metrics["disturbances"] = _disturbance_summary(r)
         metrics["heldout_worst_window"] = {
             t: {k: _worst_window(p, r.eval_windows[t]) for k, p in pr.items()}
             for t, pr in r.predictions.items()
@@ -822,4 +1124,4 @@ def figures(r: IdentifyResult, run: rbx.run.Run):
     estimates and errors)."""
     metrics = summarize(r)
     _identify_figures.all_figures(r, run, metrics.get("model_selection"))
-    run.save_json("estimates.json", metrics["folds"])
+    run.save_metrics(metrics["folds"], "estimates.json")  # an unbounded error is null

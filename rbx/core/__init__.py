@@ -18,10 +18,13 @@ from ._descent import descend as descend
 from ._extend import base_params as base_params
 from ._extend import on_base as on_base
 from ._extend import with_generalized_force as with_generalized_force
+from ._least_squares import ROBUST_EFFICIENCY_SCALE as ROBUST_EFFICIENCY_SCALE
+from ._least_squares import ROBUST_LOSSES as ROBUST_LOSSES
 from ._least_squares import damped_step as damped_step
 from ._least_squares import held_at_bounds as held_at_bounds
 from ._least_squares import least_squares as least_squares
 from ._least_squares import lm_damping as lm_damping
+from ._least_squares import robust_residual as robust_residual
 from ._least_squares import value_and_jacfwd as value_and_jacfwd
 from ._linalg import cholesky_solve as cholesky_solve
 from ._partial import as_tree_partial as as_tree_partial

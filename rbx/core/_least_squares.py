@@ -42,6 +42,9 @@ from ._descent import descend
 from ._linalg import cholesky_solve, ldl_solve_scalars
 
 LEAST_SQUARES_METHODS = ("lbfgs", "adam", "gauss_newton")
+ROBUST_LOSSES = ("squared", "huber", "cauchy")
+ROBUST_EFFICIENCY_SCALE = {"huber": 1.345, "cauchy": 2.385}
+"""δ / σ of each loss at 95 % asymptotic efficiency for normal residuals."""
 
 LM_DAMPING_INITIAL = {"residual": 1e-2, "marquardt": 1e-3}
 """μ₀ of each damping law (:func:`damped_step`)."""
@@ -112,6 +115,38 @@ def damped_step(J, r, mu, *, law, held=None, unroll=False):
     return cholesky_solve(A, b)
 
 
+def robust_residual(r, loss: str, scale):
+    """r̃ with r̃² = 2 ρ(r): least squares on r̃ minimises Σ ρ(r) (the square-root form of a
+    robust loss, so Gauss–Newton and the optax methods take it unchanged).
+
+        squared  ρ = r²/2                                   r̃ = r
+        huber    ρ = r²/2 (|r| ≤ δ),  δ(|r| − δ/2) beyond    r̃ = sign(r) √(δ(2|r| − δ))
+        cauchy   ρ = δ²/2 · log(1 + (r/δ)²)                  r̃ = sign(r) δ √log(1 + (r/δ)²)
+
+    r̃ ≈ r for |r| ≪ δ; beyond δ a residual's pull grows as √|r| (Huber) or √log|r|
+    (Cauchy) instead of |r|. Smooth at r = 0 with finite derivatives everywhere.
+
+    Args:
+        r: residuals, any shape.
+        loss: one of :data:`ROBUST_LOSSES`.
+        scale: δ > 0 (units of r), scalar or broadcastable to r.
+    """
+    if loss == "squared":
+        return r
+    if loss not in ROBUST_LOSSES:
+        raise ValueError(f"unknown loss {loss!r}; allowed: {ROBUST_LOSSES}")
+    a = jnp.abs(r)
+    if loss == "huber":
+        big = a > scale
+        safe = jnp.where(big, a, scale)  # the untaken branch stays finite and differentiable
+        return jnp.where(big, jnp.sign(r) * jnp.sqrt(scale * (2 * safe - scale)), r)
+    x2 = (r / scale) ** 2
+    small = x2 < 1e-8
+    safe = jnp.where(small, 1.0, x2)
+    ratio = jnp.where(small, 1.0 - 0.5 * x2, jnp.log1p(safe) / safe)  # log(1 + x²) / x²
+    return r * jnp.sqrt(ratio)
+
+
 def value_and_jacfwd(f, x):
     """(f(x), ∂f/∂x) by forward mode, with f traced once: as ``jax.jacfwd``'s primal.
 
@@ -129,7 +164,14 @@ def value_and_jacfwd(f, x):
 
 
 def least_squares(
-    residual, z0, *, method: str, steps: int, learning_rate: float, ftol: float = 1e-10
+    residual,
+    z0,
+    *,
+    method: str,
+    steps: int,
+    learning_rate: float,
+    ftol: float = 1e-10,
+    return_jacobian: bool = False,
 ):
     """Minimise ½ mean(residual(z)²) over z ``(p,)``.
 
@@ -148,9 +190,13 @@ def least_squares(
             of the minimiser for up to 10⁶ residuals. (Below ~10⁻¹⁰ the test would
             read the rounding of f on a near-zero residual as progress.)
 
+        return_jacobian: also return r(z) and ∂r/∂z at the returned z (Gauss–Newton
+            has them from its last accepted trial: no second trace of the residual).
+
     Returns:
         (z ``(p,)``, the cost after each Gauss–Newton iteration, NaN after it stopped,
-        or before each optax step, ``(steps,)``).
+        or before each optax step, ``(steps,)``), and with ``return_jacobian`` also
+        r ``(N,)`` and J ``(N, p)``.
     """
 
     def loss(z):
@@ -189,6 +235,10 @@ def least_squares(
         carry = (*carry, jnp.full((steps,), jnp.nan, dtype))
         if steps > 0:
             carry = jax.lax.while_loop(lambda c: ~c[7] & (c[6] <= steps), body, carry)
+        elif return_jacobian:
+            carry = (z0, *value_and_jacfwd(residual, z0), *carry[3:])
+        if return_jacobian:
+            return carry[0], carry[8], carry[1], carry[2]
         return carry[0], carry[8]
 
     import optax  # imported where used: `import rbx` stays light
@@ -200,4 +250,6 @@ def least_squares(
     else:
         raise ValueError(f"unknown method {method!r}; allowed: {', '.join(LEAST_SQUARES_METHODS)}")
     d = descend(loss, z0, opt, steps=steps, keep_best=True)
+    if return_jacobian:
+        return (d.x, d.history, *value_and_jacfwd(residual, d.x))
     return d.x, d.history

@@ -1,12 +1,17 @@
 """Identification of model parameters from recordings: data, filters,
 equation-error and output-error fits over many recordings, actuator and
-sensor effects, uncertainty and excitation design.
+sensor effects, disturbance detection, uncertainty and excitation design.
 """
 
 from ._data import DataError as DataError
 from ._data import Recording as Recording
 from ._data import load_recording as load_recording
 from ._data import make_recording as make_recording
+from ._disturbances import Disturbances as Disturbances
+from ._disturbances import detect_disturbances as detect_disturbances
+from ._disturbances import disturbed_windows as disturbed_windows
+from ._disturbances import imbalance_scale as imbalance_scale
+from ._disturbances import torque_imbalance as torque_imbalance
 from ._effects import EffectOptions as EffectOptions
 from ._effects import Effects as Effects
 from ._effects import ModelParams as ModelParams

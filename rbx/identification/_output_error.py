@@ -8,7 +8,9 @@ torque (:func:`rbx.identification.shooting_predictions`) and
     r = √ω_w m_wk (q_meas(t_k) − q_sim(t_k; θ))   (optionally also w (q̇_meas − q̇_sim))
 
 is minimised by gradients through the integrator (ω the window weights, m
-the sample mask of padded windows). Restarting each window at a measured
+the sample mask of padded windows), in least squares or under a robust loss
+Σ ρ(r) (Huber or Cauchy, :func:`rbx.core.robust_residual`) that bounds the pull
+of a window an unmeasured force has thrown off. Restarting each window at a measured
 state keeps an unstable stretch (near the upright) from blowing up the fit.
 Optionally the windows' initial states are estimated too
 (``estimate_initial_states``), which removes the bias of noisy initial
@@ -21,7 +23,13 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from ..core import least_squares, value_and_jacfwd
+from ..core import (
+    ROBUST_EFFICIENCY_SCALE,
+    ROBUST_LOSSES,
+    least_squares,
+    robust_residual,
+    value_and_jacfwd,
+)
 from ..core.internal import System
 from ..sim import INTEGRATORS
 from ._data import DataError
@@ -43,6 +51,8 @@ def output_error_solver(
     method: str = "lbfgs",
     steps: int = 100,
     learning_rate: float = 0.0,
+    loss: str = "squared",
+    loss_scale: float | None = None,
 ):
     """A pure, jit/vmap-able ``solve(windows, theta0) -> Estimate`` for the output error.
 
@@ -62,9 +72,20 @@ def output_error_solver(
             marginalised in the covariance).
         method, steps, learning_rate: see
             :func:`rbx.identification.equation_error_solver`.
+        loss: ``"squared"``, ``"huber"`` or ``"cauchy"``: minimise Σ ρ(r)
+            (:func:`rbx.core.robust_residual`); the intervals are then the
+            Gauss–Newton ones of that objective (an approximation).
+        loss_scale: δ [rad] (``None``: c · 1.4826 · median |r| of the least-squares
+            fit, which then starts the robust one: the robust standard deviation of
+            its residuals times c = 1.345 (Huber) or 2.385 (Cauchy), the
+            95 %-efficiency constants).
     """
     if integrator not in INTEGRATORS:
         raise ValueError(f"unknown integrator {integrator!r}; allowed: {sorted(INTEGRATORS)}")
+    if loss not in ROBUST_LOSSES:
+        raise ValueError(f"unknown loss {loss!r}; allowed: {ROBUST_LOSSES}")
+    if loss_scale is not None and not loss_scale > 0:
+        raise ValueError(f"loss_scale must be > 0 [rad], got {loss_scale}")
 
     def solve(windows: Windows, theta0):
         W, K1, n = windows.q.shape
@@ -95,18 +116,39 @@ def output_error_solver(
             return r
 
         n_extra = 2 * W * n if estimate_initial_states else 0
+        z0 = jnp.concatenate([param.to_unconstrained(theta0), jnp.zeros(n_extra, theta0.dtype)])
+        kw = dict(method=method, steps=steps, learning_rate=learning_rate)
+        delta = 1.0
+        if loss != "squared":
+            if loss_scale is None:  # σ of the least-squares fit's residuals, then the loss
+                z_ls, _, r_ls, _ = least_squares(
+                    lambda z: res(param.from_unconstrained(z[:p]), z[p:]),
+                    z0,
+                    return_jacobian=True,
+                    **kw,
+                )
+                rows = jnp.broadcast_to(keep[..., None], (W, K1 - first, n)).reshape(-1)
+                rows = jnp.tile(rows, 2 if velocity_weight > 0 else 1)
+                sigma = 1.4826 * jnp.nanmedian(jnp.where(rows, jnp.abs(r_ls), jnp.nan))
+                delta = ROBUST_EFFICIENCY_SCALE[loss] * jnp.maximum(sigma, 1e-12)
+                z0 = z_ls
+            else:
+                delta = loss_scale
+
+        def rho(r):
+            return robust_residual(r, loss, delta)
 
         def res_z(z):
-            return res(param.from_unconstrained(z[:p]), z[p:])
+            return rho(res(param.from_unconstrained(z[:p]), z[p:]))
 
-        z0 = jnp.concatenate([param.to_unconstrained(theta0), jnp.zeros(n_extra, theta0.dtype)])
-        z, _ = least_squares(res_z, z0, method=method, steps=steps, learning_rate=learning_rate)
+        z, _ = least_squares(res_z, z0, **kw)
         theta = param.from_unconstrained(z[:p])
         full = jnp.concatenate([theta, z[p:]])
-        f = lambda v: res(v[:p], v[p:])
+        # the intervals from ∂r/∂θ at θ̂ (not the solver's ∂r/∂z: at a positivity bound
+        # dθ/dz underflows to 0 and would erase that parameter's column)
+        r, J = value_and_jacfwd(lambda v: rho(res(v[:p], v[p:])), full)
         n_res = jnp.sum(keep) * n * (2 if velocity_weight > 0 else 1)
         active = jnp.sum(windows.weight > 0) * 2 * n if estimate_initial_states else 0
-        r, J = value_and_jacfwd(f, full)
         return gauss_newton_uncertainty(r, J, theta, n_residuals=n_res, n_extra=active)
 
     return solve
@@ -144,6 +186,8 @@ def fit_output_error(
     method: str = "lbfgs",
     steps: int = 100,
     learning_rate: float = 0.0,
+    loss: str = "squared",
+    loss_scale: float | None = None,
 ) -> Estimate:
     """Multiple-shooting output-error fit (see :func:`output_error_solver`).
 
@@ -151,6 +195,7 @@ def fit_output_error(
         windows: from :func:`rbx.identification.make_windows`, several
             recordings joined with :func:`rbx.identification.concat_windows`.
         theta0: start (default ``param.initial``), e.g. the equation-error fit.
+        loss, loss_scale: see :func:`output_error_solver`.
 
     Raises:
         DataError: the windows do not match the system, or too few samples.
@@ -177,5 +222,7 @@ def fit_output_error(
         method=method,
         steps=steps,
         learning_rate=learning_rate,
+        loss=loss,
+        loss_scale=loss_scale,
     )
     return solve(windows, th0)

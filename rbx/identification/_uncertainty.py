@@ -64,9 +64,13 @@ def gauss_newton_uncertainty(
 
     The first p columns of J belong to θ; trailing columns are nuisance
     parameters (estimated window initial states), marginalised by taking the
-    θ block of the full covariance. A rank-deficient JᵀJ uses the
-    pseudo-inverse (the unidentifiable directions show up as near-zero
-    singular values).
+    θ block of the full covariance. Where JᵀJ (scaled to unit diagonal) is
+    singular to working precision (eigenvalues below 10 p ε of the largest),
+    the data do not determine a direction: the covariance is the
+    pseudo-inverse's on the other directions, and every parameter with a weight
+    above 10⁻⁶ in such a direction gets an unbounded (``inf``) standard error —
+    not the pseudo-inverse's misleading near-zero one. Those directions also
+    show as near-zero singular values.
 
     Args:
         n_residuals: the number of real residuals N (default ``len(r)``;
@@ -80,10 +84,15 @@ def gauss_newton_uncertainty(
     H = J.T @ J
     d = jnp.sqrt(jnp.maximum(jnp.diag(H), jnp.finfo(H.dtype).tiny))
     Hn = H / d[:, None] / d[None, :]
-    cov_full = sigma2 * jnp.linalg.pinv(Hn, hermitian=True) / d[:, None] / d[None, :]
+    lam, V = jnp.linalg.eigh(Hn)
+    null = lam <= 10 * Hn.shape[0] * jnp.finfo(H.dtype).eps * jnp.max(lam)
+    inv = jnp.where(null, 0.0, 1.0 / jnp.where(null, 1.0, lam))
+    cov_full = sigma2 * ((V * inv[None, :]) @ V.T) / d[:, None] / d[None, :]
     cov = cov_full[:p, :p]
-    se = jnp.sqrt(jnp.maximum(jnp.diag(cov), 0.0))
-    corr = cov / jnp.maximum(se[:, None] * se[None, :], jnp.finfo(H.dtype).tiny)
+    unbounded = jnp.any(null[None, :] & (jnp.abs(V) > 1e-6), axis=1)[:p]
+    se = jnp.where(unbounded, jnp.inf, jnp.sqrt(jnp.maximum(jnp.diag(cov), 0.0)))
+    sd = jnp.sqrt(jnp.maximum(jnp.diag(cov), 0.0))  # of the determined part
+    corr = cov / jnp.maximum(sd[:, None] * sd[None, :], jnp.finfo(H.dtype).tiny)
     Jt = J[:, :p] * jnp.where(theta != 0, jnp.abs(theta), 1.0)[None, :]
     _, s, vt = jnp.linalg.svd(Jt, full_matrices=False)
     return Estimate(

@@ -6,7 +6,7 @@ import numpy as np
 import optax
 import pytest
 
-from rbx.core import descend, least_squares, value_and_jacfwd
+from rbx.core import descend, least_squares, robust_residual, value_and_jacfwd
 
 
 def _quadratic(a):
@@ -134,3 +134,82 @@ def test_value_and_jacfwd_equals_the_two_calls():
 def test_least_squares_names_a_wrong_method():
     with pytest.raises(ValueError, match="unknown method 'newton'; allowed: lbfgs, adam"):
         least_squares(lambda z: z, jnp.zeros(1), method="newton", steps=1, learning_rate=0.0)
+
+
+@pytest.mark.parametrize("loss", ["huber", "cauchy"])
+def test_robust_residual_squares_to_twice_the_loss_with_finite_gradients(loss):
+    """r̃² = 2ρ(r) against the closed forms; r̃ ≈ r near 0; dr̃/dr finite at 0 and ±δ."""
+    delta = 0.7
+    r = jnp.array([-5.0, -delta, -0.3, -1e-9, 0.0, 1e-9, 0.3, delta, 5.0])
+    rt = robust_residual(r, loss, delta)
+    a = np.abs(np.asarray(r))
+    if loss == "huber":
+        rho = np.where(a <= delta, a**2 / 2, delta * (a - delta / 2))
+    else:
+        rho = delta**2 / 2 * np.log1p((a / delta) ** 2)
+    np.testing.assert_allclose(np.asarray(rt) ** 2, 2 * rho, rtol=1e-12, atol=1e-30)
+    assert np.all(np.sign(rt) == np.sign(r))
+    g = jax.vmap(jax.grad(lambda x: robust_residual(x, loss, delta)))(r)
+    assert np.all(np.isfinite(g)) and float(g[4]) == pytest.approx(1.0, abs=1e-12)
+    # the pull 2 r̃ dr̃/dr = ρ'(r): Huber's is clipped at δ, Cauchy's falls back to 0
+    pull = np.asarray(rt * g)
+    if loss == "huber":
+        np.testing.assert_allclose(pull, np.clip(np.asarray(r), -delta, delta), rtol=1e-12)
+    else:
+        np.testing.assert_allclose(pull, np.asarray(r) / (1 + (a / delta) ** 2), rtol=1e-12)
+    assert robust_residual(r, "squared", delta) is r
+    with pytest.raises(ValueError, match="unknown loss 'l1'"):
+        robust_residual(r, "l1", delta)
+
+
+def test_a_robust_loss_keeps_a_line_fit_from_following_gross_outliers():
+    """y = 2x + 1 with N(0, 0.05) noise and 10 % of the points off by +5: least squares
+    is pulled away, Huber and Cauchy (δ from the noise) stay within 0.05 of the line."""
+    rng = np.random.default_rng(0)
+    x = jnp.asarray(np.linspace(-1, 1, 200))
+    y = 2 * x + 1 + 0.05 * rng.standard_normal(200) + 5.0 * (rng.uniform(size=200) < 0.1)
+    fits = {}
+    for loss in ("squared", "huber", "cauchy"):
+        delta = 1.345 * 0.05 if loss == "huber" else 2.385 * 0.05
+
+        def res(z, loss=loss, delta=delta):
+            return robust_residual(y - z[0] * x - z[1], loss, delta)
+
+        fits[loss], _ = least_squares(
+            res, jnp.zeros(2), method="gauss_newton", steps=60, learning_rate=0.0
+        )
+    assert abs(float(fits["squared"][1]) - 1) > 0.3
+    for loss in ("huber", "cauchy"):
+        np.testing.assert_allclose(fits[loss], [2.0, 1.0], atol=0.05 if loss == "huber" else 0.02)
+
+
+@pytest.mark.parametrize("method", ["gauss_newton", "lbfgs"])
+def test_least_squares_returns_the_residual_and_jacobian_at_its_answer(method):
+    """return_jacobian: r(z) and ∂r/∂z at the returned z, as value_and_jacfwd gives them
+    (Gauss–Newton hands over its last accepted trial's; the optax methods evaluate)."""
+    t = jnp.linspace(0.0, 1.0, 30)
+    y = 2.0 * jnp.exp(-1.3 * t) + 0.01 * jnp.sin(40 * t)
+
+    def res(z):
+        return y - z[0] * jnp.exp(-z[1] * t)
+
+    z, _, r, J = least_squares(
+        res,
+        jnp.array([1.0, 1.0]),
+        method=method,
+        steps=40,
+        learning_rate=0.0,
+        return_jacobian=True,
+    )
+    r_ref, J_ref = value_and_jacfwd(res, z)
+    np.testing.assert_allclose(r, r_ref, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(J, J_ref, rtol=1e-12, atol=1e-14)
+    z0, _, r0, _ = least_squares(
+        res,
+        jnp.array([1.0, 1.0]),
+        method=method,
+        steps=0,
+        learning_rate=0.0,
+        return_jacobian=True,
+    )
+    np.testing.assert_allclose(r0, res(z0), rtol=1e-14)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from rbx_experiments import identify
 
+import rbx
 from rbx.run._cli import main
 
 REPO = Path(__file__).resolve().parents[2]
@@ -175,6 +176,22 @@ def test_synthetic_truth_from_system_params_and_every_start_perturbed():
         assert abs(s - t) > 0.1 * abs(t), (n, s, t)  # the first moments MX1R, mx2 included
 
 
+def test_integrator_substeps_keep_every_step_within_max_step():
+    """substeps per sample interval: the configured number, raised until the median
+    interval is cut into steps of at most max_step (a 50 Hz recording: 8 of 2.5 ms)."""
+    system = identify.SystemConfig(kind="pendulum", params=dict(coulomb_velocity_scale=0.05))
+    ws = {}
+    for dt in (0.005, 0.02):
+        t = dt * np.arange(200)
+        rec = rbx.identification.make_recording(t, np.sin(t), np.zeros_like(t), np.cos(t))
+        ws[dt] = rbx.identification.make_windows(rec, window=0.5, velocity="measured")
+    cfg = identify.Config(system=system)  # substeps 2, max_step 2.5 ms
+    assert identify._substeps(cfg, ws[0.005]) == 2 and identify._substeps(cfg, ws[0.02]) == 8
+    assert identify._substeps(cfg, ws[0.005], ws[0.02]) == 8
+    assert identify._substeps(identify.Config(system=system, max_step=0.0), ws[0.02]) == 2
+    assert identify._substeps(identify.Config(system=system, substeps=10), ws[0.02]) == 10
+
+
 @pytest.mark.slow
 def test_synthetic_pendulum_run(tmp_path):
     """Every parameter within 4 standard errors of the truth (a calibrated interval misses
@@ -264,6 +281,14 @@ def test_bad_recording_exits_2(tmp_path, capsys):
             "model_selection[0]: unknown parameter 'mll'; allowed: J, ml, b, Fc, tau0, gain",
         ),
         ('model_selection=["gain|ml"]', "model_selection[0]: 'ml' in 'gain|ml' is not name=value"),
+        (
+            'model_selection=["base@l1"]',
+            "model_selection[0]: 'l1' after '@' in 'base@l1' is not a fitting choice; allowed: "
+            "squared, all, huber, cauchy",
+        ),
+        ("disturbance_threshold=-1.0", "disturbance_threshold"),
+        ("disturbance_duration=2.0", "disturbance_duration"),
+        ('fitting="l1"', "fitting"),
     ],
 )
 def test_bad_settings_exit_2(tmp_path, capsys, setting, message):
@@ -279,3 +304,46 @@ def test_bad_settings_exit_2(tmp_path, capsys, setting, message):
     )
     assert rc == 2
     assert message in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_push_is_left_out_of_the_fit_and_of_the_second_score(tmp_path):
+    """solve_ivp recordings at 200 Hz in encoder steps of 1 mrad; one of them pushed (a 3 N·m,
+    150 ms half-sine its measured torque does not contain). The rule finds the push in the
+    training data (those windows are left out of the fit, which stays at the truth) and in
+    the held-out recording (the second score leaves those windows out); the clean recording
+    has none. A Huber fit on every window is compared in the model-selection table, and
+    cross-validation selects a variant and says why."""
+    d = tmp_path / "recs"
+    d.mkdir()
+    push = (1.6, 0.15, 3.0)
+    files = []
+    for i, pushes in enumerate([(), (push,)]):
+        t, q, qd, tau = ref.pendulum_recording(
+            T=700, dt=0.005, seed=11 + i, amplitude=0.6, pushes=pushes, rtol=1e-10
+        )
+        files.append(_write(d / f"p{i}.csv", t, 0.001 * np.round(q / 0.001), qd, tau))
+    cfg = _config(tmp_path, files, extra='model_selection = ["base@huber"]')
+    run, m = _run(tmp_path, cfg, "--set", "filter_window=15")
+    dist = m["disturbances"]
+    assert dist["rule"] == dict(threshold=4.0, min_duration=0.05, filter_window=15, filter_order=3)
+    ((span,),) = dist["training"]["p1"]["spans"].values()
+    assert push[0] - 0.03 < span["start"] < span["end"] < push[0] + push[1] + 0.03
+    assert dist["training"]["p1"]["windows_excluded"] >= 1
+    assert dist["training"]["p0"]["windows_excluded"] == 0
+    assert not dist["heldout"]["p0"]["spans"] and dist["heldout"]["p0"]["windows_flagged"] == 0
+    ((span,),) = [dist["heldout"]["p1"]["spans"]]
+    assert push[0] - 0.03 < span["start"] < push[0] + push[1] + 0.03
+    assert dist["heldout"]["p1"]["windows_flagged"] >= 1
+    und, raw = m["heldout_rmse_undisturbed"]["p1"], m["heldout_rmse"]["p1"]
+    assert und["identified"] < 0.2 * raw["identified"]
+    assert m["heldout_rmse_undisturbed"]["p0"] == m["heldout_rmse"]["p0"]
+    # the fit on the pushed recording (predicting p0) stays at the truth
+    for n, e in m["folds"]["p0"]["output_error"].items():
+        assert abs(e["value"] / ref.PENDULUM[n] - 1) < 0.05, (n, e)
+    row = m["model_selection"]["variant:base@huber"]
+    assert row["loss"] == "huber" and row["disturbed_windows_left_out"] is False
+    sel = m["selected_model"]
+    assert sel["folds"] == ["p0", "p1"] and sel["variant"] in sel["within_tolerance"]
+    assert sel["score"] <= 1.02 * sel["best_score"] and sel["variant"] in sel["why"]
+    assert (run / "disturbances_p1.png").is_file()

@@ -41,22 +41,40 @@ def sample_times(T, dt, *, jitter=0.1, seed=0):
     return np.cumsum(np.r_[0.0, dt * (1 + jitter * rng.uniform(-1, 1, T - 1))])
 
 
+def push_torque(tt, pushes):
+    """Σ A sin(π (t − t₀)/D) over the pushes (t₀, D, A) with t₀ ≤ t ≤ t₀ + D [N·m]."""
+    return sum(a * np.sin(np.pi * (tt - t0) / d) for t0, d, a in pushes if t0 <= tt <= t0 + d)
+
+
 def pendulum_recording(
-    p=PENDULUM, *, T=400, dt=0.01, seed=0, q0=0.0, gain=1.0, delay=0.0, lag=0.0, amplitude=1.2
+    p=PENDULUM,
+    *,
+    T=400,
+    dt=0.01,
+    seed=0,
+    q0=0.0,
+    gain=1.0,
+    delay=0.0,
+    lag=0.0,
+    amplitude=1.2,
+    pushes=(),
+    rtol=1e-12,
 ):
     """(t, q, q̇, τ_meas) of the pendulum under a measured torque τ_meas.
 
     Without a delay the applied torque holds τ_meas between samples (zero-order
     hold); with a delay d it is the linear interpolation of the samples at t − d
     (the first sample before the start). A lag T adds T u̇_f = g τ − u_f.
+    ``pushes``: (t₀, D, A) half-sine external torques that τ_meas does not contain.
     """
     t = sample_times(T, dt, seed=seed)
     tau = sum_of_sines(t, amplitude=amplitude, seed=seed)
+    edges = [e for t0, d, _ in pushes for e in (t0, t0 + d)]
 
     def u_of(tt, k):
         if delay == 0.0:
-            return gain * tau[k]
-        return gain * np.interp(tt - delay, t, tau)
+            return gain * tau[k] + push_torque(tt, pushes)
+        return gain * np.interp(tt - delay, t, tau) + push_torque(tt, pushes)
 
     def rhs(tt, y, k):
         if lag > 0:
@@ -69,11 +87,12 @@ def pendulum_recording(
     out[0] = y
     for k in range(T - 1):
         # integrate piecewise between the kinks of the delayed, interpolated torque
-        cuts = [t[k]] + [s + delay for s in t if delay and t[k] < s + delay < t[k + 1]] + [t[k + 1]]
+        # and at the pushes' start and end
+        kinks = [s + delay for s in t if delay and t[k] < s + delay < t[k + 1]]
+        kinks += [e for e in edges if t[k] < e < t[k + 1]]
+        cuts = [t[k], *sorted(kinks), t[k + 1]]
         for a, b in zip(cuts[:-1], cuts[1:], strict=True):
-            y = solve_ivp(rhs, (a, b), y, args=(k,), rtol=1e-12, atol=1e-12, method="DOP853").y[
-                :, -1
-            ]
+            y = solve_ivp(rhs, (a, b), y, args=(k,), rtol=rtol, atol=rtol, method="DOP853").y[:, -1]
         out[k + 1] = y
     return t, out[:, 0], out[:, 1], tau
 

@@ -66,3 +66,22 @@ def test_information_criteria_match_their_definitions(regression):
     small = est._replace(n_residuals=jnp.asarray(4))
     with pytest.raises(ValueError, match="more residuals"):
         rbx.identification.information_criteria(small, n_extra=2)
+
+
+def test_a_direction_the_data_do_not_determine_has_unbounded_errors(regression):
+    """Two columns that only enter as a sum (θ₁ + θ₂): their standard errors are inf, not
+    the pseudo-inverse's small ones; the third parameter keeps its OLS error (as if the sum
+    were one parameter), and the singular values show the null direction."""
+    A, y, _ = regression
+    B = np.column_stack([A[:, 0], A[:, 0], A[:, 2]])
+    th = np.linalg.lstsq(B, y, rcond=None)[0]
+    r = y - B @ th
+    est = rbx.identification.gauss_newton_uncertainty(
+        jnp.asarray(r), jnp.asarray(-B), jnp.asarray(th)
+    )
+    assert np.isinf(est.std_error[0]) and np.isinf(est.std_error[1])
+    C = B[:, [0, 2]]
+    s2 = r @ r / (200 - 3)
+    se3 = np.sqrt(s2 * np.linalg.inv(C.T @ C)[1, 1])  # s² counts the three columns
+    np.testing.assert_allclose(est.std_error[2], se3, rtol=1e-8)
+    assert float(est.singular_values[-1] / est.singular_values[0]) < 1e-12
