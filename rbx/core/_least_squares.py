@@ -172,6 +172,7 @@ def least_squares(
     learning_rate: float,
     ftol: float = 1e-10,
     return_jacobian: bool = False,
+    lower=None,
 ):
     """Minimise ½ mean(residual(z)²) over z ``(p,)``.
 
@@ -192,6 +193,9 @@ def least_squares(
 
         return_jacobian: also return r(z) and ∂r/∂z at the returned z (Gauss–Newton
             has them from its last accepted trial: no second trace of the residual).
+        lower: Gauss–Newton only: a lower bound on z, ``(p,)`` (−inf: none); a
+            coordinate at it that the step pushes further is held, and trials are
+            clipped to it (z0 too).
 
     Returns:
         (z ``(p,)``, the cost after each Gauss–Newton iteration, NaN after it stopped,
@@ -222,10 +226,18 @@ def least_squares(
                 jnp.where(ok, a, b) for a, b in ((trial, z), (r_t, r), (J_t, J), (f_t, f))
             )
             lam = jnp.where(first, lam, lm_damping(lam, ok, law="marquardt"))
-            trial = z + damped_step(-J, r, lam, law="marquardt")
+            if lower is None:
+                trial = z + damped_step(-J, r, lam, law="marquardt")
+            else:  # δz ∝ −Jᵀr: hold what that pushes below the bound
+                held = held_at_bounds(z, -(J.T @ r), lower, None)
+                step = damped_step(-J, r, lam, law="marquardt", held=held)
+                trial = jnp.maximum(z + step, lower)
             hist = jnp.where(first, hist, hist.at[k - 1].set(f))
             return z, r, J, f, lam, trial, k + 1, done & ~first, hist
 
+        if lower is not None:
+            lower = jnp.asarray(lower, dtype)
+            z0 = jnp.maximum(z0, lower)
         r0 = jax.eval_shape(residual, z0)
         r0 = jnp.zeros(r0.shape, r0.dtype)
         J0 = jnp.zeros((r0.shape[0], z0.shape[0]), r0.dtype)

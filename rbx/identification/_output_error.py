@@ -21,6 +21,7 @@ recording), delay, lag, Stribeck and asymmetric Coulomb friction.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from ..core import (
@@ -38,6 +39,9 @@ from ._parameterization import Parameterization
 from ._shooting import shooting_predictions
 from ._uncertainty import Estimate, gauss_newton_uncertainty
 from ._windows import Windows, complete_windows
+
+Z_FLOOR = -30.0
+"""Lower bound of a positive parameter's unconstrained z (θ ≥ s·softplus(−30) ≈ 1e-13 s)."""
 
 
 def output_error_solver(
@@ -117,7 +121,17 @@ def output_error_solver(
 
         n_extra = 2 * W * n if estimate_initial_states else 0
         z0 = jnp.concatenate([param.to_unconstrained(theta0), jnp.zeros(n_extra, theta0.dtype)])
+        # a positive θ stays above s·softplus(−30) ≈ 1e-13 s: at its bound dθ/dz stays
+        # representable, so the solver's ∂r/∂z gives ∂r/∂θ (no second trace of the model)
+        lower = jnp.concatenate(
+            [
+                jnp.where(jnp.asarray(param.positive), Z_FLOOR, -jnp.inf).astype(theta0.dtype),
+                jnp.full(n_extra, -jnp.inf, theta0.dtype),
+            ]
+        )
         kw = dict(method=method, steps=steps, learning_rate=learning_rate)
+        if method == "gauss_newton":
+            kw["lower"] = lower
         delta = 1.0
         if loss != "squared":
             if loss_scale is None:  # σ of the least-squares fit's residuals, then the loss
@@ -141,12 +155,19 @@ def output_error_solver(
         def res_z(z):
             return rho(res(param.from_unconstrained(z[:p]), z[p:]))
 
-        z, _ = least_squares(res_z, z0, **kw)
-        theta = param.from_unconstrained(z[:p])
-        full = jnp.concatenate([theta, z[p:]])
-        # the intervals from ∂r/∂θ at θ̂ (not the solver's ∂r/∂z: at a positivity bound
-        # dθ/dz underflows to 0 and would erase that parameter's column)
-        r, J = value_and_jacfwd(lambda v: rho(res(v[:p], v[p:])), full)
+        if method == "gauss_newton":
+            z, _, r, J_z = least_squares(res_z, z0, return_jacobian=True, **kw)
+            theta = param.from_unconstrained(z[:p])
+            # ∂r/∂θ = ∂r/∂z / (dθ/dz): θ is elementwise in z (softplus or scale), and
+            # the bound keeps dθ/dz > 0
+            zp = z[:p]
+            dtheta = jax.jvp(param.from_unconstrained, (zp,), (jnp.ones_like(zp),))[1]
+            J = J_z.at[:, :p].divide(dtheta[None, :])
+        else:  # unbounded z: ∂r/∂θ directly
+            z, _ = least_squares(res_z, z0, **kw)
+            theta = param.from_unconstrained(z[:p])
+            full = jnp.concatenate([theta, z[p:]])
+            r, J = value_and_jacfwd(lambda v: rho(res(v[:p], v[p:])), full)
         n_res = jnp.sum(keep) * n * (2 if velocity_weight > 0 else 1)
         active = jnp.sum(windows.weight > 0) * 2 * n if estimate_initial_states else 0
         return gauss_newton_uncertainty(r, J, theta, n_residuals=n_res, n_extra=active)

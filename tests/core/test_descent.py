@@ -213,3 +213,20 @@ def test_least_squares_returns_the_residual_and_jacobian_at_its_answer(method):
         return_jacobian=True,
     )
     np.testing.assert_allclose(r0, res(z0), rtol=1e-14)
+
+
+def test_gauss_newton_with_a_lower_bound_stops_on_it():
+    """A separable least squares whose unconstrained minimiser (1, −2) lies below the bound
+    z₂ ≥ −0.5: the bounded solution is (1, −0.5) (each coordinate's own minimiser, clipped),
+    reached from a start below the bound too."""
+    a = jnp.array([1.0, -2.0])
+
+    def res(z):
+        return jnp.concatenate([z - a, 0.1 * (z - a)])
+
+    lower = jnp.array([-jnp.inf, -0.5])
+    for z0 in (jnp.array([3.0, 2.0]), jnp.array([0.0, -3.0])):
+        z, _ = least_squares(
+            res, z0, method="gauss_newton", steps=30, learning_rate=0.0, lower=lower
+        )
+        np.testing.assert_allclose(z, [1.0, -0.5], rtol=1e-10, atol=1e-12)
