@@ -28,6 +28,7 @@ measured in the docs (identification, "Disturbances").
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -91,12 +92,17 @@ def torque_imbalance(
     g ⊙ τ_m + τ_off (+ the offset of recording index ``recording``); a delay and a lag
     are left out (the imbalance compares the two at the same instant)."""
     d = differentiate(rec, window=filter_window, order=filter_order)
-    sys_params, effects = split_params(params)
     q, qd, qdd, tau = (np.asarray(x) for x in (d.q, d.qd, d.qdd, d.tau))
-    needed = jax.vmap(lambda a, b, c: inverse_dynamics(system, sys_params, a, b, c))(q, qd, qdd)
-    needed = needed + friction_torque(effects, qd)
-    measured = input_torque(effects, tau, recording)
+    needed, measured = _torques(system, params, q, qd, qdd, tau, recording)
     return np.asarray(d.t), np.asarray(needed, float), np.asarray(measured, float)
+
+
+@functools.partial(jax.jit, static_argnames=("system",))
+def _torques(system, params, q, qd, qdd, tau, recording):
+    """(needed, measured) of :func:`torque_imbalance`, compiled once per system and shape."""
+    sys_params, effects = split_params(params)
+    needed = jax.vmap(lambda a, b, c: inverse_dynamics(system, sys_params, a, b, c))(q, qd, qdd)
+    return needed + friction_torque(effects, qd), input_torque(effects, tau, recording)
 
 
 def imbalance_scale(imbalances) -> tuple[np.ndarray, np.ndarray]:
