@@ -313,9 +313,18 @@ class Variant(NamedTuple):
     param: rbx.identification.Parameterization
     n_system: int
     fixed: dict = {}
-    loss: str = "squared"
-    exclude: bool = True  # leave the disturbed windows out of the fit
-    fitting: str = "squared"  # the choice of FITTING that set loss and exclude
+    fitting: str = "squared"  # one of FITTING
+
+    @property
+    def loss(self) -> str:
+        """The fit's loss: a robust one, or least squares ('squared', 'all')."""
+        return "squared" if self.fitting == "all" else self.fitting
+
+    @property
+    def exclude(self) -> bool:
+        """Whether the disturbed windows are left out of the fit (a robust loss takes
+        the place of leaving them out)."""
+        return self.fitting == "squared"
 
 
 def _held(variant: Variant, fixed: dict, key: str) -> Variant:
@@ -366,20 +375,13 @@ def _variants(cfg: Config, model: Model, recordings) -> dict[str, Variant]:
     ident = _variant(cfg, model, "identified", cfg.effects, recordings)
     for k, v in cfg.fixed.items():  # each on its own first, so an error names its key
         _held(ident, {k: v}, f"fixed.{k}")
-    out = {"identified": _fitted_by(_held(ident, cfg.fixed, "fixed"), cfg.fitting)}
+    out = {"identified": _held(ident, cfg.fixed, "fixed")._replace(fitting=cfg.fitting)}
     for i, spec in enumerate(cfg.model_selection):
         key = f"model_selection[{i}]"
         effects, fixed, fitting = _check_variant(spec, key)
         v = _variant(cfg, model, f"variant:{spec}", effects, recordings)
-        out[v.name] = _fitted_by(_held(v, fixed, key), fitting or cfg.fitting)
+        out[v.name] = _held(v, fixed, key)._replace(fitting=fitting or cfg.fitting)
     return out
-
-
-def _fitted_by(variant: Variant, fitting: str) -> Variant:
-    """The variant with a fitting choice of :data:`FITTING` (a robust loss takes the place
-    of leaving the disturbed windows out)."""
-    loss = "squared" if fitting == "all" else fitting
-    return variant._replace(loss=loss, exclude=fitting == "squared", fitting=fitting)
 
 
 def _for_evaluation(params):

@@ -18,6 +18,7 @@ from ._descent import descend as descend
 from ._extend import base_params as base_params
 from ._extend import on_base as on_base
 from ._extend import with_generalized_force as with_generalized_force
+from ._least_squares import MAD_TO_SIGMA as MAD_TO_SIGMA
 from ._least_squares import ROBUST_EFFICIENCY_SCALE as ROBUST_EFFICIENCY_SCALE
 from ._least_squares import ROBUST_LOSSES as ROBUST_LOSSES
 from ._least_squares import damped_step as damped_step

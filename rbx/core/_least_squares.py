@@ -45,6 +45,8 @@ LEAST_SQUARES_METHODS = ("lbfgs", "adam", "gauss_newton")
 ROBUST_LOSSES = ("squared", "huber", "cauchy")
 ROBUST_EFFICIENCY_SCALE = {"huber": 1.345, "cauchy": 2.385}
 """δ / σ of each loss at 95 % asymptotic efficiency for normal residuals."""
+MAD_TO_SIGMA = 1.4826
+"""σ of a normal sample from its median absolute deviation: σ ≈ 1.4826 · median |x − median x|."""
 
 LM_DAMPING_INITIAL = {"residual": 1e-2, "marquardt": 1e-3}
 """μ₀ of each damping law (:func:`damped_step`)."""

@@ -34,14 +34,12 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
+from ..core import MAD_TO_SIGMA
 from ..core.internal import System, inverse_dynamics
 from ._data import Recording
 from ._effects import friction_torque, input_torque, split_params
 from ._filters import differentiate
 from ._windows import Windows, complete_windows
-
-#: Robust standard deviation of a normal sample from its median absolute deviation.
-MAD_TO_SIGMA = 1.4826
 
 
 class Disturbances(NamedTuple):
@@ -201,18 +199,21 @@ def disturbed_windows(windows: Windows, disturbances) -> np.ndarray:
     Args:
         windows: shooting windows; ``windows.recording[w]`` indexes ``disturbances``.
         disturbances: one :class:`Disturbances` per recording, in recording order.
+
+    Raises:
+        ValueError: a window's recording has no entry in ``disturbances``.
     """
     w = complete_windows(windows)
-    t = np.asarray(w.t)
-    real = np.asarray(w.mask) > 0
+    t = np.asarray(w.t)  # padding repeats a window's last sample: t[:, -1] is its last time
     rec = np.asarray(w.recording)
+    if rec.size and int(rec.max()) >= len(disturbances):
+        raise ValueError(
+            f"windows of recording index {int(rec.max())}, but {len(disturbances)} "
+            "Disturbances given (one per recording, in recording order)"
+        )
     out = np.zeros(t.shape[0], bool)
-    for i in range(t.shape[0]):
-        tw = t[i][real[i]]
-        if tw.size == 0:
-            continue
-        for a, b, _ in disturbances[int(rec[i])].spans:
-            if a <= tw[-1] and b >= tw[0]:
-                out[i] = True
-                break
+    for i, d in enumerate(disturbances):
+        mine = rec == i
+        for a, b, _ in d.spans:
+            out |= mine & (t[:, 0] <= b) & (t[:, -1] >= a)
     return out

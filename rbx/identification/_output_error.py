@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 
 from ..core import (
+    MAD_TO_SIGMA,
     ROBUST_EFFICIENCY_SCALE,
     ROBUST_LOSSES,
     least_squares,
@@ -143,7 +144,7 @@ def output_error_solver(
                 )
                 rows = jnp.broadcast_to(keep[..., None], (W, K1 - first, n)).reshape(-1)
                 rows = jnp.tile(rows, 2 if velocity_weight > 0 else 1)
-                sigma = 1.4826 * jnp.nanmedian(jnp.where(rows, jnp.abs(r_ls), jnp.nan))
+                sigma = MAD_TO_SIGMA * jnp.nanmedian(jnp.where(rows, jnp.abs(r_ls), jnp.nan))
                 delta = ROBUST_EFFICIENCY_SCALE[loss] * jnp.maximum(sigma, 1e-12)
                 z0 = z_ls
             else:

@@ -70,7 +70,7 @@ def test_the_needed_torque_is_the_inverse_dynamics_of_the_motion(clean):
     tt, needed, measured = rbx.identification.torque_imbalance(system, params, rec)
     assert needed.shape == measured.shape == (tt.size, 1)
     err = np.abs(needed - measured)
-    assert np.median(err) < 1e-2 * np.max(np.abs(measured)), np.median(err)  # 0.6 %
+    assert np.median(err) < 7.5e-3 * np.max(np.abs(measured)), np.median(err)  # 0.56 %
 
 
 def test_vibration_and_small_spikes_are_not_disturbances_a_sustained_force_and_a_glitch_are(
@@ -118,6 +118,8 @@ def test_disturbed_windows_follow_each_windows_recording(pushed, clean):
     assert not flags[rec == 0].any()
     expect = [any(r[0] <= t0 + d and r[-1] >= t0 for t0, d, _ in PUSHES) for r in t[rec == 1]]
     assert flags[rec == 1].tolist() == expect and sum(expect) >= 2
+    with pytest.raises(ValueError, match="recording index 1, but 1 Disturbances given"):
+        rbx.identification.disturbed_windows(ws, found[:1])
 
 
 @pytest.mark.parametrize(
